@@ -1,0 +1,76 @@
+//! The command line (clap derive): a `Parser` root, one `Subcommand` enum, and the dispatch.
+//! Each subcommand's logic lives in its own library module; this file only parses and routes.
+
+use clap::{Args, Parser, Subcommand};
+
+/// wingman: a headless, parallel RL training server for a shared-autonomy UAV assistant.
+#[derive(Debug, Parser)]
+#[command(name = "trainer", version, about)]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: GlobalArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Flags every subcommand accepts.
+#[derive(Debug, Clone, Args)]
+pub struct GlobalArgs {
+    /// More log output (-v debug, -vv trace); `RUST_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Worker threads for rayon (default: all cores).
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
+}
+
+/// Where a command reads its configuration from.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ConfigArgs {
+    /// TOML config file (defaults apply to every field it leaves out).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<std::path::PathBuf>,
+    /// Override one field, e.g. `--set env.num_envs=8` (repeatable; applied after the file).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the paper's validation protocol for the unassisted simulated pilot.
+    Baseline(crate::baseline::BaselineArgs),
+    /// Benchmarks of the hot paths.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Env steps per second of the vector env (physics, pilots, costs; no rendering).
+    Env(crate::bench::env::EnvBenchArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(threads) = cli.global.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .map_err(|e| crate::error::bad_input(format!("--threads {threads}: {e}")))?;
+    }
+    match cli.command {
+        Command::Baseline(args) => crate::baseline::run(&args),
+        Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+}

@@ -1,0 +1,1 @@
+//! Run configuration: loading TOML with `--set` overrides.

@@ -1,0 +1,13 @@
+//! # trainer
+//!
+//! The wingman training server as a library: the CLI layer (`cli`), the validation protocol
+//! (`baseline`), benchmarks (`bench`) and, as issues land, the learners, perception and the
+//! training loop. Only this crate knows burn; only its CLI layer knows files and clap.
+
+pub mod baseline;
+pub mod bench;
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod logging;
+pub mod output;
