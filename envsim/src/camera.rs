@@ -69,13 +69,22 @@ impl CameraRigConfig {
             return Err(("width", format!("must be in 8..=4096, got {}", self.width)));
         }
         if self.height < 8 || self.height > 4096 || self.height % 2 != 0 {
-            return Err(("height", format!("must be even and in 8..=4096, got {}", self.height)));
+            return Err((
+                "height",
+                format!("must be even and in 8..=4096, got {}", self.height),
+            ));
         }
         if !(self.hfov_deg > 10.0 && self.hfov_deg < 170.0) {
-            return Err(("hfov_deg", format!("must be in (10, 170), got {}", self.hfov_deg)));
+            return Err((
+                "hfov_deg",
+                format!("must be in (10, 170), got {}", self.hfov_deg),
+            ));
         }
         if !(self.baseline_m >= 0.0 && self.baseline_m < 2.0) {
-            return Err(("baseline_m", format!("must be in [0, 2), got {}", self.baseline_m)));
+            return Err((
+                "baseline_m",
+                format!("must be in [0, 2), got {}", self.baseline_m),
+            ));
         }
         if self.intermediate_cameras > 256 {
             return Err(("intermediate_cameras", "must be <= 256".into()));
@@ -169,7 +178,10 @@ impl CameraRig {
 
     /// Width and height of the combined view, `W x (H + N_c)`.
     pub fn combined_size(&self) -> (u32, u32) {
-        (self.intrinsics.width, self.intrinsics.height + self.intermediate)
+        (
+            self.intrinsics.width,
+            self.intrinsics.height + self.intermediate,
+        )
     }
 
     /// Body-frame origin of the camera at fraction `t` in [0, 1] along the baseline (0 = left).
@@ -242,12 +254,13 @@ impl CameraRig {
     /// `pose` (occlusion by other platforms is not modelled).
     pub fn corners_visible(&self, pose: &UavPose, platform: &Platform) -> bool {
         let (w, h) = self.combined_size();
-        platform.top_corners().iter().all(|&c| {
-            match self.project_combined(pose.to_body(c)) {
+        platform
+            .top_corners()
+            .iter()
+            .all(|&c| match self.project_combined(pose.to_body(c)) {
                 Some((u, r)) => (0.0..w as f32).contains(&u) && (0.0..h as f32).contains(&r),
                 None => false,
-            }
-        })
+            })
     }
 
     /// Analytic platform-pixel fraction `P / (W H)` of the combined view: the share of pixel
@@ -345,20 +358,42 @@ mod tests {
     #[test]
     fn projection_inverts_rays() {
         let r = rig();
-        for &(u, row) in &[(10.5, 5.5), (105.0, 60.0), (200.0, 70.3), (3.0, 79.9), (150.0, 139.0)] {
+        for &(u, row) in &[
+            (10.5, 5.5),
+            (105.0, 60.0),
+            (200.0, 70.3),
+            (3.0, 79.9),
+            (150.0, 139.0),
+        ] {
             let (o, d) = r.combined_ray(u, row);
             let p = o + 1.3 * d;
             let (pu, pr) = r.project_combined(p).unwrap();
-            assert!((pu - u).abs() < 1e-3 && (pr - row).abs() < 1e-3, "{u},{row} -> {pu},{pr}");
+            assert!(
+                (pu - u).abs() < 1e-3 && (pr - row).abs() < 1e-3,
+                "{u},{row} -> {pu},{pr}"
+            );
         }
     }
 
     #[test]
     fn pixel_fraction_matches_brute_force() {
         let r = rig();
-        let p = Platform { center: Vec2::new(0.3, -0.2), yaw: 0.4, width: 0.5, length: 0.7, height: 0.12 };
-        for (x, y, z, yaw) in [(0.0, 0.0, 1.2, 0.0), (0.4, -0.5, 0.8, 1.0), (-0.3, 0.2, 2.0, -2.5)] {
-            let pose = UavPose { position: Vec3::new(x, y, z), yaw };
+        let p = Platform {
+            center: Vec2::new(0.3, -0.2),
+            yaw: 0.4,
+            width: 0.5,
+            length: 0.7,
+            height: 0.12,
+        };
+        for (x, y, z, yaw) in [
+            (0.0, 0.0, 1.2, 0.0),
+            (0.4, -0.5, 0.8, 1.0),
+            (-0.3, 0.2, 2.0, -2.5),
+        ] {
+            let pose = UavPose {
+                position: Vec3::new(x, y, z),
+                yaw,
+            };
             let a = r.platform_pixel_fraction(&pose, &p);
             let b = brute_force_fraction(&r, &pose, &p);
             assert!((a - b).abs() < 2e-4, "analytic {a} vs brute {b}");
@@ -369,10 +404,34 @@ mod tests {
     #[test]
     fn corners_visible_overhead_not_far_away() {
         let r = rig();
-        let p = Platform { center: Vec2::new(0.0, 0.0), yaw: 0.0, width: 0.5, length: 0.5, height: 0.12 };
-        assert!(r.corners_visible(&UavPose { position: Vec3::new(0.0, 0.0, 1.2), yaw: 0.3 }, &p));
-        assert!(!r.corners_visible(&UavPose { position: Vec3::new(1.5, 0.0, 1.2), yaw: 0.0 }, &p));
+        let p = Platform {
+            center: Vec2::new(0.0, 0.0),
+            yaw: 0.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.12,
+        };
+        assert!(r.corners_visible(
+            &UavPose {
+                position: Vec3::new(0.0, 0.0, 1.2),
+                yaw: 0.3
+            },
+            &p
+        ));
+        assert!(!r.corners_visible(
+            &UavPose {
+                position: Vec3::new(1.5, 0.0, 1.2),
+                yaw: 0.0
+            },
+            &p
+        ));
         // Too low: the platform overflows the view.
-        assert!(!r.corners_visible(&UavPose { position: Vec3::new(0.0, 0.0, 0.3), yaw: 0.0 }, &p));
+        assert!(!r.corners_visible(
+            &UavPose {
+                position: Vec3::new(0.0, 0.0, 0.3),
+                yaw: 0.0
+            },
+            &p
+        ));
     }
 }

@@ -59,7 +59,10 @@ mod tests {
 
     #[test]
     fn pose_round_trip() {
-        let pose = UavPose { position: Vec3::new(1.0, -2.0, 1.5), yaw: 0.7 };
+        let pose = UavPose {
+            position: Vec3::new(1.0, -2.0, 1.5),
+            yaw: 0.7,
+        };
         let p = Vec3::new(0.3, 0.1, -0.2);
         let back = pose.to_body(pose.to_env(p));
         assert!((back - p).length() < 1e-5);

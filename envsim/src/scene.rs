@@ -38,15 +38,17 @@ impl Platform {
     /// top-left (marker corner, +x +y), top-right (+x -y), bottom-right (-x -y), bottom-left (-x +y).
     pub fn top_corners(&self) -> [Vec3; 4] {
         let (hw, hl) = (0.5 * self.width, 0.5 * self.length);
-        [(hw, hl), (hw, -hl), (-hw, -hl), (-hw, hl)].map(|(x, y)| {
-            self.top_center() + rotate_z(Vec3::new(x, y, 0.0), self.yaw)
-        })
+        [(hw, hl), (hw, -hl), (-hw, -hl), (-hw, hl)]
+            .map(|(x, y)| self.top_center() + rotate_z(Vec3::new(x, y, 0.0), self.yaw))
     }
 
     /// Whether an env-frame horizontal point lies within the footprint (inclusive), with `margin`
     /// metres shrinking (positive) or growing (negative) the footprint.
     pub fn contains_xy(&self, p: Vec2, margin: f32) -> bool {
-        let local = rotate_z(Vec3::new(p.x - self.center.x, p.y - self.center.y, 0.0), -self.yaw);
+        let local = rotate_z(
+            Vec3::new(p.x - self.center.x, p.y - self.center.y, 0.0),
+            -self.yaw,
+        );
         local.x.abs() <= 0.5 * self.width - margin && local.y.abs() <= 0.5 * self.length - margin
     }
 
@@ -116,14 +118,21 @@ impl Default for SceneConfig {
 
 impl SceneConfig {
     pub fn arena(&self) -> Arena {
-        Arena { wall_radius: self.wall_radius_m, safe_radius: self.safe_radius_m, ceiling: self.ceiling_m }
+        Arena {
+            wall_radius: self.wall_radius_m,
+            safe_radius: self.safe_radius_m,
+            ceiling: self.ceiling_m,
+        }
     }
 
     /// Checks ranges; returns the offending field and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         let range = |name: &'static str, r: [f32; 2], lo: f32| {
             if !(r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1]) {
-                Err((name, format!("must be [min, max] with {lo} <= min <= max, got {r:?}")))
+                Err((
+                    name,
+                    format!("must be [min, max] with {lo} <= min <= max, got {r:?}"),
+                ))
             } else {
                 Ok(())
             }
@@ -131,8 +140,14 @@ impl SceneConfig {
         range("width_range_m", self.width_range_m, 0.05)?;
         range("length_range_m", self.length_range_m, 0.05)?;
         range("height_range_m", self.height_range_m, 0.01)?;
-        if self.platforms_min < 1 || self.platforms_min > self.platforms_max || self.platforms_max > 64 {
-            return Err(("platforms_min", "need 1 <= platforms_min <= platforms_max <= 64".into()));
+        if self.platforms_min < 1
+            || self.platforms_min > self.platforms_max
+            || self.platforms_max > 64
+        {
+            return Err((
+                "platforms_min",
+                "need 1 <= platforms_min <= platforms_max <= 64".into(),
+            ));
         }
         if !(self.safe_radius_m > 0.5 && self.safe_radius_m <= self.wall_radius_m) {
             return Err(("safe_radius_m", "must be in (0.5, wall_radius_m]".into()));
@@ -182,7 +197,10 @@ impl SceneConfig {
                 height: self.height_range_m[0],
             });
         }
-        Scene { arena: self.arena(), platforms }
+        Scene {
+            arena: self.arena(),
+            platforms,
+        }
     }
 }
 
@@ -202,7 +220,10 @@ pub fn validation_scene(cfg: &SceneConfig) -> Scene {
             height: 0.12,
         });
     }
-    Scene { arena: cfg.arena(), platforms }
+    Scene {
+        arena: cfg.arena(),
+        platforms,
+    }
 }
 
 #[cfg(test)]
@@ -229,7 +250,13 @@ mod tests {
 
     #[test]
     fn corners_are_ordered_and_marker_is_forward_left() {
-        let p = Platform { center: Vec2::new(1.0, 2.0), yaw: std::f32::consts::FRAC_PI_2, width: 0.6, length: 0.4, height: 0.1 };
+        let p = Platform {
+            center: Vec2::new(1.0, 2.0),
+            yaw: std::f32::consts::FRAC_PI_2,
+            width: 0.6,
+            length: 0.4,
+            height: 0.1,
+        };
         let c = p.top_corners();
         // yaw 90 deg: local +x is env +y, local +y is env -x.
         assert!((c[0] - Vec3::new(1.0 - 0.2, 2.3, 0.1)).length() < 1e-5);

@@ -1,0 +1,586 @@
+//! One environment's logic, apart from the physics world it shares with others: its mission
+//! progress, pilot, RNG and the stages of a step that are not physics. The vector layer
+//! ([`crate::vector`]) owns the physics worlds and runs these stages in order:
+//! `command -> physics -> sensors -> tasks -> costs -> pilot -> observe`.
+
+use crate::camera::CameraRig;
+use crate::config::EnvConfig;
+use crate::costs::{AssistantCommand, Capture, CostInputs, CostTerms, step_costs};
+use crate::episode::EpisodeSpec;
+use crate::math::{UavPose, Vec2, Vec3, wrap_angle};
+use crate::mission::{Mission, Task};
+use crate::obs::{
+    ActorInput, AssistantAction, CriticState, DecoderTargets, LATENT_DIM, Observation, PilotAction,
+    TaskKind, TemporalRecord,
+};
+use crate::pilot::{Pilot, PilotView};
+use crate::scene::{Platform, Scene};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// What the sensors read after the physics of a step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sensors {
+    pub pose: UavPoseOrDefault,
+    pub linear_velocity: Vec3,
+    pub angular_velocity: Vec3,
+    /// Feet touching the goal platform, and touching anything.
+    pub feet_on_goal: u8,
+    pub feet_touching: u8,
+}
+
+/// A `UavPose` with a `Default` (origin, yaw 0), for `Sensors::default()`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UavPoseOrDefault(pub UavPose);
+
+impl Default for UavPoseOrDefault {
+    fn default() -> Self {
+        Self(UavPose {
+            position: Vec3::ZERO,
+            yaw: 0.0,
+        })
+    }
+}
+
+/// How a task ended, with the paper's validation metrics.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskOutcome {
+    pub task: Task,
+    pub success: bool,
+    /// XY distance between the platform centre and the UAV at landing or capture, metres.
+    pub position_error_m: f32,
+    /// Yaw of the UAV minus the platform's, wrapped, degrees.
+    pub yaw_error_deg: f32,
+    /// Time from the start of the task to its end, seconds.
+    pub duration_s: f32,
+    /// XY distance from the UAV to the platform when the task started, metres.
+    pub initial_distance_m: f32,
+    /// XY distance flown during the task, metres.
+    pub distance_travelled_m: f32,
+    /// Photo requests of the pilot and captures of the assistant during the task.
+    pub pilot_requests: u32,
+    pub assistant_captures: u32,
+    /// Steps from the pilot's request to the capture that ended an inspection.
+    pub request_to_capture_steps: Option<u32>,
+    /// The inspection ended because the pilot gave up waiting for a capture.
+    pub timed_out: bool,
+}
+
+/// Per-step extras (Gymnasium's `info`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepInfo {
+    /// Every cost term on its own.
+    pub costs: CostTerms,
+    /// A task that ended this step.
+    pub outcome: Option<TaskOutcome>,
+    /// A capture that happened this step.
+    pub capture: Option<Capture>,
+    /// The pilot requested a photo in the action applied this step.
+    pub pilot_requested_photo: bool,
+    /// The env was already finished before this step (autoreset off): nothing was simulated
+    /// for it and its result repeats the final observation with zero cost.
+    pub inactive: bool,
+    /// With same-step autoreset, the last observation of the episode that just ended (the
+    /// result's `obs` is then the first of the next episode).
+    pub final_observation: Option<Box<Observation>>,
+    /// Totals of the episode that ended this step.
+    pub episode: Option<EpisodeSummary>,
+}
+
+/// Totals of one episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    pub steps: u32,
+    pub cost: CostTerms,
+    pub tasks: u32,
+    pub tasks_done: u32,
+    pub landings: u32,
+    pub landing_successes: u32,
+    pub inspections: u32,
+    pub inspection_successes: u32,
+}
+
+/// The result of one env step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepResult {
+    pub obs: Observation,
+    /// Total cost of the step (lower is better).
+    pub cost: f32,
+    /// The mission is over (all tasks ended).
+    pub terminated: bool,
+    /// The episode hit the time limit.
+    pub truncated: bool,
+    pub info: StepInfo,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct TaskTracker {
+    start_step: u32,
+    initial_distance: f32,
+    travelled: f32,
+    last_xy: Vec2,
+    pilot_requests: u32,
+    captures: u32,
+}
+
+/// The state of one env apart from its physics bodies. Serialisable for snapshots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvState {
+    pub scene: Scene,
+    pub mission: Mission,
+    pub task_index: usize,
+    pub pilot: Pilot,
+    noise_rng: ChaCha8Rng,
+    /// Draws the next training episode on autoreset.
+    pub(crate) episode_rng: ChaCha8Rng,
+    pub step: u32,
+    /// Step at which the pending photo request was made.
+    pending_since: Option<u32>,
+    /// The pilot's action to be applied in the next step (shown in the observation).
+    pub pilot_action: PilotAction,
+    /// The assistant's action of the last step.
+    pub prev_assistant: AssistantAction,
+    prev_pilot: PilotAction,
+    touchdown_armed: bool,
+    tracker: TaskTracker,
+    pub done: bool,
+    pub summary: EpisodeSummary,
+    pub last_obs: Option<Observation>,
+}
+
+/// The command of one step: blended, noised and made safe.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Command {
+    pub velocity: Vec3,
+    pub yaw_rate: f32,
+}
+
+impl EnvState {
+    /// A fresh episode. The UAV body itself is placed by the vector layer.
+    pub fn new(cfg: &EnvConfig, spec: &EpisodeSpec, episode_rng: ChaCha8Rng) -> Self {
+        let mut pilot = Pilot::new(spec.pilot, spec.pilot_det_seed, spec.pilot_nondet_seed);
+        if let Some(first) = spec.mission.tasks.first() {
+            pilot.begin_task(&cfg.pilot, first.kind, spec.scene.platforms[first.platform]);
+        }
+        let xy = Vec2::new(spec.start.position.x, spec.start.position.y);
+        let mut s = Self {
+            scene: spec.scene.clone(),
+            mission: spec.mission.clone(),
+            task_index: 0,
+            pilot,
+            noise_rng: ChaCha8Rng::seed_from_u64(spec.noise_seed),
+            episode_rng,
+            step: 0,
+            pending_since: None,
+            pilot_action: PilotAction::default(),
+            prev_assistant: AssistantAction::default(),
+            prev_pilot: PilotAction::default(),
+            touchdown_armed: true,
+            tracker: TaskTracker::default(),
+            done: false,
+            summary: EpisodeSummary {
+                tasks: spec.mission.tasks.len() as u32,
+                ..EpisodeSummary::default()
+            },
+            last_obs: None,
+        };
+        s.start_tracker(xy, 0);
+        s
+    }
+
+    /// The current task, if the mission is not over.
+    pub fn task(&self) -> Option<Task> {
+        self.mission.tasks.get(self.task_index).copied()
+    }
+
+    /// The goal platform: the current task's, or the last task's once the mission is over.
+    pub fn goal(&self) -> Option<&Platform> {
+        let t = self.task().or_else(|| self.mission.tasks.last().copied())?;
+        self.scene.platforms.get(t.platform)
+    }
+
+    fn start_tracker(&mut self, xy: Vec2, step: u32) {
+        let d = self.goal().map(|g| (g.center - xy).length()).unwrap_or(0.0);
+        self.tracker = TaskTracker {
+            start_step: step,
+            initial_distance: d,
+            travelled: 0.0,
+            last_xy: xy,
+            pilot_requests: 0,
+            captures: 0,
+        };
+    }
+
+    /// Height of the feet above the highest surface under the UAV centre (floor or platform).
+    pub fn height_above_surface(&self, cfg: &EnvConfig, position: Vec3) -> f32 {
+        let xy = Vec2::new(position.x, position.y);
+        let ground = self
+            .scene
+            .platforms
+            .iter()
+            .filter(|p| p.contains_xy(xy, 0.0))
+            .map(|p| p.height)
+            .fold(0.0, f32::max);
+        (position.z - cfg.uav.foot_drop() - ground).max(0.0)
+    }
+
+    fn height_above_goal(&self, cfg: &EnvConfig, position: Vec3) -> f32 {
+        let top = self.goal().map(|g| g.height).unwrap_or(0.0);
+        (position.z - cfg.uav.foot_drop() - top).max(0.0)
+    }
+
+    /// Stage `command`: the mean of pilot and assistant (the pilot's alone when unassisted),
+    /// plus clipped Gaussian noise whose std grows near the ground, then the safety system.
+    pub fn command(
+        &mut self,
+        cfg: &EnvConfig,
+        assistant: Option<&AssistantAction>,
+        pose: &UavPose,
+    ) -> Command {
+        let c = &cfg.controller;
+        let pilot = self.pilot_action;
+        let (mut v, mut w) = match assistant {
+            Some(a) => (
+                0.5 * (pilot.velocity + a.velocity * c.assistant_speed_scale),
+                0.5 * (pilot.yaw_rate + a.yaw_rate * c.assistant_yaw_rate_scale),
+            ),
+            None => (pilot.velocity, pilot.yaw_rate),
+        };
+        let h = self.height_above_surface(cfg, pose.position);
+        let ge = (1.0 - h / c.ground_effect_height_m).max(0.0);
+        let std = c.noise_std + c.ground_effect_std * ge;
+        let clip = c.noise_clip;
+        let mut noise = |s: f32| {
+            if s > 0.0 {
+                Normal::new(0.0, s)
+                    .unwrap()
+                    .sample(&mut self.noise_rng)
+                    .clamp(-clip, clip)
+            } else {
+                0.0
+            }
+        };
+        v += Vec3::new(noise(std), noise(std), noise(std));
+        w += noise(c.yaw_noise_std);
+        // Safety system: outside the safe zone, replace any outward motion by an inward push;
+        // above the ceiling, descend.
+        let xy = Vec2::new(pose.position.x, pose.position.y);
+        let r = xy.length();
+        if r > cfg.scene.safe_radius_m {
+            let out = xy / r;
+            let radial = v.x * out.x + v.y * out.y;
+            let push = -c.safety_push_speed - radial.max(0.0);
+            v.x += push * out.x;
+            v.y += push * out.y;
+        }
+        if pose.position.z > cfg.scene.ceiling_m && v.z > -0.3 {
+            v.z = -0.3;
+        }
+        let hs = Vec2::new(v.x, v.y).length();
+        if hs > c.max_horizontal_speed {
+            let k = c.max_horizontal_speed / hs;
+            v.x *= k;
+            v.y *= k;
+        }
+        v.z = v.z.clamp(-c.max_vertical_speed, c.max_vertical_speed);
+        w = w.clamp(-c.max_yaw_rate, c.max_yaw_rate);
+        Command {
+            velocity: v,
+            yaw_rate: w,
+        }
+    }
+
+    /// Stages `tasks`, `costs`, `pilot` and `observe`, after the physics. Returns the result
+    /// (without autoreset handling).
+    pub fn after_physics(
+        &mut self,
+        cfg: &EnvConfig,
+        rig: &CameraRig,
+        assistant: Option<&AssistantAction>,
+        s: &Sensors,
+        times: &mut crate::vector::StageTimes,
+    ) -> StepResult {
+        let t0 = std::time::Instant::now();
+        let pose = s.pose.0;
+        let applied_pilot = self.pilot_action;
+        let task = self.task();
+        let yaw_thr = cfg.yaw_threshold_deg.to_radians();
+        let xy = Vec2::new(pose.position.x, pose.position.y);
+        self.tracker.travelled += (xy - self.tracker.last_xy).length();
+        self.tracker.last_xy = xy;
+        self.step += 1;
+        let step_now = self.step;
+
+        // --- tasks: photo requests and captures, touchdowns, timeouts.
+        let mut outcome: Option<TaskOutcome> = None;
+        let mut capture: Option<Capture> = None;
+        let mut landing: Option<bool> = None;
+        let yaw_error = |g: &Platform| wrap_angle(pose.yaw - g.yaw);
+        if applied_pilot.photo && task.is_some_and(|t| t.kind == TaskKind::Inspect) {
+            self.tracker.pilot_requests += 1;
+            if self.pending_since.is_none() {
+                self.pending_since = Some(step_now - 1);
+            }
+        }
+        let captured = match assistant {
+            Some(a) => a.photo_on(),
+            None => applied_pilot.photo,
+        };
+        if captured {
+            self.tracker.captures += assistant.is_some() as u32;
+            let requested = self.pending_since.is_some();
+            let goal = self.goal().copied();
+            let success = match (task, goal) {
+                (Some(t), Some(g)) if t.kind == TaskKind::Inspect && requested => {
+                    yaw_error(&g).abs() <= yaw_thr && rig.corners_visible(&pose, &g)
+                }
+                _ => false,
+            };
+            let pixel_fraction = match goal {
+                Some(g) if success => rig.platform_pixel_fraction(&pose, &g),
+                _ => 0.0,
+            };
+            capture = Some(Capture {
+                success,
+                pixel_fraction,
+            });
+            if requested && let (Some(t), Some(g)) = (task, goal) {
+                let waited = step_now - 1 - self.pending_since.unwrap();
+                outcome = Some(self.outcome(cfg, t, &g, &pose, success, Some(waited), false));
+            }
+        }
+        if outcome.is_none()
+            && let Some(since) = self.pending_since
+            && step_now - since >= cfg.pilot.photo_timeout_steps
+            && let (Some(t), Some(g)) = (task, self.goal().copied())
+        {
+            outcome = Some(self.outcome(cfg, t, &g, &pose, false, None, true));
+        }
+        let resting = s.linear_velocity.length() < cfg.controller.rest_speed
+            && s.angular_velocity.z.abs() < cfg.controller.rest_yaw_rate
+            && s.feet_touching > 0;
+        if s.feet_touching == 0 {
+            self.touchdown_armed = true;
+        }
+        if outcome.is_none() && resting && self.touchdown_armed {
+            self.touchdown_armed = false;
+            match (task, self.goal().copied()) {
+                (Some(t), Some(g)) if t.kind == TaskKind::Land => {
+                    let success = self.pilot.intends_to_land()
+                        && s.feet_on_goal == 4
+                        && yaw_error(&g).abs() <= yaw_thr;
+                    landing = Some(success);
+                    outcome = Some(self.outcome(cfg, t, &g, &pose, success, None, false));
+                }
+                // Coming to rest during an inspection is a failed landing (the pilot did not
+                // intend to land), but the inspection goes on.
+                (Some(_), _) => landing = Some(false),
+                (None, _) => {}
+            }
+        }
+        let pending_after = if outcome.is_some() {
+            None
+        } else {
+            self.pending_since
+        };
+        times.tasks += t0.elapsed();
+
+        // --- costs.
+        let t1 = std::time::Instant::now();
+        let c = &cfg.controller;
+        let assistant_cmd = assistant.map(|a| AssistantCommand {
+            velocity: a.velocity * c.assistant_speed_scale,
+            yaw_rate: a.yaw_rate * c.assistant_yaw_rate_scale,
+            red: a.red_on(),
+            green: a.green_on(),
+        });
+        let inputs = CostInputs {
+            task: task.map(|t| t.kind),
+            landing,
+            height_above_goal: self.height_above_goal(cfg, pose.position),
+            linear_velocity: s.linear_velocity,
+            yaw_rate: s.angular_velocity.z,
+            pending_request_steps: pending_after.map(|since| step_now - 1 - since),
+            capture,
+            pilot_velocity: applied_pilot.velocity,
+            pilot_yaw_rate: applied_pilot.yaw_rate,
+            assistant: assistant_cmd,
+        };
+        let terms = step_costs(&cfg.costs, &inputs);
+        self.summary.cost.accumulate(&terms);
+        self.summary.steps = self.step;
+        times.costs += t1.elapsed();
+
+        // --- advance the mission on an outcome.
+        self.pending_since = pending_after;
+        let mut terminated = false;
+        if let Some(o) = &outcome {
+            self.summary.tasks_done += 1;
+            match o.task.kind {
+                TaskKind::Land => {
+                    self.summary.landings += 1;
+                    self.summary.landing_successes += o.success as u32;
+                }
+                TaskKind::Inspect => {
+                    self.summary.inspections += 1;
+                    self.summary.inspection_successes += o.success as u32;
+                }
+            }
+            self.pilot.capture_served();
+            self.task_index += 1;
+            match self.task() {
+                Some(next) => {
+                    let goal = self.scene.platforms[next.platform];
+                    self.pilot.begin_task(&cfg.pilot, next.kind, goal);
+                    self.start_tracker(xy, step_now);
+                }
+                None => {
+                    self.pilot.finish();
+                    terminated = true;
+                }
+            }
+        }
+        let truncated = !terminated && self.step >= cfg.max_steps;
+
+        // --- pilot: the action for the next step.
+        let t2 = std::time::Instant::now();
+        let view = PilotView {
+            position: pose.position,
+            yaw: pose.yaw,
+            velocity: s.linear_velocity,
+            height_above_goal: self.height_above_goal(cfg, pose.position),
+            assistant: assistant_cmd.map(|a| (a.velocity, a.yaw_rate)),
+            red_shown: assistant_cmd.is_some_and(|a| a.red),
+            green_shown: assistant_cmd.is_some_and(|a| a.green),
+            request_pending: self.pending_since.is_some(),
+        };
+        self.prev_pilot = applied_pilot;
+        self.prev_assistant = assistant.copied().unwrap_or_default();
+        self.pilot_action = self.pilot.act(&cfg.pilot, cfg.step_dt_s, &view);
+        times.pilot += t2.elapsed();
+
+        // --- observe.
+        let t3 = std::time::Instant::now();
+        let obs = self.observe(cfg, s);
+        self.last_obs = Some(obs);
+        times.observe += t3.elapsed();
+        self.done = terminated || truncated;
+        StepResult {
+            obs,
+            cost: terms.total(),
+            terminated,
+            truncated,
+            info: StepInfo {
+                costs: terms,
+                outcome,
+                capture,
+                pilot_requested_photo: applied_pilot.photo,
+                inactive: false,
+                final_observation: None,
+                episode: self.done.then_some(self.summary),
+            },
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn outcome(
+        &self,
+        cfg: &EnvConfig,
+        task: Task,
+        goal: &Platform,
+        pose: &UavPose,
+        success: bool,
+        request_to_capture_steps: Option<u32>,
+        timed_out: bool,
+    ) -> TaskOutcome {
+        let xy = Vec2::new(pose.position.x, pose.position.y);
+        TaskOutcome {
+            task,
+            success,
+            position_error_m: (xy - goal.center).length(),
+            yaw_error_deg: wrap_angle(pose.yaw - goal.yaw).to_degrees(),
+            duration_s: (self.step - self.tracker.start_step) as f32 * cfg.step_dt_s,
+            initial_distance_m: self.tracker.initial_distance,
+            distance_travelled_m: self.tracker.travelled,
+            pilot_requests: self.tracker.pilot_requests,
+            assistant_captures: self.tracker.captures,
+            request_to_capture_steps,
+            timed_out,
+        }
+    }
+
+    /// The observation for the current state (stage `observe`).
+    pub fn observe(&self, cfg: &EnvConfig, s: &Sensors) -> Observation {
+        let pose = s.pose.0;
+        let goal = self.goal().copied().unwrap_or(Platform {
+            center: Vec2::ZERO,
+            yaw: 0.0,
+            width: 0.0,
+            length: 0.0,
+            height: 0.0,
+        });
+        let kind = self
+            .task()
+            .or_else(|| self.mission.tasks.last().copied())
+            .map(|t| t.kind)
+            .unwrap_or(TaskKind::Land);
+        Observation {
+            temporal: TemporalRecord {
+                latent: [0.0; LATENT_DIM],
+                prev_pilot: self.prev_pilot,
+                prev_assistant: self.prev_assistant,
+            },
+            actor: ActorInput {
+                pilot: self.pilot_action,
+            },
+            critic: CriticState {
+                position: pose.position,
+                yaw: pose.yaw,
+                linear_velocity: s.linear_velocity,
+                angular_velocity: s.angular_velocity,
+                pilot: self.pilot_action,
+                assistant: self.prev_assistant,
+                goal_offset_body: pose.to_body(goal.top_center()),
+                goal_relative_yaw: wrap_angle(goal.yaw - pose.yaw),
+                task: kind,
+                goal_size: Vec3::new(goal.width, goal.length, goal.height),
+                patience: self.pilot.patience,
+                red: self.pilot.red_state(),
+                green: self.pilot.green_state(),
+                objective: self.pilot.objective(),
+            },
+            targets: DecoderTargets {
+                linear_velocity: s.linear_velocity,
+                angular_velocity: s.angular_velocity,
+                outstanding_capture_s: self
+                    .pending_since
+                    .map(|since| (self.step - since) as f32 * cfg.step_dt_s)
+                    .unwrap_or(0.0),
+                red_state: self.pilot.red_state(),
+                green_state: self.pilot.green_state(),
+            },
+            pose,
+        }
+    }
+
+    /// The pilot's first action of an episode, computed from the start state.
+    pub fn first_action(&mut self, cfg: &EnvConfig, s: &Sensors) -> Observation {
+        let pose = s.pose.0;
+        let view = PilotView {
+            position: pose.position,
+            yaw: pose.yaw,
+            velocity: s.linear_velocity,
+            height_above_goal: self.height_above_goal(cfg, pose.position),
+            assistant: None,
+            red_shown: false,
+            green_shown: false,
+            request_pending: false,
+        };
+        self.pilot_action = self.pilot.act(&cfg.pilot, cfg.step_dt_s, &view);
+        let obs = self.observe(cfg, s);
+        self.last_obs = Some(obs);
+        obs
+    }
+}
