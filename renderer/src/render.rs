@@ -4,7 +4,7 @@ use crate::appearance::{Appearance, MaterialGpu, material_bank};
 use crate::geometry::{BoxKind, marker_side, scene_boxes};
 use crate::{EnvView, Fidelity, ImageBatch, RenderError, RendererConfig};
 use envsim::camera::CameraRig;
-use envsim::math::Vec3;
+use envsim::math::{Vec3, rotate_z};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -20,7 +20,7 @@ struct GlobalsGpu {
     atlas: [f32; 2],
     near: f32,
     far: f32,
-    mode: u32,
+    pad0: u32,
     marker_cells: u32,
     pad: [u32; 2],
 }
@@ -79,6 +79,44 @@ struct ViewSpec {
     /// Rows of the view and the principal point's row within them.
     height: u32,
     cy: f32,
+}
+
+/// A view's frustum, for culling boxes on the CPU before they become instances.
+struct Frustum {
+    origin: Vec3,
+    yaw: f32,
+    /// fx, fy, cx, cy.
+    intr: [f32; 4],
+    /// Width and height in pixels.
+    size: [f32; 2],
+    near: f32,
+    far: f32,
+}
+
+impl Frustum {
+    /// Conservative: false only when all eight corners of the box lie outside one plane of the
+    /// frustum (the four image borders, near and far), so a visible box is never culled.
+    fn may_see(&self, b: &BoxGpu) -> bool {
+        let [fx, fy, cx, cy] = self.intr;
+        let [w, h] = self.size;
+        let mut outside = [true; 6];
+        for corner in 0..8 {
+            let sx = if corner & 1 == 0 { -1.0 } else { 1.0 };
+            let sy = if corner & 2 == 0 { -1.0 } else { 1.0 };
+            let sz = if corner & 4 == 0 { -1.0 } else { 1.0 };
+            let local = Vec3::new(sx * b.half[0], sy * b.half[1], sz * b.half[2]);
+            let world =
+                Vec3::new(b.center[0], b.center[1], b.center[2]) + rotate_z(local, b.center[3]);
+            let body = rotate_z(world - self.origin, -self.yaw);
+            let (x, y, z) = (body.x, -body.y, -body.z);
+            let (uz, vz) = (cx * z + fx * x, cy * z + fy * y);
+            let planes = [uz, w * z - uz, vz, h * z - vz, z - self.near, self.far - z];
+            for (o, d) in outside.iter_mut().zip(planes) {
+                *o &= d < 0.0;
+            }
+        }
+        !outside.iter().any(|&o| o)
+    }
 }
 
 /// A growable storage buffer.
@@ -188,7 +226,8 @@ pub struct Renderer {
     summary: AdapterSummary,
     device: wgpu::Device,
     queue: wgpu::Queue,
-    pipeline: wgpu::RenderPipeline,
+    pipeline_low: wgpu::RenderPipeline,
+    pipeline_high: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     globals: wgpu::Buffer,
     materials: wgpu::Buffer,
@@ -286,46 +325,50 @@ impl Renderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("boxes"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                strip_index_format: None,
-                front_face: wgpu::FrontFace::Ccw,
-                // Cameras are always outside every box, so back faces are never visible.
-                cull_mode: Some(wgpu::Face::Back),
-                unclipped_depth: false,
-                polygon_mode: wgpu::PolygonMode::Fill,
-                conservative: false,
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: ATLAS_FORMAT,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let make_pipeline = |fs: &str| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("boxes"),
+                layout: Some(&pipeline_layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    strip_index_format: None,
+                    front_face: wgpu::FrontFace::Ccw,
+                    // Cameras are always outside every box, so back faces are never visible.
+                    cull_mode: Some(wgpu::Face::Back),
+                    unclipped_depth: false,
+                    polygon_mode: wgpu::PolygonMode::Fill,
+                    conservative: false,
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: ATLAS_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline_low = make_pipeline("fs_low");
+        let pipeline_high = make_pipeline("fs_high");
         let globals = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("globals"),
             size: std::mem::size_of::<GlobalsGpu>() as u64,
@@ -350,7 +393,8 @@ impl Renderer {
             instances: GrowBuffer::new(&device, "instances", storage_usage, 1 << 14),
             device,
             queue,
-            pipeline,
+            pipeline_low,
+            pipeline_high,
             layout,
             globals,
             materials,
@@ -540,16 +584,26 @@ impl Renderer {
                 sun: [l.sun[0], l.sun[1], l.sun[2], 0.0],
                 ambient: [l.ambient[0], l.ambient[1], l.ambient[2], 0.0],
             });
-            instances.extend(ranges[v.env].clone().map(|b| [vi as u32, b]));
+            let frustum = Frustum {
+                origin,
+                yaw: env.pose.yaw,
+                intr: [k.fx, k.fy, k.cx, v.cy],
+                size: [width as f32, v.height as f32],
+                near: self.rig.near,
+                far: self.rig.far,
+            };
+            instances.extend(
+                ranges[v.env]
+                    .clone()
+                    .filter(|&b| frustum.may_see(&boxes[b as usize]))
+                    .map(|b| [vi as u32, b]),
+            );
         }
         let globals = GlobalsGpu {
             atlas: [atlas_w as f32, rows_used as f32],
             near: self.rig.near,
             far: self.rig.far,
-            mode: match fidelity {
-                Fidelity::Low => 0,
-                Fidelity::High => 1,
-            },
+            pad0: 0,
             marker_cells: self.cfg.marker_cells,
             pad: [0; 2],
         };
@@ -629,7 +683,10 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(match fidelity {
+                Fidelity::Low => &self.pipeline_low,
+                Fidelity::High => &self.pipeline_high,
+            });
             pass.set_bind_group(0, self.bind_group.as_ref(), &[]);
             pass.draw(0..36, 0..instances.len() as u32);
         }
@@ -685,15 +742,22 @@ impl Renderer {
                     let (col, slot) = (b / per_col, b % per_col);
                     let (gray, rest) = px.split_at_mut(plane);
                     let (depth, seg) = rest.split_at_mut(plane);
-                    for y in 0..h {
+                    let rows = depth
+                        .chunks_exact_mut(w)
+                        .zip(gray.chunks_exact_mut(w))
+                        .zip(seg.chunks_exact_mut(w).zip(ids.chunks_exact_mut(w)));
+                    for (y, ((depth, gray), (seg, ids))) in rows.enumerate() {
                         let src_row = (slot * h + y) * row_texels + col * w;
-                        let src = &texels[src_row..src_row + w];
-                        let o = y * w;
-                        for (x, t) in src.iter().enumerate() {
-                            depth[o + x] = f32::from_bits(t[0]);
-                            gray[o + x] = (t[1] & 0xff) as f32 * (1.0 / 255.0);
-                            ids[o + x] = ((t[1] >> 8) & 0x7f) as u8;
-                            seg[o + x] = ((t[1] >> 15) & 1) as f32;
+                        let texels = texels[src_row..src_row + w].iter();
+                        let dst = depth
+                            .iter_mut()
+                            .zip(gray.iter_mut())
+                            .zip(seg.iter_mut().zip(ids.iter_mut()));
+                        for (t, ((d, g), (s, id))) in texels.zip(dst) {
+                            *d = f32::from_bits(t[0]);
+                            *g = (t[1] & 0xff) as f32 * (1.0 / 255.0);
+                            *id = ((t[1] >> 8) & 0x7f) as u8;
+                            *s = ((t[1] >> 15) & 1) as f32;
                         }
                     }
                 });

@@ -10,8 +10,7 @@ struct Globals {
     atlas: vec2<f32>,
     near: f32,
     far: f32,
-    // 0: low fidelity, 1: high fidelity.
-    mode: u32,
+    pad0: u32,
     marker_cells: u32,
     pad: vec2<u32>,
 };
@@ -56,18 +55,41 @@ struct VsOut {
     @builtin(position) pos: vec4<f32>,
     @builtin(clip_distances) clip: array<f32, 4>,
     @location(0) depth: f32,
-    @location(1) local: vec3<f32>,
-    @location(2) world: vec3<f32>,
-    @location(3) @interpolate(flat) ids: vec4<u32>,
+    // Marker coordinates in checker cells from the (+x, +y) corner; negative off the marker.
+    @location(1) marker: vec2<f32>,
+    @location(2) @interpolate(flat) low_gray: f32,
+    // Object id (bits 0-6) and safe-to-land bit (7).
+    @location(3) @interpolate(flat) id_seg: u32,
+    // High fidelity: pattern coordinates (rotated, in pattern cells), the face's light (sun and
+    // ambient, times exposure), the material's two colours, its pattern and noise salt.
+    @location(4) pattern_uv: vec2<f32>,
+    @location(5) @interpolate(flat) light: vec3<f32>,
+    @location(6) @interpolate(flat) base: vec3<f32>,
+    @location(7) @interpolate(flat) alt: vec3<f32>,
+    @location(8) @interpolate(flat) pattern: vec2<u32>,
 };
 
-// The fragment stage may not take the struct that carries clip distances.
-struct FsIn {
+// The fragment stage may not take the struct that carries clip distances. Each fragment entry
+// point reads only the outputs it needs: interpolation is much of the cost on a software
+// rasteriser, and so is reading storage buffers per fragment.
+struct FsLowIn {
     @builtin(position) pos: vec4<f32>,
     @location(0) depth: f32,
-    @location(1) local: vec3<f32>,
-    @location(2) world: vec3<f32>,
-    @location(3) @interpolate(flat) ids: vec4<u32>,
+    @location(1) marker: vec2<f32>,
+    @location(2) @interpolate(flat) low_gray: f32,
+    @location(3) @interpolate(flat) id_seg: u32,
+};
+
+struct FsHighIn {
+    @builtin(position) pos: vec4<f32>,
+    @location(0) depth: f32,
+    @location(1) marker: vec2<f32>,
+    @location(3) @interpolate(flat) id_seg: u32,
+    @location(4) pattern_uv: vec2<f32>,
+    @location(5) @interpolate(flat) light: vec3<f32>,
+    @location(6) @interpolate(flat) base: vec3<f32>,
+    @location(7) @interpolate(flat) alt: vec3<f32>,
+    @location(8) @interpolate(flat) pattern: vec2<u32>,
 };
 
 // Faces: +z (top), -z, +x, -x, +y, -y. Tangents a, b with a x b = n: counter-clockwise from outside.
@@ -117,10 +139,65 @@ fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) -> 
     out.clip[2] = vz;
     out.clip[3] = view.tile.y * z - vz;
     out.depth = z;
-    out.local = local;
-    out.world = world;
-    out.ids = vec4<u32>(inst.x, inst.y, face, 0u);
+    let kind = b.info.y;
+    let top = kind == 2u && face == 0u;
+    out.marker = vec2<f32>(-1.0);
+    if top && b.half.w > 0.0 {
+        out.marker = (b.half.xy - local.xy) / b.half.w * f32(g.marker_cells);
+    }
+    if kind == 0u {
+        out.low_gray = LOW_FLOOR;
+    } else if kind == 1u {
+        out.low_gray = LOW_WALL;
+    } else if top {
+        out.low_gray = LOW_TOP;
+    } else {
+        out.low_gray = LOW_SIDE;
+    }
+    out.id_seg = b.info.x | (select(0u, 1u, top) << 7u);
+    // High fidelity, all per vertex or per face: texture coordinates in the face's plane
+    // (box-local, so textures move with platforms), rotated and scaled by the material.
+    let m = materials[b.info.z];
+    var uv = local.xy;
+    if face == 2u || face == 3u {
+        uv = local.yz;
+    } else if face == 4u || face == 5u {
+        uv = local.xz;
+    }
+    let cr = cos(m.alt.w);
+    let sr = sin(m.alt.w);
+    out.pattern_uv = vec2<f32>(cr * uv.x - sr * uv.y, sr * uv.x + cr * uv.y) / m.base.w;
+    let n = rotz(FACE_N[face], b.center.w);
+    out.light = (view.ambient.xyz + view.sun.xyz * max(dot(n, view.sun_dir.xyz), 0.0)) * view.sun_dir.w;
+    out.base = m.base.xyz;
+    out.alt = m.alt.xyz;
+    out.pattern = vec2<u32>(m.kind.x, b.info.z);
     return out;
+}
+
+// Marker square at marker coordinates m: 0 off the marker, 1 dark, 2 light.
+fn marker_square(m: vec2<f32>) -> u32 {
+    let n = f32(g.marker_cells);
+    if m.x < 0.0 || m.y < 0.0 || m.x >= n || m.y >= n {
+        return 0u;
+    }
+    return 1u + ((u32(m.x) + u32(m.y)) & 1u);
+}
+
+fn pack(depth: f32, gray: f32, id_seg: u32) -> vec2<u32> {
+    return vec2<u32>(bitcast<u32>(depth), u32(round(clamp(gray, 0.0, 1.0) * 255.0)) | (id_seg << 8u));
+}
+
+@fragment
+fn fs_low(in: FsLowIn) -> @location(0) vec2<u32> {
+    var gray = in.low_gray;
+    let sq = marker_square(in.marker);
+    if sq == 1u {
+        gray = MARKER_DARK;
+    } else if sq == 2u {
+        gray = MARKER_LIGHT;
+    }
+    return pack(in.depth, gray, in.id_seg);
 }
 
 fn hash_u(x: u32) -> u32 {
@@ -146,39 +223,29 @@ fn value_noise(p: vec2<f32>, salt: u32) -> f32 {
     return mix(mix(a, b, u.x), mix(c, d, u.x), u.y);
 }
 
-fn pattern(m: Material, uv_in: vec2<f32>, salt: u32) -> vec3<f32> {
-    let cr = cos(m.alt.w);
-    let sr = sin(m.alt.w);
-    let uv = vec2<f32>(cr * uv_in.x - sr * uv_in.y, sr * uv_in.x + cr * uv_in.y);
-    let q = uv / m.base.w;
-    var t = 0.0;
-    switch m.kind.x {
+// Blend factor between a material's two colours at pattern coordinates q.
+fn pattern_t(kind: u32, q: vec2<f32>, salt: u32) -> f32 {
+    switch kind {
         case 1u: {
-            t = f32((i32(floor(q.x)) + i32(floor(q.y))) & 1);
+            return f32((i32(floor(q.x)) + i32(floor(q.y))) & 1);
         }
         case 2u: {
-            t = step(0.5, fract(q.x));
+            return step(0.5, fract(q.x));
         }
         case 3u: {
-            t = 0.65 * value_noise(q, salt) + 0.35 * value_noise(q * 2.7 + 17.0, salt);
+            return 0.65 * value_noise(q, salt) + 0.35 * value_noise(q * 2.7 + 17.0, salt);
         }
         case 4u: {
             let f = fract(q);
-            if min(f.x, f.y) < 0.07 {
-                t = 1.0;
-            } else {
-                t = 0.25 * hash2(q, salt);
-            }
+            return select(0.25 * hash2(q, salt), 1.0, min(f.x, f.y) < 0.07);
         }
         case 5u: {
-            let r = q.x + 1.5 * value_noise(q * vec2<f32>(0.3, 3.0), salt);
-            t = smoothstep(0.2, 0.8, fract(r));
+            return smoothstep(0.2, 0.8, fract(q.x + 1.5 * value_noise(q * vec2<f32>(0.3, 3.0), salt)));
         }
         default: {
-            t = 0.2 * value_noise(q * 0.5, salt);
+            return 0.2 * value_noise(q * 0.5, salt);
         }
     }
-    return mix(m.base.xyz, m.alt.xyz, t);
 }
 
 // Default colours of low fidelity (grey, no lighting).
@@ -190,68 +257,14 @@ const MARKER_DARK: f32 = 0.05;
 const MARKER_LIGHT: f32 = 0.95;
 
 @fragment
-fn fs_main(in: FsIn) -> @location(0) vec2<u32> {
-    let view = views[in.ids.x];
-    let b = boxes[in.ids.y];
-    let face = in.ids.z;
-    let kind = b.info.y;
-    let top = kind == 2u && face == 0u;
-    // Marker: a checkerboard of marker_cells^2 squares in the top face's (+x, +y) corner.
-    var marker = 0u;
-    if top {
-        let s = b.half.w;
-        let mx = b.half.x - in.local.x;
-        let my = b.half.y - in.local.y;
-        if mx >= 0.0 && mx < s && my >= 0.0 && my < s {
-            let n = f32(g.marker_cells);
-            let cell = u32(floor(mx / s * n)) + u32(floor(my / s * n));
-            marker = 1u + (cell & 1u);
-        }
+fn fs_high(in: FsHighIn) -> @location(0) vec2<u32> {
+    var albedo = mix(in.base, in.alt, pattern_t(in.pattern.x, in.pattern_uv, in.pattern.y));
+    let sq = marker_square(in.marker);
+    if sq == 1u {
+        albedo = vec3<f32>(0.03);
+    } else if sq == 2u {
+        albedo = vec3<f32>(0.85);
     }
-    var gray = 0.0;
-    if g.mode == 0u {
-        if marker == 1u {
-            gray = MARKER_DARK;
-        } else if marker == 2u {
-            gray = MARKER_LIGHT;
-        } else if kind == 0u {
-            gray = LOW_FLOOR;
-        } else if kind == 1u {
-            gray = LOW_WALL;
-        } else if top {
-            gray = LOW_TOP;
-        } else {
-            gray = LOW_SIDE;
-        }
-    } else {
-        // Texture coordinates: world-anchored on floor and walls, box-local on platforms.
-        var p = in.local;
-        if kind != 2u {
-            p = in.world;
-        }
-        var uv = p.xy;
-        if face == 2u || face == 3u {
-            uv = vec2<f32>(p.y, p.z);
-        } else if face == 4u || face == 5u {
-            uv = vec2<f32>(p.x, p.z);
-        }
-        if kind == 1u {
-            // Around the ring: arc length and height.
-            uv = vec2<f32>(atan2(in.world.y, in.world.x) * length(in.world.xy), in.world.z);
-        }
-        var albedo = pattern(materials[b.info.z], uv, b.info.z);
-        if marker == 1u {
-            albedo = vec3<f32>(0.03);
-        } else if marker == 2u {
-            albedo = vec3<f32>(0.85);
-        }
-        let n = rotz(FACE_N[face], b.center.w);
-        let light = view.ambient.xyz + view.sun.xyz * max(dot(n, view.sun_dir.xyz), 0.0);
-        let rgb = albedo * light * view.sun_dir.w;
-        let luma = dot(rgb, vec3<f32>(0.2126, 0.7152, 0.0722));
-        gray = pow(clamp(luma, 0.0, 1.0), 1.0 / 2.2);
-    }
-    let seg = select(0u, 1u, top);
-    let packed = u32(round(clamp(gray, 0.0, 1.0) * 255.0)) | ((b.info.x | (seg << 7u)) << 8u);
-    return vec2<u32>(bitcast<u32>(in.depth), packed);
+    let luma = dot(albedo * in.light, vec3<f32>(0.2126, 0.7152, 0.0722));
+    return pack(in.depth, pow(clamp(luma, 0.0, 1.0), 1.0 / 2.2), in.id_seg);
 }

@@ -42,12 +42,16 @@ pub enum Command {
     /// Benchmarks of the hot paths.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Render camera images of a scene in both fidelity modes to PNGs, for people to inspect.
+    Render(crate::render_cmd::RenderArgs),
 }
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Env steps per second of the vector env (physics, pilots, costs; no rendering).
     Env(crate::bench::env::EnvBenchArgs),
+    /// Camera views per second of the renderer (48-view batches, readback included).
+    Render(crate::bench::render::RenderBenchArgs),
 }
 
 /// Runs a parsed command line.
@@ -61,6 +65,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Baseline(args) => crate::baseline::run(&args),
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
+        Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),
+        Command::Render(args) => crate::render_cmd::run(&args),
     }
 }
 

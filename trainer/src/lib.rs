@@ -11,3 +11,4 @@ pub mod config;
 pub mod error;
 pub mod logging;
 pub mod output;
+pub mod render_cmd;

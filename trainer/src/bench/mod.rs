@@ -2,3 +2,4 @@
 //! with `--json`, one JSON object as its last stdout line.
 
 pub mod env;
+pub mod render;
