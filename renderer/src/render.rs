@@ -55,6 +55,8 @@ pub struct AdapterSummary {
     pub device_type: String,
     /// Driver name and version.
     pub driver: String,
+    /// Largest texture side; the atlas stacks views in columns at most this tall.
+    pub max_texture_dimension: u32,
 }
 
 /// Where the time of the last batch went, milliseconds.
@@ -269,6 +271,7 @@ impl Renderer {
             driver: format!("{} {}", info.driver, info.driver_info)
                 .trim()
                 .to_string(),
+            max_texture_dimension: adapter.limits().max_texture_dimension_2d,
         };
         if !adapter.features().contains(wgpu::Features::CLIP_DISTANCES) {
             return Err(RenderError::Unsuitable {

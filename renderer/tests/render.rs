@@ -583,3 +583,42 @@ fn golden_images() {
         0.01,
     );
 }
+
+#[test]
+fn batches_taller_than_one_atlas_column_wrap_into_more_columns() {
+    let mut r = renderer();
+    // Enough envs that the stacked views exceed one column of the atlas.
+    let per_col = r.adapter().max_texture_dimension as usize / 120;
+    let envs = per_col / 2 + 3;
+    let (scenes, poses) = random_envs(61, envs);
+    let views = env_views(&scenes, &poses);
+    let all = r.render_cameras(&views, Fidelity::Low).unwrap();
+    assert_eq!(all.images, 2 * envs);
+    // The last env lands in the second column; it must match its rendering alone.
+    let last = envs - 1;
+    let one = r.render_cameras(&views[last..], Fidelity::Low).unwrap();
+    for s in 0..2 {
+        let (a, b) = (one.image_ids(s), all.image_ids(2 * last + s));
+        let differ = a.iter().zip(b).filter(|(x, y)| x != y).count();
+        assert!(differ <= 10, "side {s}: {differ} ids differ");
+        assert!(b.iter().any(|&id| id != ID_NONE));
+    }
+}
+
+#[test]
+fn missing_adapter_error_names_the_packages() {
+    let msg = renderer::RenderError::NoAdapter {
+        backends: "VULKAN | GL".into(),
+    }
+    .to_string();
+    for needle in [
+        "scripts/setup",
+        "mesa-vulkan-drivers",
+        "libvulkan1",
+        "libegl1",
+        "libegl-mesa0",
+        "libgl1-mesa-dri",
+    ] {
+        assert!(msg.contains(needle), "{msg}");
+    }
+}
