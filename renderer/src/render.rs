@@ -595,9 +595,12 @@ impl Renderer {
                 near: self.rig.near,
                 far: self.rig.far,
             };
+            // Platforms first, floor last: front to back, so early depth tests reject most of
+            // the floor's hidden fragments.
             instances.extend(
                 ranges[v.env]
                     .clone()
+                    .rev()
                     .filter(|&b| frustum.may_see(&boxes[b as usize]))
                     .map(|b| [vi as u32, b]),
             );
