@@ -174,6 +174,15 @@ impl ImageBatch {
         }
     }
 
+    /// Sets the shape, keeping the allocation where it is large enough. Contents are
+    /// unspecified afterwards (the renderer overwrites every element).
+    pub fn reshape(&mut self, images: usize, height: usize, width: usize) {
+        (self.images, self.height, self.width) = (images, height, width);
+        self.pixels
+            .resize(images * Self::CHANNELS * height * width, 0.0);
+        self.ids.resize(images * height * width, 0);
+    }
+
     /// One channel of one image, `[height, width]`.
     pub fn channel(&self, image: usize, channel: usize) -> &[f32] {
         let plane = self.height * self.width;

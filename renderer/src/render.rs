@@ -435,6 +435,19 @@ impl Renderer {
         envs: &[EnvView<'_>],
         fidelity: Fidelity,
     ) -> Result<ImageBatch, RenderError> {
+        let mut out = ImageBatch::zeros(0, 0, 0);
+        self.render_cameras_into(envs, fidelity, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`render_cameras`](Self::render_cameras) into an existing batch, reusing its memory
+    /// (what a training loop should call every step: no allocation, no page faults).
+    pub fn render_cameras_into(
+        &mut self,
+        envs: &[EnvView<'_>],
+        fidelity: Fidelity,
+        out: &mut ImageBatch,
+    ) -> Result<(), RenderError> {
         let k = self.rig.intrinsics;
         let views: Vec<ViewSpec> = (0..envs.len())
             .flat_map(|env| {
@@ -446,7 +459,7 @@ impl Renderer {
                 })
             })
             .collect();
-        self.render_blocks(envs, &views, 1, fidelity)
+        self.render_blocks(envs, &views, 1, fidelity, out)
     }
 
     /// Renders the combined view of every env: `envs.len()` images of `(H + N_c) x W` (140 x
@@ -459,6 +472,18 @@ impl Renderer {
         envs: &[EnvView<'_>],
         fidelity: Fidelity,
     ) -> Result<ImageBatch, RenderError> {
+        let mut out = ImageBatch::zeros(0, 0, 0);
+        self.render_combined_into(envs, fidelity, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`render_combined`](Self::render_combined) into an existing batch, reusing its memory.
+    pub fn render_combined_into(
+        &mut self,
+        envs: &[EnvView<'_>],
+        fidelity: Fidelity,
+        out: &mut ImageBatch,
+    ) -> Result<(), RenderError> {
         let k = self.rig.intrinsics;
         let half = k.height / 2;
         let n = self.rig.intermediate;
@@ -485,7 +510,7 @@ impl Renderer {
                 cy: k.cy - half as f32,
             });
         }
-        self.render_blocks(envs, &views, n as usize + 2, fidelity)
+        self.render_blocks(envs, &views, n as usize + 2, fidelity, out)
     }
 
     /// Renders `views`, whose consecutive groups of `per_block` views stack into one output
@@ -496,7 +521,8 @@ impl Renderer {
         views: &[ViewSpec],
         per_block: usize,
         fidelity: Fidelity,
-    ) -> Result<ImageBatch, RenderError> {
+        out: &mut ImageBatch,
+    ) -> Result<(), RenderError> {
         let t0 = Instant::now();
         let k = self.rig.intrinsics;
         let width = k.width;
@@ -505,8 +531,9 @@ impl Renderer {
             .map(|v| v.height)
             .sum();
         let blocks = views.len() / per_block.max(1);
+        out.reshape(blocks, block_h as usize, width as usize);
         if blocks == 0 {
-            return Ok(ImageBatch::zeros(0, block_h as usize, width as usize));
+            return Ok(());
         }
         // Atlas layout: blocks stacked in columns as tall as the device allows.
         let per_col = (self.max_dim / block_h).max(1) as usize;
@@ -731,7 +758,6 @@ impl Renderer {
             .map_err(|e| RenderError::Readback(e.to_string()))?;
         let t2 = Instant::now();
 
-        let mut out = ImageBatch::zeros(blocks, block_h as usize, width as usize);
         {
             let mapped = slice
                 .get_mapped_range()
@@ -777,6 +803,6 @@ impl Renderer {
             views: views.len(),
             instances: instances.len(),
         };
-        Ok(out)
+        Ok(())
     }
 }

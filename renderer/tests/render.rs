@@ -327,6 +327,11 @@ fn batching_does_not_change_images() {
     let views = env_views(&scenes, &poses);
     let all = r.render_cameras(&views, Fidelity::High).unwrap();
     let one = r.render_cameras(&views[7..8], Fidelity::High).unwrap();
+    // Rendering into a reused batch of another shape gives the same images.
+    let mut reused = r.render_combined(&views, Fidelity::Low).unwrap();
+    r.render_cameras_into(&views[7..8], Fidelity::High, &mut reused)
+        .unwrap();
+    assert_eq!(reused, one);
     let plane = 120 * 210;
     let (mut id_diff, mut gray_diff, mut depth_diff) = (0, 0, 0);
     for s in 0..2 {

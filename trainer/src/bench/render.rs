@@ -9,7 +9,7 @@ use envsim::math::{UavPose, Vec3};
 use envsim::scene::{Scene, SceneConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use renderer::{EnvView, Fidelity, Renderer, RendererConfig};
+use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -110,8 +110,10 @@ fn bench_mode(
     fidelity: Fidelity,
 ) -> anyhow::Result<ModeReport> {
     let views_per_batch = 2 * scenes.len();
+    // One output batch reused across steps, as a training loop does.
+    let mut out = ImageBatch::zeros(0, 0, 0);
     for poses in pose_batches(rng, scenes.len(), 5) {
-        r.render_cameras(&views(scenes, &poses), fidelity)?;
+        r.render_cameras_into(&views(scenes, &poses), fidelity, &mut out)?;
     }
     let (mut rates, mut stages) = (Vec::new(), [0.0f64; 3]);
     let cpu0 = process_cpu_s();
@@ -119,7 +121,8 @@ fn bench_mode(
         let batches = pose_batches(rng, scenes.len(), args.batches);
         let t = Instant::now();
         for poses in &batches {
-            std::hint::black_box(r.render_cameras(&views(scenes, poses), fidelity)?);
+            r.render_cameras_into(&views(scenes, poses), fidelity, &mut out)?;
+            std::hint::black_box(&out);
             let s = r.last_stats();
             stages[0] += s.upload_ms;
             stages[1] += s.gpu_ms;
@@ -169,9 +172,11 @@ pub fn run(args: &RenderBenchArgs) -> anyhow::Result<()> {
     let low = bench_mode(&mut r, &scenes, &mut rng, args, Fidelity::Low)?;
     let high = bench_mode(&mut r, &scenes, &mut rng, args, Fidelity::High)?;
     let combined_batches = pose_batches(&mut rng, scenes.len(), args.batches.div_ceil(4));
+    let mut combined = ImageBatch::zeros(0, 0, 0);
     let t = Instant::now();
     for poses in &combined_batches {
-        std::hint::black_box(r.render_combined(&views(&scenes, poses), Fidelity::Low)?);
+        r.render_combined_into(&views(&scenes, poses), Fidelity::Low, &mut combined)?;
+        std::hint::black_box(&combined);
     }
     let combined_per_s = (args.envs * combined_batches.len()) as f64 / t.elapsed().as_secs_f64();
     for (name, m) in [("low ", &low), ("high", &high)] {
