@@ -226,3 +226,48 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use renderer::image_io::read_png;
+
+    #[test]
+    fn writes_every_picture_with_the_rig_sizes() {
+        let out = std::env::temp_dir().join(format!("trainer-render-{}", std::process::id()));
+        let args = RenderArgs {
+            seed: 5,
+            out: out.clone(),
+            poses: 2,
+            validation: true,
+            depth_range: 3.0,
+            json: false,
+        };
+        run(&args).unwrap();
+        let names: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        // Per pose and mode: 4 images x 4 pictures + the 16-bit depth; high fidelity adds 4 noisy.
+        assert_eq!(names.len(), 2 * (2 * 17 + 4) + 1, "{names:?}");
+        for (name, w, h) in [
+            ("pose1_low_left_gray.png", 210, 120),
+            ("pose1_high_combined_seg.png", 210, 140),
+            ("pose0_low_target_depth.png", 96, 64),
+            ("pose0_high_combined_depth_mm.png", 210, 140),
+        ] {
+            let png = read_png(&out.join(name)).unwrap();
+            assert_eq!((png.width, png.height), (w, h), "{name}");
+        }
+        // Poses hover over platforms: some safe-to-land pixels in each combined view.
+        for i in 0..2 {
+            let seg = read_png(&out.join(format!("pose{i}_low_combined_seg.png"))).unwrap();
+            assert!(seg.samples.contains(&255));
+        }
+        let poses: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("poses.json")).unwrap())
+                .unwrap();
+        assert_eq!(poses["platforms"], 9);
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+}
