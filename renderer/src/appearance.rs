@@ -105,8 +105,11 @@ pub struct Lighting {
 /// The random appearance of one scene: its lighting and material indices into the bank.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Appearance {
+    /// The sun, ambient light and exposure.
     pub lighting: Lighting,
+    /// Bank index of the floor's material.
     pub floor_material: u32,
+    /// Bank index of the wall ring's material.
     pub wall_material: u32,
     /// One material per platform, in `Scene::platforms` order.
     pub platform_materials: Vec<u32>,

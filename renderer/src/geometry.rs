@@ -43,6 +43,7 @@ pub struct SceneBox {
     pub half: Vec3,
     /// Rotation of the local x axis about env +Z, radians.
     pub yaw: f32,
+    /// What the box is.
     pub kind: BoxKind,
     /// Object id written into the id buffer.
     pub id: u8,

@@ -10,7 +10,9 @@ use std::path::Path;
 /// A decoded 8- or 16-bit single-channel or RGB PNG.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PngImage {
+    /// Columns.
     pub width: usize,
+    /// Rows.
     pub height: usize,
     /// 1 (grey) or 3 (RGB).
     pub channels: usize,

@@ -133,8 +133,11 @@ pub enum Fidelity {
 /// the scene's random appearance (lighting and materials; ignored in low fidelity).
 #[derive(Clone, Copy, Debug)]
 pub struct EnvView<'a> {
+    /// The env's scene, env-local coordinates.
     pub scene: &'a Scene,
+    /// The UAV's pose in the same coordinates.
     pub pose: UavPose,
+    /// Seed of the scene's high-fidelity lighting and materials.
     pub appearance_seed: u64,
 }
 
@@ -149,18 +152,26 @@ pub struct EnvView<'a> {
 /// [`Renderer::render_combined`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct ImageBatch {
+    /// Number of images.
     pub images: usize,
+    /// Rows per image.
     pub height: usize,
+    /// Columns per image.
     pub width: usize,
+    /// `[image, CHANNELS, height, width]`, see the type's doc.
     pub pixels: Vec<f32>,
+    /// `[image, height, width]` object ids.
     pub ids: Vec<u8>,
 }
 
 impl ImageBatch {
     /// Channels per image in `pixels`.
     pub const CHANNELS: usize = 3;
+    /// Channel index of grey, [0, 1].
     pub const GRAY: usize = 0;
+    /// Channel index of planar depth, metres.
     pub const DEPTH: usize = 1;
+    /// Channel index of the safe-to-land segmentation, {0, 1} (a fraction after downsampling).
     pub const SEG: usize = 2;
 
     /// A batch of zeros.

@@ -27,6 +27,7 @@ pub struct SensorNoiseConfig {
     pub offset_jitter: f32,
     /// Depth noise standard deviation `depth_sigma_m + depth_sigma_quad * z^2`, metres.
     pub depth_sigma_m: f32,
+    /// Coefficient of `z^2` in the depth noise standard deviation, 1 / metre.
     pub depth_sigma_quad: f32,
     /// Probability that a pixel's depth is missing (set to 0).
     pub hole_prob: f32,
