@@ -243,8 +243,9 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// Opens a headless adapter (a GPU if there is one, else lavapipe, else llvmpipe GL;
-    /// `WGPU_BACKEND=vulkan|gl` restricts the choice) and builds the pipeline for `rig`.
+    /// Opens a headless adapter (a GPU if there is one, else lavapipe, else llvmpipe GL; the
+    /// first that supports clip distances; `WGPU_BACKEND=vulkan|gl` restricts the choice) and
+    /// builds the pipeline for `rig`.
     pub fn new(cfg: &RendererConfig, rig: &CameraRig) -> Result<Self, RenderError> {
         cfg.validate().map_err(|(field, why)| {
             RenderError::InvalidBatch(format!("renderer.{field}: {why}"))
@@ -254,15 +255,38 @@ impl Renderer {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = backends;
         let instance = wgpu::Instance::new(desc);
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|_| RenderError::NoAdapter {
-            backends: format!("{backends:?}"),
-        })?;
+        // Every adapter of the enabled backends, best first: real GPUs before software ones,
+        // Vulkan before GL; the first with clip distances wins.
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        if adapters.is_empty() {
+            return Err(RenderError::NoAdapter {
+                backends: format!("{backends:?}"),
+            });
+        }
+        adapters.sort_by_key(|a| {
+            let info = a.get_info();
+            let device = match info.device_type {
+                wgpu::DeviceType::DiscreteGpu => 0,
+                wgpu::DeviceType::IntegratedGpu => 1,
+                wgpu::DeviceType::VirtualGpu => 2,
+                wgpu::DeviceType::Other => 3,
+                wgpu::DeviceType::Cpu => 4,
+            };
+            (device, info.backend != wgpu::Backend::Vulkan)
+        });
+        let Some(adapter) = adapters
+            .iter()
+            .find(|a| a.features().contains(wgpu::Features::CLIP_DISTANCES))
+        else {
+            let names: Vec<String> = adapters
+                .iter()
+                .map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend))
+                .collect();
+            return Err(RenderError::Unsuitable {
+                adapter: names.join(", "),
+                reason: "no clip-distance support (wgpu feature CLIP_DISTANCES)".into(),
+            });
+        };
         let info = adapter.get_info();
         let summary = AdapterSummary {
             name: info.name.clone(),
@@ -273,12 +297,6 @@ impl Renderer {
                 .to_string(),
             max_texture_dimension: adapter.limits().max_texture_dimension_2d,
         };
-        if !adapter.features().contains(wgpu::Features::CLIP_DISTANCES) {
-            return Err(RenderError::Unsuitable {
-                adapter: summary.name,
-                reason: "no clip-distance support (wgpu feature CLIP_DISTANCES)".into(),
-            });
-        }
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("renderer"),
