@@ -1,9 +1,9 @@
 //! The sensor-noise function `G_n` of the paper's appendix A, applied on the fly to clean
 //! high-fidelity camera images (perception inputs only; targets stay clean).
 //!
-//! Per image: a random gain and offset on the grey channel plus per-pixel Gaussian noise;
-//! depth noise whose standard deviation grows with the square of the distance (as for
-//! stereo and structured-light sensors); and holes (depth set to 0, "no reading"), both at
+//! Per image: a random gain, offset and lens vignetting on the grey channel plus per-pixel
+//! Gaussian noise; depth noise whose standard deviation grows with the square of the distance
+//! (as for stereo and structured-light sensors); and holes (depth set to 0, "no reading"), both at
 //! random pixels and, more often, at depth discontinuities where real sensors lose returns.
 //! Segmentation is left untouched. The noise of image `i` is drawn from a ChaCha8 stream
 //! selected by `(seed, i)`, so it is reproducible and independent of thread scheduling.
@@ -25,6 +25,9 @@ pub struct SensorNoiseConfig {
     pub gain_jitter: f32,
     /// Per-image grey offset drawn uniformly in `[-offset_jitter, offset_jitter]`.
     pub offset_jitter: f32,
+    /// Lens vignetting: grey falls by `v r^2`, `r` the distance from the image centre over the
+    /// half diagonal, with `v` drawn per image uniformly in `[0, vignetting_max]`.
+    pub vignetting_max: f32,
     /// Depth noise standard deviation `depth_sigma_m + depth_sigma_quad * z^2`, metres.
     pub depth_sigma_m: f32,
     /// Coefficient of `z^2` in the depth noise standard deviation, 1 / metre.
@@ -43,6 +46,7 @@ impl Default for SensorNoiseConfig {
             gray_sigma: 0.02,
             gain_jitter: 0.15,
             offset_jitter: 0.05,
+            vignetting_max: 0.3,
             depth_sigma_m: 0.002,
             depth_sigma_quad: 0.004,
             hole_prob: 0.01,
@@ -69,8 +73,13 @@ impl SensorNoiseConfig {
                 let gain = 1.0 + self.gain_jitter * rng.random_range(-1.0..=1.0f32);
                 let offset = self.offset_jitter * rng.random_range(-1.0..=1.0f32);
                 let unit = Normal::new(0.0f32, 1.0).expect("unit normal");
-                for g in gray.iter_mut() {
-                    *g = (*g * gain + offset + self.gray_sigma * unit.sample(&mut rng))
+                let vignetting = self.vignetting_max * rng.random::<f32>();
+                let (cx, cy) = (0.5 * w as f32, 0.5 * h as f32);
+                let inv_r2 = 1.0 / (cx * cx + cy * cy);
+                for (k, g) in gray.iter_mut().enumerate() {
+                    let (dx, dy) = ((k % w) as f32 + 0.5 - cx, (k / w) as f32 + 0.5 - cy);
+                    let lens = 1.0 - vignetting * (dx * dx + dy * dy) * inv_r2;
+                    *g = (*g * gain * lens + offset + self.gray_sigma * unit.sample(&mut rng))
                         .clamp(0.0, 1.0);
                 }
                 // Discontinuities are found on the clean depth before any noise is added.
@@ -161,6 +170,23 @@ mod tests {
                 .iter()
                 .all(|g| (0.0..=1.0).contains(g))
         );
+        // Vignetting alone darkens the corners, never the centre.
+        let vignette_only = SensorNoiseConfig {
+            gray_sigma: 0.0,
+            gain_jitter: 0.0,
+            offset_jitter: 0.0,
+            ..cfg.clone()
+        };
+        let mut v = flat_batch();
+        vignette_only.apply(&mut v, 3);
+        let darkest = (0..3)
+            .map(|i| {
+                let g = v.channel(i, ImageBatch::GRAY);
+                assert!(g[0] <= g[20 * w + 25] && (g[20 * w + 25] - 0.5).abs() < 1e-3);
+                0.5 - g[0]
+            })
+            .fold(0.0f32, f32::max);
+        assert!(darkest > 0.01, "corners darkened by at most {darkest}");
         // Segmentation is not an input: untouched.
         assert_eq!(
             a.channel(0, ImageBatch::SEG),
