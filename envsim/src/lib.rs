@@ -10,6 +10,7 @@
 
 pub mod camera;
 pub mod config;
+pub mod controller;
 pub mod costs;
 pub mod env;
 pub mod episode;

@@ -292,27 +292,15 @@ impl Shard {
         let c = &cfg.controller;
         let dt = self.world.integration_parameters.dt;
         let m = cfg.uav.mass_kg;
-        let yaw_blend = (dt / c.tau_yaw_s).min(1.0);
         for _ in 0..cfg.substeps() {
             for (k, cmd) in commands.iter().enumerate() {
                 let cmd = cmd.unwrap_or_default();
                 let rb = &mut self.world.bodies[self.slots[k].body];
-                let v = rb.linvel();
-                let mut a_h =
-                    Vec3::new(cmd.velocity.x - v.x, cmd.velocity.y - v.y, 0.0) / c.tau_horizontal_s;
-                let len = a_h.length();
-                if len > c.max_horizontal_accel {
-                    a_h *= c.max_horizontal_accel / len;
-                }
-                let a_z = ((cmd.velocity.z - v.z) / c.tau_vertical_s)
-                    .clamp(-c.max_vertical_accel, c.max_vertical_accel);
+                let f = crate::controller::force(c, m, cmd.velocity, rb.linvel());
                 rb.reset_forces(false);
-                rb.add_force(m * Vec3::new(a_h.x, a_h.y, a_z + 9.81), true);
-                let w = rb.angvel().z;
-                rb.set_angvel(
-                    Vec3::new(0.0, 0.0, w + (cmd.yaw_rate - w) * yaw_blend),
-                    true,
-                );
+                rb.add_force(f, true);
+                let w = crate::controller::yaw_rate(c, dt, cmd.yaw_rate, rb.angvel().z);
+                rb.set_angvel(Vec3::new(0.0, 0.0, w), true);
             }
             self.world.step();
         }

@@ -9,6 +9,8 @@ pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod fsio;
 pub mod logging;
 pub mod output;
+pub mod progress;
 pub mod render_cmd;

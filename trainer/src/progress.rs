@@ -1,0 +1,57 @@
+//! Progress of long jobs: an indicatif bar when stderr is a terminal, plain tracing lines
+//! (every 10 %) otherwise.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::time::Instant;
+
+pub struct Progress {
+    bar: Option<ProgressBar>,
+    label: String,
+    total: u64,
+    next_report: u64,
+    start: Instant,
+}
+
+impl Progress {
+    pub fn new(label: &str, total: u64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(total);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{msg} [{elapsed_precise}] {bar:40} {pos}/{len} ({per_sec}, eta {eta})",
+                )
+                .expect("valid template"),
+            );
+            b.set_message(label.to_string());
+            b
+        });
+        Self {
+            bar,
+            label: label.into(),
+            total,
+            next_report: total.div_ceil(10),
+            start: Instant::now(),
+        }
+    }
+
+    /// Sets the number of finished units.
+    pub fn set(&mut self, done: u64) {
+        match &self.bar {
+            Some(b) => b.set_position(done),
+            None => {
+                if done >= self.next_report || done == self.total {
+                    let rate = done as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+                    tracing::info!("{}: {done}/{} ({rate:.1}/s)", self.label, self.total);
+                    self.next_report = done + self.total.div_ceil(10);
+                }
+            }
+        }
+    }
+
+    pub fn finish(self) {
+        if let Some(b) = self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
