@@ -52,6 +52,8 @@ pub enum BenchCommand {
     Env(crate::bench::env::EnvBenchArgs),
     /// Camera views per second of the renderer (48-view batches, readback included).
     Render(crate::bench::render::RenderBenchArgs),
+    /// Milliseconds per Shared-TD3 iteration for the three variants (batch 64, n = 50 and 10).
+    Update(crate::bench::update::UpdateBenchArgs),
 }
 
 /// Runs a parsed command line.
@@ -66,6 +68,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Baseline(args) => crate::baseline::run(&args),
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
         Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),
+        Command::Bench(BenchCommand::Update(args)) => crate::bench::update::run(&args),
         Command::Render(args) => crate::render_cmd::run(&args),
     }
 }

@@ -1,0 +1,165 @@
+//! `trainer bench update`: milliseconds per Shared-TD3 iteration for the three variants, with the
+//! paper's layer sizes, on a fixed synthetic batch (replay sampling and upload are excluded).
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::rl::device::{DeviceKind, training_device};
+use crate::rl::replay::HostBatch;
+use crate::rl::shared_td3::{SharedTd3, SharedTd3Config, Variant};
+
+#[derive(Debug, clap::Args)]
+pub struct UpdateBenchArgs {
+    /// Timed iterations per variant and sequence length (an even number covers actor steps
+    /// fairly: the actor runs every second iteration).
+    #[arg(long, default_value_t = 20)]
+    pub iters: usize,
+    /// Untimed iterations first.
+    #[arg(long, default_value_t = 4)]
+    pub warmup: usize,
+    /// Mini-batch size.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Sequence lengths (lags) to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "50,10")]
+    pub seq_lens: Vec<usize>,
+    /// LSTM implementation: `fused` (one op per sequence, hand-written backward) or `composed`
+    /// (burn tensor ops step by step).
+    #[arg(long, default_value = "fused")]
+    pub lstm: String,
+    /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    /// Print one JSON object as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct SeqResult {
+    seq_len: usize,
+    shared_ms: f64,
+    no_decoder_ms: f64,
+    standard_ms: f64,
+    shared_over_standard: f64,
+    no_decoder_over_standard: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    batch: usize,
+    iters: usize,
+    lstm: String,
+    device: String,
+    threads: usize,
+    /// The first sequence length's figures (n = 50 by default).
+    shared_ms: f64,
+    no_decoder_ms: f64,
+    standard_ms: f64,
+    shared_over_standard: f64,
+    no_decoder_over_standard: f64,
+    results: Vec<SeqResult>,
+}
+
+/// Mean milliseconds per iteration of `variant`.
+fn time_variant(
+    variant: Variant,
+    seq_len: usize,
+    args: &UpdateBenchArgs,
+    fused: bool,
+    device: &burn::prelude::Device,
+) -> f64 {
+    let config = SharedTd3Config::new()
+        .with_variant(variant)
+        .with_seq_len(seq_len)
+        .with_batch_size(args.batch)
+        .with_fused_lstm(fused);
+    let rc = config.replay_config(1, 2);
+    let batch = HostBatch::synthetic(&rc, args.batch, 1).to_device(&rc, device);
+    let mut learner = SharedTd3::new(config, device);
+    for _ in 0..args.warmup {
+        learner.update(&batch);
+    }
+    let start = Instant::now();
+    for _ in 0..args.iters {
+        learner.update(&batch);
+    }
+    start.elapsed().as_secs_f64() * 1e3 / args.iters as f64
+}
+
+pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
+    use crate::error::bad_input;
+    let fused = match args.lstm.as_str() {
+        "fused" => true,
+        "composed" => false,
+        other => {
+            return Err(bad_input(format!(
+                "--lstm {other}: expected fused or composed"
+            )));
+        }
+    };
+    if args.iters == 0 || args.batch == 0 || args.seq_lens.is_empty() || args.seq_lens.contains(&0)
+    {
+        return Err(bad_input(
+            "--iters, --batch and every --seq-lens value must be positive",
+        ));
+    }
+    let kind: DeviceKind = args
+        .device
+        .parse()
+        .map_err(|e: String| bad_input(format!("--device: {e}")))?;
+    let device = training_device(kind, 0).map_err(|e| bad_input(format!("--device: {e}")))?;
+    let threads = rayon::current_num_threads();
+    eprintln!(
+        "Shared-TD3 update: batch {}, LSTM 128 ({}), MLPs 256x256, {} timed iterations, {} device, {threads} threads",
+        args.batch, args.lstm, args.iters, args.device
+    );
+    eprintln!(
+        "{:>4}  {:>12}  {:>12}  {:>12}  {:>15}  {:>19}",
+        "n", "shared ms", "no-dec ms", "standard ms", "shared/standard", "no-dec/standard"
+    );
+    let mut results = Vec::new();
+    for &n in &args.seq_lens {
+        let shared = time_variant(Variant::SharedTd3, n, args, fused, &device);
+        let no_dec = time_variant(Variant::NoTemporalDecoder, n, args, fused, &device);
+        let standard = time_variant(Variant::StandardTd3, n, args, fused, &device);
+        let r = SeqResult {
+            seq_len: n,
+            shared_ms: shared,
+            no_decoder_ms: no_dec,
+            standard_ms: standard,
+            shared_over_standard: shared / standard,
+            no_decoder_over_standard: no_dec / standard,
+        };
+        eprintln!(
+            "{:>4}  {:>12.2}  {:>12.2}  {:>12.2}  {:>15.2}  {:>19.2}",
+            n,
+            r.shared_ms,
+            r.no_decoder_ms,
+            r.standard_ms,
+            r.shared_over_standard,
+            r.no_decoder_over_standard
+        );
+        results.push(r);
+    }
+    eprintln!("paper (RTX-3090, n = 50): shared/standard 0.92, no-dec/standard 0.70");
+    let first = &results[0];
+    let report = Report {
+        batch: args.batch,
+        iters: args.iters,
+        lstm: args.lstm.clone(),
+        device: args.device.clone(),
+        threads,
+        shared_ms: first.shared_ms,
+        no_decoder_ms: first.no_decoder_ms,
+        standard_ms: first.standard_ms,
+        shared_over_standard: first.shared_over_standard,
+        no_decoder_over_standard: first.no_decoder_over_standard,
+        results,
+    };
+    if args.json {
+        crate::output::print_json_line(&report)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,666 @@
+//! The fused LSTM: the whole recurrence of a sequence as **one** burn op with a hand-written
+//! backward, through burn's backend-extension route (`#[backend_extension]`, implemented for
+//! `Flex` and for `Autodiff<Flex>`).
+//!
+//! Why: on CPU, burn's op-by-op LSTM spends most of its time in element-wise sigmoid/tanh
+//! (scalar libm calls, each recomputed in backward) and in per-op overhead (FINDINGS.md). Here
+//! the input projection `xp = s_T W_ih + b` for all lags stays a burn matmul (so `W_ih`, `b`
+//! and `s_T` get their gradients from burn), and the op takes `xp`, `W_hh` and the mask:
+//!
+//! - forward, per lag: one `[rows, H] x [H, 4H]` gemm, then branch-free exp-based sigmoid/tanh
+//!   over contiguous slices (auto-vectorised) and the cell update; gate activations, `c_{t-1}`,
+//!   `tanh(c_t)` and `h_{t-1}` are saved when the output is tracked;
+//! - backward: the saved activations give the gate gradients without recomputing any
+//!   transcendental; one `[rows, 4H] x [4H, H]` gemm per lag for `dh_{t-1}`; `dW_hh` as one
+//!   gemm over all lags and rows at the end; `dxp` is the pre-activation gradient itself;
+//! - batch rows are independent, so rayon splits them into one chunk per thread and each chunk
+//!   runs the whole sequence without synchronising.
+//!
+//! Semantics are exactly [`TemporalEncoder::forward_composed`](super::models::TemporalEncoder):
+//! gate order (input, forget, cell, output), zero initial state, `c_t = m_t (f c_{t-1} + i g)`,
+//! `h_t = m_t o tanh(c_t)`. Other backends fall back to the composed path ([`supported`]).
+
+use std::sync::Arc;
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, backend_extension};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use rayon::prelude::*;
+
+#[backend_extension(Flex, Autodiff)]
+pub trait LstmBackend: Backend {
+    /// The LSTM recurrence: `xp: [B, n, 4H]` (input projections incl. bias), `w_hh: [H, 4H]`,
+    /// `mask: [B, n]` -> the last hidden state `[B, H]`.
+    fn lstm_recurrence(
+        xp: FloatTensor<Self>,
+        w_hh: FloatTensor<Self>,
+        mask: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+}
+
+/// Whether the fused op runs on `device` (flex, with or without autodiff).
+pub fn supported(device: &Device) -> bool {
+    matches!(
+        device.clone().without_autodiff().as_dispatch(),
+        DispatchDevice::Flex(_)
+    )
+}
+
+/// The encoder's forward through the fused op: `s_t: [B, n, d_in]`, `mask: [B, n]`,
+/// `w_ih: [d_in, 4H]`, `w_hh: [H, 4H]`, `bias: [4H]` -> `[B, H]`.
+pub fn lstm_last_hidden(
+    s_t: Tensor<3>,
+    mask: Tensor<2>,
+    w_ih: Tensor<2>,
+    w_hh: Tensor<2>,
+    bias: Tensor<1>,
+) -> Tensor<2> {
+    let [b, n, d_in] = s_t.dims();
+    let g = w_ih.dims()[1];
+    let xp = (s_t.reshape([b * n, d_in]).matmul(w_ih) + bias.unsqueeze_dim(0)).reshape([b, n, g]);
+    let out = <Dispatch as LstmBackend>::lstm_recurrence(
+        xp.into_dispatch(),
+        w_hh.into_dispatch(),
+        mask.detach().into_dispatch(),
+    );
+    Tensor::from_dispatch(out)
+}
+
+fn host(t: FlexTensor) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 tensor")
+}
+
+fn flex(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape.into()))
+}
+
+impl LstmBackend for Flex {
+    fn lstm_recurrence(xp: FlexTensor, w_hh: FlexTensor, mask: FlexTensor) -> FlexTensor {
+        let dims = xp.layout().shape().clone();
+        let (b, n, g) = (dims[0], dims[1], dims[2]);
+        let fwd = forward(host(xp), &host(w_hh), host(mask), b, n, g / 4, false);
+        flex(fwd.h_last, [b, g / 4])
+    }
+}
+
+/// Backward node of the fused op; parents are `xp` and `w_hh`.
+#[derive(Debug)]
+struct LstmRecurrenceBackward;
+
+impl Backward<Flex, 2> for LstmRecurrenceBackward {
+    type State = Arc<Saved>;
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_xp, node_w] = ops.parents;
+        let dh = host(grads.consume::<Flex>(&ops.node));
+        let saved = ops.state;
+        let (dxp, dw) = backward(&saved, &dh);
+        let (b, n, h) = (saved.b, saved.n, saved.h);
+        if let Some(node) = node_xp {
+            grads.register::<Flex>(node.id, flex(dxp, [b, n, 4 * h]));
+        }
+        if let Some(node) = node_w {
+            grads.register::<Flex>(node.id, flex(dw, [h, 4 * h]));
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
+    fn lstm_recurrence(
+        xp: FloatTensor<Self>,
+        w_hh: FloatTensor<Self>,
+        mask: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let prep = LstmRecurrenceBackward
+            .prepare::<C>([xp.node(), w_hh.node()])
+            .compute_bound()
+            .stateful();
+        let dims = xp.primitive().layout().shape().clone();
+        let (b, n, h) = (dims[0], dims[1], dims[2] / 4);
+        let mask = host(mask.into_primitive());
+        let w = host(w_hh.into_primitive());
+        let xp = host(xp.into_primitive());
+        match prep {
+            OpsKind::Tracked(prep) => {
+                let fwd = forward(xp, &w, mask, b, n, h, true);
+                let out = flex(fwd.h_last.clone(), [b, h]);
+                prep.finish(Arc::new(fwd.into_saved(w)), out)
+            }
+            OpsKind::UnTracked(prep) => {
+                let fwd = forward(xp, &w, mask, b, n, h, false);
+                prep.finish(flex(fwd.h_last, [b, h]))
+            }
+        }
+    }
+}
+
+/// What backward needs, all row-major `[B, n, .]`.
+#[derive(Debug)]
+struct Saved {
+    b: usize,
+    n: usize,
+    h: usize,
+    /// Gate activations (i, f, g, o), `[B, n, 4H]`.
+    act: Vec<f32>,
+    /// `h_{t-1}`, `[B, n, H]`.
+    h_prev: Vec<f32>,
+    /// `c_{t-1}`, `[B, n, H]`.
+    c_prev: Vec<f32>,
+    /// `tanh(c_t)`, `[B, n, H]`.
+    tanh_c: Vec<f32>,
+    /// `[B, n]`
+    mask: Vec<f32>,
+    /// `[H, 4H]`
+    w_hh: Vec<f32>,
+}
+
+struct Forward {
+    h_last: Vec<f32>,
+    act: Vec<f32>,
+    h_prev: Vec<f32>,
+    c_prev: Vec<f32>,
+    tanh_c: Vec<f32>,
+    mask: Vec<f32>,
+    b: usize,
+    n: usize,
+    h: usize,
+}
+
+impl Forward {
+    fn into_saved(self, w_hh: Vec<f32>) -> Saved {
+        Saved {
+            b: self.b,
+            n: self.n,
+            h: self.h,
+            act: self.act,
+            h_prev: self.h_prev,
+            c_prev: self.c_prev,
+            tanh_c: self.tanh_c,
+            mask: self.mask,
+            w_hh,
+        }
+    }
+}
+
+/// `e^x` without libm: range reduction to `r in [-ln2/2, ln2/2]`, a degree-6 polynomial and an
+/// exponent bit shift; branch-free so loops over slices vectorise. Relative error < 2e-7.
+#[inline(always)]
+fn exp_fast(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting rounds to nearest
+    let x = x.clamp(-87.0, 88.0);
+    let k = (x * LOG2E + ROUND) - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((k as i32 + 127) as u32) << 23)
+}
+
+#[inline(always)]
+fn sigmoid_fast(x: f32) -> f32 {
+    1.0 / (1.0 + exp_fast(-x))
+}
+
+#[inline(always)]
+fn tanh_fast(x: f32) -> f32 {
+    2.0 / (1.0 + exp_fast(-2.0 * x)) - 1.0
+}
+
+fn sigmoid_slice(v: &mut [f32]) {
+    for x in v {
+        *x = sigmoid_fast(*x);
+    }
+}
+
+fn tanh_slice(v: &mut [f32]) {
+    for x in v {
+        *x = tanh_fast(*x);
+    }
+}
+
+/// `dst[m x n] (+)= lhs[m x k] * rhs[k x n]` with explicit row/column strides, single-threaded.
+#[allow(clippy::too_many_arguments)]
+fn gemm_strided(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    dst_rs: usize,
+    accumulate: bool,
+    lhs: &[f32],
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: &[f32],
+    rhs_rs: usize,
+    rhs_cs: usize,
+    threads: usize,
+) {
+    if m == 0 || n == 0 || k == 0 {
+        return;
+    }
+    // Bounds: the last element each operand touches lies inside its slice.
+    assert!((m - 1) * dst_rs + n <= dst.len());
+    assert!((m - 1) * lhs_rs + (k - 1) * lhs_cs < lhs.len());
+    assert!((k - 1) * rhs_rs + (n - 1) * rhs_cs < rhs.len());
+    let par = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts above keep every strided access inside the three slices, `dst` is
+    // borrowed mutably and does not alias the shared operands.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+/// Rows per rayon chunk: one chunk per thread.
+fn rows_per_chunk(b: usize) -> usize {
+    b.div_ceil(rayon::current_num_threads().max(1)).max(1)
+}
+
+/// The forward recurrence. `xp` becomes the saved gate activations.
+fn forward(
+    mut xp: Vec<f32>,
+    w: &[f32],
+    mask: Vec<f32>,
+    b: usize,
+    n: usize,
+    h: usize,
+    save: bool,
+) -> Forward {
+    let g = 4 * h;
+    let rc = rows_per_chunk(b);
+    let mut h_last = vec![0.0; b * h];
+    // Without saving, h_prev/c_prev/tanh_c are scratch of one lag per row.
+    let per_row = if save { n * h } else { h };
+    let mut h_prev = vec![0.0; b * per_row];
+    let mut c_prev = vec![0.0; b * per_row];
+    let mut tanh_c = vec![0.0; b * per_row];
+    xp.par_chunks_mut(rc * n * g)
+        .zip(h_prev.par_chunks_mut(rc * per_row))
+        .zip(c_prev.par_chunks_mut(rc * per_row))
+        .zip(tanh_c.par_chunks_mut(rc * per_row))
+        .zip(h_last.par_chunks_mut(rc * h))
+        .zip(mask.par_chunks(rc * n))
+        .for_each(|(((((act, hp), cp), tc), out), m)| {
+            let rows = out.len() / h;
+            let mut c_cur = vec![0.0f32; h];
+            let mut h_cur = vec![0.0f32; h];
+            for t in 0..n {
+                let slot = |r: usize| if save { r * n * h + t * h } else { r * h };
+                // z = xp_t + h_{t-1} W_hh (h_0 = 0: nothing to add at t = 0).
+                if t > 0 {
+                    let hp_stride = if save { n * h } else { h };
+                    gemm_strided(
+                        rows,
+                        g,
+                        h,
+                        &mut act[t * g..],
+                        n * g,
+                        true,
+                        &hp[slot(0)..],
+                        hp_stride,
+                        1,
+                        w,
+                        g,
+                        1,
+                        1,
+                    );
+                }
+                for r in 0..rows {
+                    let z = &mut act[r * n * g + t * g..r * n * g + (t + 1) * g];
+                    sigmoid_slice(&mut z[..2 * h]);
+                    tanh_slice(&mut z[2 * h..3 * h]);
+                    sigmoid_slice(&mut z[3 * h..]);
+                    let mt = m[r * n + t];
+                    let s = slot(r);
+                    let (cprev, tanh_ct) = (&cp[s..s + h], &mut tc[s..s + h]);
+                    for j in 0..h {
+                        let c = mt * (z[h + j] * cprev[j] + z[j] * z[2 * h + j]);
+                        c_cur[j] = c;
+                        tanh_ct[j] = c;
+                    }
+                    tanh_slice(tanh_ct);
+                    for j in 0..h {
+                        h_cur[j] = mt * z[3 * h + j] * tanh_ct[j];
+                    }
+                    if t + 1 < n {
+                        let s_next = if save { s + h } else { s };
+                        hp[s_next..s_next + h].copy_from_slice(&h_cur);
+                        cp[s_next..s_next + h].copy_from_slice(&c_cur);
+                    } else {
+                        out[r * h..(r + 1) * h].copy_from_slice(&h_cur);
+                    }
+                }
+            }
+        });
+    Forward {
+        h_last,
+        act: xp,
+        h_prev,
+        c_prev,
+        tanh_c,
+        mask,
+        b,
+        n,
+        h,
+    }
+}
+
+/// The backward recurrence: `dh: [B, H]` (gradient of the last hidden state) -> (`dxp: [B, n, 4H]`,
+/// `dW_hh: [H, 4H]`).
+fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (b, n, h) = (s.b, s.n, s.h);
+    let g = 4 * h;
+    let rc = rows_per_chunk(b);
+    let mut dz = vec![0.0f32; b * n * g];
+    dz.par_chunks_mut(rc * n * g)
+        .zip(dh_last.par_chunks(rc * h))
+        .enumerate()
+        .for_each(|(chunk, (dz, dh_last))| {
+            let rows = dh_last.len() / h;
+            let r0 = chunk * rc;
+            let mut dh = dh_last.to_vec(); // [rows, H]
+            let mut dc = vec![0.0f32; rows * h];
+            for t in (0..n).rev() {
+                for r in 0..rows {
+                    let rg = r0 + r;
+                    let a = &s.act[rg * n * g + t * g..rg * n * g + (t + 1) * g];
+                    let o3 = rg * n * h + t * h;
+                    let (cp, tc) = (&s.c_prev[o3..o3 + h], &s.tanh_c[o3..o3 + h]);
+                    let mt = s.mask[rg * n + t];
+                    let d = &mut dz[r * n * g + t * g..r * n * g + (t + 1) * g];
+                    let (dhr, dcr) = (&dh[r * h..(r + 1) * h], &mut dc[r * h..(r + 1) * h]);
+                    for j in 0..h {
+                        let (i, f, gg, o) = (a[j], a[h + j], a[2 * h + j], a[3 * h + j]);
+                        let th = tc[j];
+                        let dh_m = dhr[j] * mt;
+                        let dc_t = dcr[j] + dh_m * o * (1.0 - th * th);
+                        let d_o = dh_m * th;
+                        let dc_raw = mt * dc_t;
+                        d[j] = dc_raw * gg * i * (1.0 - i);
+                        d[h + j] = dc_raw * cp[j] * f * (1.0 - f);
+                        d[2 * h + j] = dc_raw * i * (1.0 - gg * gg);
+                        d[3 * h + j] = d_o * o * (1.0 - o);
+                        dcr[j] = dc_raw * f;
+                    }
+                }
+                // dh_{t-1} = dz_t W_hh^T (h_0 is a constant: nothing below t = 0).
+                if t > 0 {
+                    gemm_strided(
+                        rows,
+                        h,
+                        g,
+                        &mut dh,
+                        h,
+                        false,
+                        &dz[t * g..],
+                        n * g,
+                        1,
+                        &s.w_hh,
+                        1,
+                        g,
+                        1,
+                    );
+                }
+            }
+        });
+    // dW_hh = sum over rows and lags of h_{t-1}^T dz_t: one [H, B n] x [B n, 4H] gemm.
+    let mut dw = vec![0.0f32; h * g];
+    let threads = rayon::current_num_threads();
+    gemm_strided(
+        h,
+        g,
+        b * n,
+        &mut dw,
+        g,
+        false,
+        &s.h_prev,
+        1,
+        h,
+        &dz,
+        g,
+        1,
+        threads,
+    );
+    (dz, dw)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::models::TemporalEncoderConfig;
+    use burn::module::Param;
+    use burn::nn::{LstmConfig, LstmState};
+
+    #[test]
+    fn fast_exp_and_activations_are_accurate() {
+        for k in -2000..=2000 {
+            let x = k as f32 * 0.01;
+            let rel = (exp_fast(x) - x.exp()).abs() / x.exp();
+            assert!(rel < 5e-7, "exp({x}): rel err {rel}");
+            assert!((sigmoid_fast(x) - 1.0 / (1.0 + (-x).exp())).abs() < 1e-6);
+            assert!((tanh_fast(x) - x.tanh()).abs() < 1e-6, "tanh({x})");
+        }
+        // Saturation instead of overflow or NaN far outside the range.
+        assert!((0.0..1e-37).contains(&exp_fast(-1000.0)));
+        assert!(exp_fast(1000.0).is_finite());
+        assert!(sigmoid_fast(-1000.0) < 1e-37 && sigmoid_fast(1000.0) == 1.0);
+        assert_eq!((tanh_fast(-1000.0), tanh_fast(1000.0)), (-1.0, 1.0));
+    }
+
+    fn data(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    /// Copies our packed weights into burn's `Lstm` (gate order i, f, g(cell), o).
+    fn burn_lstm_like(enc: &crate::rl::models::TemporalEncoder, device: &Device) -> burn::nn::Lstm {
+        let h = enc.d_hidden;
+        let d_in = enc.w_ih.dims()[0];
+        let mut lstm = LstmConfig::new(d_in, h, true).init(device);
+        let gate = |k: usize, w: &Param<Tensor<2>>| w.val().narrow(1, k * h, h).into_data();
+        let bias = |k: usize| enc.bias.val().narrow(0, k * h, h).into_data();
+        let set = |gc: &mut burn::nn::GateController, k: usize| {
+            gc.input_transform.weight = Param::from_data(gate(k, &enc.w_ih), device);
+            gc.input_transform.bias = Some(Param::from_data(bias(k), device));
+            gc.hidden_transform.weight = Param::from_data(gate(k, &enc.w_hh), device);
+            gc.hidden_transform.bias = Some(Param::from_data(
+                TensorData::new(vec![0.0f32; h], [h]),
+                device,
+            ));
+        };
+        set(&mut lstm.input_gate, 0);
+        set(lstm.forget_gate.as_mut().unwrap(), 1);
+        set(&mut lstm.cell_gate, 2);
+        set(&mut lstm.output_gate, 3);
+        lstm
+    }
+
+    #[test]
+    fn fused_matches_burn_lstm_outputs_and_gradients() {
+        let device = Device::flex().autodiff();
+        let (b, n, d_in, h) = (5, 7, 6, 8);
+        let mut enc = TemporalEncoderConfig::new()
+            .with_d_input(d_in)
+            .with_d_hidden(h)
+            .with_seed(3)
+            .init(&device);
+        let rc = crate::rl::replay::ReplayConfig {
+            seq_len: n,
+            d_lag: d_in,
+            ..Default::default()
+        };
+        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 9);
+        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
+        let ones = Tensor::<2>::ones([b, n], &device);
+        // Weighted sum of the last hidden state, so that every output element matters.
+        let weights = Tensor::<2>::from_data(
+            TensorData::new(
+                (0..b * h)
+                    .map(|k| ((k * 7 % 11) as f32 - 5.0) / 5.0)
+                    .collect::<Vec<_>>(),
+                [b, h],
+            ),
+            &device,
+        );
+
+        // burn's own Lstm on unpadded windows.
+        let lstm = burn_lstm_like(&enc, &device);
+        let s_leaf = s_t.clone().require_grad();
+        let (_, state): (Tensor<3>, LstmState<2>) = lstm.forward(s_leaf.clone(), None);
+        let reference_out = data(state.hidden.clone().inner());
+        let grads = (state.hidden * weights.clone()).sum().backward();
+        let ref_ds = s_leaf
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let ref_dw_in: Vec<f32> = [
+            &lstm.input_gate,
+            lstm.forget_gate.as_ref().unwrap(),
+            &lstm.cell_gate,
+            &lstm.output_gate,
+        ]
+        .iter()
+        .map(|gc| gc.hidden_transform.weight.val().grad(&grads).unwrap())
+        .map(|t| t.into_data().try_to_vec::<f32>().unwrap())
+        .collect::<Vec<_>>()
+        .concat();
+
+        enc.fused = true;
+        let s_leaf = s_t.clone().require_grad();
+        let out = enc.forward(s_leaf.clone(), ones.clone());
+        let fused_out = data(out.clone().inner());
+        let grads = (out * weights.clone()).sum().backward();
+        let ds = s_leaf
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let dw = enc.w_hh.val().grad(&grads).unwrap(); // [H, 4H] -> per gate blocks
+        let dw_blocks: Vec<f32> = (0..4)
+            .flat_map(|k| data(dw.clone().narrow(1, k * h, h)))
+            .collect();
+
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            let scale = b.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+            let err = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            assert!(err <= 1e-4 * scale, "{what}: max err {err} (scale {scale})");
+        };
+        close(&fused_out, &reference_out, "hidden state");
+        close(&ds, &ref_ds, "input gradient");
+        close(&dw_blocks, &ref_dw_in, "W_hh gradient");
+
+        // With padding: the fused op, the composed path and burn's Lstm on the unpadded suffix.
+        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
+        enc.fused = true;
+        let fused = data(enc.forward(s_t.clone(), mask.clone()).inner());
+        enc.fused = false;
+        let composed = data(enc.forward(s_t.clone(), mask.clone()).inner());
+        close(&fused, &composed, "padded: fused vs composed");
+        for row in 0..b {
+            let pad = batch.mask[row * n..(row + 1) * n]
+                .iter()
+                .filter(|&&m| m == 0.0)
+                .count();
+            let suffix = s_t.clone().narrow(0, row, 1).narrow(1, pad, n - pad);
+            let (_, st) = lstm.forward(suffix, None);
+            close(
+                &fused[row * h..(row + 1) * h],
+                &data(st.hidden.inner()),
+                "padded row vs suffix",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_gradients_match_composed_with_padding() {
+        let device = Device::flex().autodiff();
+        let (b, n, d_in, h) = (6, 5, 4, 8);
+        let mut enc = TemporalEncoderConfig::new()
+            .with_d_input(d_in)
+            .with_d_hidden(h)
+            .with_seed(5)
+            .init(&device);
+        let rc = crate::rl::replay::ReplayConfig {
+            seq_len: n,
+            d_lag: d_in,
+            ..Default::default()
+        };
+        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 4);
+        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
+        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
+        let grads_of = |enc: &crate::rl::models::TemporalEncoder| {
+            let out = enc.forward(s_t.clone(), mask.clone());
+            let g = (out.clone() * out).sum().backward();
+            [&enc.w_ih, &enc.w_hh]
+                .iter()
+                .flat_map(|p| data(p.val().grad(&g).unwrap()))
+                .chain(
+                    enc.bias
+                        .val()
+                        .grad(&g)
+                        .unwrap()
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .unwrap(),
+                )
+                .collect::<Vec<f32>>()
+        };
+        enc.fused = false;
+        let composed = grads_of(&enc);
+        enc.fused = true;
+        let fused = grads_of(&enc);
+        let scale = composed.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+        let err = fused
+            .iter()
+            .zip(&composed)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(
+            err <= 1e-4 * scale,
+            "parameter gradients: max err {err} (scale {scale})"
+        );
+        assert!(supported(&device) && supported(&Device::flex()));
+    }
+}
