@@ -5,7 +5,8 @@
 //!
 //! File names: `pose{i}_{low|high}_{left|right|combined|target}_{gray|depth|seg|ids}.png` and
 //! `pose{i}_high_noisy_{left|right}_{gray|depth}.png`. Grey and segmentation are 8-bit; depth
-//! pictures map 0 m to white and `--depth-range` metres (and holes) to black; `*_depth_mm.png`
+//! pictures map the nearest depth of each picture to white and the farthest (and holes) to
+//! black, or 0 m to white and `--depth-range` metres to black; `*_depth_mm.png`
 //! of the combined view is 16-bit millimetres. `poses.json` lists the scene and the poses.
 
 use envsim::camera::{CameraRig, CameraRigConfig};
@@ -34,9 +35,10 @@ pub struct RenderArgs {
     /// Render the paper's nine-platform validation arena instead of a random scene.
     #[arg(long)]
     pub validation: bool,
-    /// Depth that maps to black in the depth pictures, metres.
-    #[arg(long, default_value_t = 3.0)]
-    pub depth_range: f32,
+    /// Depth that maps to black in the depth pictures, metres (0 m maps to white). Default:
+    /// each picture spans its own nearest (white) to farthest (black) depth.
+    #[arg(long, value_name = "METRES")]
+    pub depth_range: Option<f32>,
     /// Print one JSON object as the last stdout line.
     #[arg(long)]
     pub json: bool,
@@ -85,8 +87,24 @@ fn poses_over(scene: &Scene, rng: &mut ChaCha8Rng, n: usize) -> Vec<(UavPose, us
 
 struct Writer<'a> {
     dir: &'a Path,
-    depth_range: f32,
+    depth_range: Option<f32>,
     files: usize,
+}
+
+/// An 8-bit picture of a depth image: `0..range` or, without a range, its own nearest to
+/// farthest valid depth, white to black; holes are black.
+fn depth_picture(depth: &[f32], range: Option<f32>) -> Vec<u8> {
+    match range {
+        Some(r) => depth_to_u8(depth, 0.0, r),
+        None => {
+            let valid = depth.iter().copied().filter(|&d| d > 0.0);
+            let (lo, hi) = valid.fold((f32::INFINITY, 0.0f32), |(lo, hi), d| {
+                (lo.min(d), hi.max(d))
+            });
+            let lo = lo.min(hi);
+            depth_to_u8(depth, lo, hi.max(lo + 1e-3))
+        }
+    }
 }
 
 impl Writer<'_> {
@@ -100,7 +118,7 @@ impl Writer<'_> {
         let (w, h) = (batch.width, batch.height);
         let gray = gray_to_u8(batch.channel(i, ImageBatch::GRAY));
         write_png8(&self.file(&format!("{prefix}_gray.png")), w, h, 1, &gray)?;
-        let depth = depth_to_u8(batch.channel(i, ImageBatch::DEPTH), 0.0, self.depth_range);
+        let depth = depth_picture(batch.channel(i, ImageBatch::DEPTH), self.depth_range);
         write_png8(&self.file(&format!("{prefix}_depth.png")), w, h, 1, &depth)?;
         let seg = seg_to_u8(batch.channel(i, ImageBatch::SEG));
         write_png8(&self.file(&format!("{prefix}_seg.png")), w, h, 1, &seg)?;
@@ -114,7 +132,10 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     if args.poses == 0 || args.poses > 64 {
         return Err(crate::error::bad_input("--poses must be in 1..=64"));
     }
-    if !(args.depth_range.is_finite() && args.depth_range > 0.0) {
+    if args
+        .depth_range
+        .is_some_and(|r| !(r.is_finite() && r > 0.0))
+    {
         return Err(crate::error::bad_input(
             "--depth-range must be a positive number of metres",
         ));
@@ -170,9 +191,8 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
                 for (s, side) in ["left", "right"].iter().enumerate() {
                     let (w, h) = (noisy.width, noisy.height);
                     let gray = gray_to_u8(noisy.channel(2 * i + s, ImageBatch::GRAY));
-                    let depth = depth_to_u8(
+                    let depth = depth_picture(
                         noisy.channel(2 * i + s, ImageBatch::DEPTH),
-                        0.0,
                         args.depth_range,
                     );
                     write_png8(
@@ -240,7 +260,7 @@ mod tests {
             out: out.clone(),
             poses: 2,
             validation: true,
-            depth_range: 3.0,
+            depth_range: None,
             json: false,
         };
         run(&args).unwrap();
