@@ -44,6 +44,10 @@ struct SeqResult {
     standard_ms: f64,
     shared_over_standard: f64,
     no_decoder_over_standard: f64,
+    /// Process CPU ms per iteration (all threads), when measurable.
+    shared_cpu_ms: Option<f64>,
+    no_decoder_cpu_ms: Option<f64>,
+    standard_cpu_ms: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -62,14 +66,25 @@ struct Report {
     results: Vec<SeqResult>,
 }
 
-/// Mean milliseconds per iteration of `variant`.
+/// This process's CPU time (user + system, all threads) in ms, from `/proc/self/stat` (Linux;
+/// `None` elsewhere). Unlike wall time it does not grow when other processes share the cores.
+fn process_cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks * 10.0) // USER_HZ is 100 on Linux
+}
+
+/// Mean wall and CPU milliseconds per iteration of `variant`.
 fn time_variant(
     variant: Variant,
     seq_len: usize,
     args: &UpdateBenchArgs,
     fused: bool,
     device: &burn::prelude::Device,
-) -> f64 {
+) -> (f64, Option<f64>) {
     let config = SharedTd3Config::new()
         .with_variant(variant)
         .with_seq_len(seq_len)
@@ -81,11 +96,16 @@ fn time_variant(
     for _ in 0..args.warmup {
         learner.update(&batch);
     }
+    let cpu0 = process_cpu_ms();
     let start = Instant::now();
     for _ in 0..args.iters {
         learner.update(&batch);
     }
-    start.elapsed().as_secs_f64() * 1e3 / args.iters as f64
+    let wall = start.elapsed().as_secs_f64() * 1e3 / args.iters as f64;
+    let cpu = cpu0
+        .zip(process_cpu_ms())
+        .map(|(a, b)| (b - a) / args.iters as f64);
+    (wall, cpu)
 }
 
 pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
@@ -121,9 +141,10 @@ pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
     );
     let mut results = Vec::new();
     for &n in &args.seq_lens {
-        let shared = time_variant(Variant::SharedTd3, n, args, fused, &device);
-        let no_dec = time_variant(Variant::NoTemporalDecoder, n, args, fused, &device);
-        let standard = time_variant(Variant::StandardTd3, n, args, fused, &device);
+        let (shared, shared_cpu) = time_variant(Variant::SharedTd3, n, args, fused, &device);
+        let (no_dec, no_dec_cpu) =
+            time_variant(Variant::NoTemporalDecoder, n, args, fused, &device);
+        let (standard, standard_cpu) = time_variant(Variant::StandardTd3, n, args, fused, &device);
         let r = SeqResult {
             seq_len: n,
             shared_ms: shared,
@@ -131,6 +152,9 @@ pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
             standard_ms: standard,
             shared_over_standard: shared / standard,
             no_decoder_over_standard: no_dec / standard,
+            shared_cpu_ms: shared_cpu,
+            no_decoder_cpu_ms: no_dec_cpu,
+            standard_cpu_ms: standard_cpu,
         };
         eprintln!(
             "{:>4}  {:>12.2}  {:>12.2}  {:>12.2}  {:>15.2}  {:>19.2}",
@@ -141,6 +165,11 @@ pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
             r.shared_over_standard,
             r.no_decoder_over_standard
         );
+        if let (Some(a), Some(b), Some(c)) =
+            (r.shared_cpu_ms, r.no_decoder_cpu_ms, r.standard_cpu_ms)
+        {
+            eprintln!("      CPU ms (all threads): shared {a:.1}, no-dec {b:.1}, standard {c:.1}");
+        }
         results.push(r);
     }
     eprintln!("paper (RTX-3090, n = 50): shared/standard 0.92, no-dec/standard 0.70");

@@ -231,6 +231,133 @@ fn tanh_slice(v: &mut [f32]) {
     }
 }
 
+/// One row and lag of the forward: activates the pre-activations `z: [4H]` in place into
+/// (i, f, g, o), then `c = m (f c_prev + i g)`, `tanh_c = tanh(c)`, `h = m o tanh_c`.
+#[inline(always)]
+fn cell_forward_body(
+    z: &mut [f32],
+    m: f32,
+    c_prev: &[f32],
+    tanh_c: &mut [f32],
+    c_out: &mut [f32],
+    h_out: &mut [f32],
+) {
+    let h = c_prev.len();
+    let (ifg, o) = z.split_at_mut(3 * h);
+    let (i_f, gg) = ifg.split_at_mut(2 * h);
+    sigmoid_slice(i_f);
+    tanh_slice(gg);
+    sigmoid_slice(o);
+    let (i, f) = i_f.split_at(h);
+    for j in 0..h {
+        let c = m * (f[j] * c_prev[j] + i[j] * gg[j]);
+        c_out[j] = c;
+        tanh_c[j] = c;
+    }
+    tanh_slice(tanh_c);
+    for j in 0..h {
+        h_out[j] = m * o[j] * tanh_c[j];
+    }
+}
+
+/// One row and lag of the backward: from the saved activations `a: [4H]`, `c_prev`, `tanh_c`
+/// and the incoming `dh`, `dc` (updated in place to `dc_{t-1}`), the pre-activation gradient
+/// `d: [4H]`.
+#[inline(always)]
+fn cell_backward_body(
+    a: &[f32],
+    c_prev: &[f32],
+    tanh_c: &[f32],
+    m: f32,
+    dh: &[f32],
+    dc: &mut [f32],
+    d: &mut [f32],
+) {
+    let h = c_prev.len();
+    let (i, rest) = a.split_at(h);
+    let (f, rest) = rest.split_at(h);
+    let (gg, o) = rest.split_at(h);
+    let (d_i, rest) = d.split_at_mut(h);
+    let (d_f, rest) = rest.split_at_mut(h);
+    let (d_g, d_o) = rest.split_at_mut(h);
+    for j in 0..h {
+        let th = tanh_c[j];
+        let dh_m = dh[j] * m;
+        let dc_raw = m * (dc[j] + dh_m * o[j] * (1.0 - th * th));
+        d_i[j] = dc_raw * gg[j] * i[j] * (1.0 - i[j]);
+        d_f[j] = dc_raw * c_prev[j] * f[j] * (1.0 - f[j]);
+        d_g[j] = dc_raw * i[j] * (1.0 - gg[j] * gg[j]);
+        d_o[j] = dh_m * th * o[j] * (1.0 - o[j]);
+        dc[j] = dc_raw * f[j];
+    }
+}
+
+/// The same bodies compiled for AVX2 + FMA (8 lanes), chosen at run time.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn cell_forward(
+        z: &mut [f32],
+        m: f32,
+        cp: &[f32],
+        tc: &mut [f32],
+        c: &mut [f32],
+        h: &mut [f32],
+    ) {
+        super::cell_forward_body(z, m, cp, tc, c, h)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn cell_backward(
+        a: &[f32],
+        cp: &[f32],
+        tc: &[f32],
+        m: f32,
+        dh: &[f32],
+        dc: &mut [f32],
+        d: &mut [f32],
+    ) {
+        super::cell_backward_body(a, cp, tc, m, dh, dc, d)
+    }
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn cell_forward(z: &mut [f32], m: f32, cp: &[f32], tc: &mut [f32], c: &mut [f32], h: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 and FMA (checked above).
+        return unsafe { avx2::cell_forward(z, m, cp, tc, c, h) };
+    }
+    cell_forward_body(z, m, cp, tc, c, h)
+}
+
+fn cell_backward(
+    a: &[f32],
+    cp: &[f32],
+    tc: &[f32],
+    m: f32,
+    dh: &[f32],
+    dc: &mut [f32],
+    d: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 and FMA (checked above).
+        return unsafe { avx2::cell_backward(a, cp, tc, m, dh, dc, d) };
+    }
+    cell_backward_body(a, cp, tc, m, dh, dc, d)
+}
+
 /// `dst[m x n] (+)= lhs[m x k] * rhs[k x n]` with explicit row/column strides, single-threaded.
 #[allow(clippy::too_many_arguments)]
 fn gemm_strided(
@@ -343,21 +470,15 @@ fn forward(
                 }
                 for r in 0..rows {
                     let z = &mut act[r * n * g + t * g..r * n * g + (t + 1) * g];
-                    sigmoid_slice(&mut z[..2 * h]);
-                    tanh_slice(&mut z[2 * h..3 * h]);
-                    sigmoid_slice(&mut z[3 * h..]);
-                    let mt = m[r * n + t];
                     let s = slot(r);
-                    let (cprev, tanh_ct) = (&cp[s..s + h], &mut tc[s..s + h]);
-                    for j in 0..h {
-                        let c = mt * (z[h + j] * cprev[j] + z[j] * z[2 * h + j]);
-                        c_cur[j] = c;
-                        tanh_ct[j] = c;
-                    }
-                    tanh_slice(tanh_ct);
-                    for j in 0..h {
-                        h_cur[j] = mt * z[3 * h + j] * tanh_ct[j];
-                    }
+                    cell_forward(
+                        z,
+                        m[r * n + t],
+                        &cp[s..s + h],
+                        &mut tc[s..s + h],
+                        &mut c_cur,
+                        &mut h_cur,
+                    );
                     if t + 1 < n {
                         let s_next = if save { s + h } else { s };
                         hp[s_next..s_next + h].copy_from_slice(&h_cur);
@@ -405,19 +526,7 @@ fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
                     let mt = s.mask[rg * n + t];
                     let d = &mut dz[r * n * g + t * g..r * n * g + (t + 1) * g];
                     let (dhr, dcr) = (&dh[r * h..(r + 1) * h], &mut dc[r * h..(r + 1) * h]);
-                    for j in 0..h {
-                        let (i, f, gg, o) = (a[j], a[h + j], a[2 * h + j], a[3 * h + j]);
-                        let th = tc[j];
-                        let dh_m = dhr[j] * mt;
-                        let dc_t = dcr[j] + dh_m * o * (1.0 - th * th);
-                        let d_o = dh_m * th;
-                        let dc_raw = mt * dc_t;
-                        d[j] = dc_raw * gg * i * (1.0 - i);
-                        d[h + j] = dc_raw * cp[j] * f * (1.0 - f);
-                        d[2 * h + j] = dc_raw * i * (1.0 - gg * gg);
-                        d[3 * h + j] = d_o * o * (1.0 - o);
-                        dcr[j] = dc_raw * f;
-                    }
+                    cell_backward(a, cp, tc, mt, dhr, dcr, d);
                 }
                 // dh_{t-1} = dz_t W_hh^T (h_0 is a constant: nothing below t = 0).
                 if t > 0 {
