@@ -68,7 +68,7 @@ impl CameraRigConfig {
         if self.width < 8 || self.width > 4096 {
             return Err(("width", format!("must be in 8..=4096, got {}", self.width)));
         }
-        if self.height < 8 || self.height > 4096 || self.height % 2 != 0 {
+        if self.height < 8 || self.height > 4096 || !self.height.is_multiple_of(2) {
             return Err((
                 "height",
                 format!("must be even and in 8..=4096, got {}", self.height),

@@ -8,6 +8,9 @@
 //! Entry points: [`VecEnv`] (Gymnasium-style `reset(seed)` / `step(actions)`),
 //! [`EnvConfig`] (every tunable, paper defaults), [`validation`] (the paper's protocol).
 
+// Config validation writes `!(x >= 0.0)` on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod camera;
 pub mod config;
 pub mod controller;

@@ -15,7 +15,7 @@ fn scripted_actions(obs: &[Observation], t: u32) -> Vec<AssistantAction> {
                 0.2 * phase,
                 -0.1,
                 0.1 * phase,
-                if t % 37 == 0 { 1.0 } else { -1.0 },
+                if t.is_multiple_of(37) { 1.0 } else { -1.0 },
                 if t % 11 < 3 { 1.0 } else { -1.0 },
                 if t % 17 < 2 { 1.0 } else { -1.0 },
             ])
@@ -34,7 +34,11 @@ fn rollout(
     let mut prints = Vec::new();
     for t in t0..t0 + steps {
         let actions = scripted_actions(&obs, t);
-        let results = env.step(if t % 2 == 0 { Some(&actions) } else { None });
+        let results = env.step(if t.is_multiple_of(2) {
+            Some(&actions)
+        } else {
+            None
+        });
         prints.push(fingerprint(&results));
         obs = results.into_iter().map(|r| r.obs).collect();
     }
