@@ -22,5 +22,9 @@ pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
 
 /// Exit code for an error: 2 when any error in the chain is [`BadInput`], else 1.
 pub fn exit_code(err: &anyhow::Error) -> i32 {
-    if err.chain().any(|e| e.downcast_ref::<BadInput>().is_some()) { 2 } else { 1 }
+    if err.chain().any(|e| e.downcast_ref::<BadInput>().is_some()) {
+        2
+    } else {
+        1
+    }
 }
