@@ -108,7 +108,7 @@ pub struct CurvePoint {
     pub iterations: u64,
     /// Mean episode cost of the deterministic policy on the fixed evaluation episodes.
     pub eval_cost: f32,
-    /// The decoder's velocity MSE on a fixed evaluation batch (shared-td3 only).
+    /// The decoder's velocity MSE over the evaluation episodes' steps (shared-td3 only).
     pub decoder_velocity_mse: Option<f32>,
 }
 
@@ -166,24 +166,31 @@ impl History {
     }
 }
 
-/// Deterministic actions for a batch of envs: `[E]` forces.
-fn policy(learner: &SharedTd3, hist: &[History], envs: &[PointMass], device: &Device) -> Vec<f32> {
+/// Deterministic actions `[E]` for a batch of envs and, for shared-td3, the decoder's velocity
+/// estimates `[E]`.
+fn policy(
+    learner: &SharedTd3,
+    hist: &[History],
+    envs: &[PointMass],
+    device: &Device,
+) -> (Vec<f32>, Option<Vec<f32>>) {
     let (e, n) = (envs.len(), hist[0].n);
     let (mut win, mut mask) = (Vec::with_capacity(e * n * 2), Vec::with_capacity(e * n));
     for h in hist {
         h.window(&mut win, &mut mask);
     }
     let s_a: Vec<f32> = envs.iter().map(|m| m.x).collect();
-    let a = learner.act(
-        Tensor::from_data(TensorData::new(win, [e, n, 2]), device),
-        Tensor::from_data(TensorData::new(mask, [e, n]), device),
-        Tensor::from_data(TensorData::new(s_a, [e, 1]), device),
-    );
-    a.into_data().try_to_vec::<f32>().expect("f32 actions")
+    let s_t = Tensor::<3>::from_data(TensorData::new(win, [e, n, 2]), device);
+    let mask = Tensor::<2>::from_data(TensorData::new(mask, [e, n]), device);
+    let s_a = Tensor::<2>::from_data(TensorData::new(s_a, [e, 1]), device);
+    let a = learner.act(s_t.clone(), mask.clone(), s_a);
+    let to_vec = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().expect("f32 values");
+    (to_vec(a), learner.decode(s_t, mask).map(to_vec))
 }
 
-/// Mean episode cost of the deterministic policy over `episodes` fixed episodes (own seed).
-pub fn evaluate(learner: &SharedTd3, c: &PomdpConfig, device: &Device) -> f32 {
+/// The deterministic policy on the fixed evaluation episodes (own seed): the mean episode cost
+/// and, for shared-td3, the decoder's mean squared velocity error over all their steps.
+pub fn evaluate(learner: &SharedTd3, c: &PomdpConfig, device: &Device) -> (f32, Option<f32>) {
     let mut rng = ChaCha8Rng::seed_from_u64(0xe7a1);
     let mut envs: Vec<PointMass> = (0..c.eval_episodes)
         .map(|_| PointMass::reset(&mut rng, c.episode_len))
@@ -194,9 +201,18 @@ pub fn evaluate(learner: &SharedTd3, c: &PomdpConfig, device: &Device) -> f32 {
     for h in &mut hist {
         h.push([0.0, 0.0]);
     }
-    let mut total = 0.0;
+    let (mut total, mut sq_err) = (0.0, 0.0);
+    let mut decoded = false;
     for _ in 0..c.episode_len {
-        let actions = policy(learner, &hist, &envs, device);
+        let (actions, v_hat) = policy(learner, &hist, &envs, device);
+        if let Some(v_hat) = &v_hat {
+            decoded = true;
+            sq_err += envs
+                .iter()
+                .zip(v_hat)
+                .map(|(m, v)| (m.v - v).powi(2))
+                .sum::<f32>();
+        }
         for ((env, h), &u) in envs.iter_mut().zip(&mut hist).zip(&actions) {
             let x_before = env.x;
             let (cost, _) = env.step(u);
@@ -204,7 +220,11 @@ pub fn evaluate(learner: &SharedTd3, c: &PomdpConfig, device: &Device) -> f32 {
             h.push([x_before, u]);
         }
     }
-    total / c.eval_episodes as f32
+    let steps = (c.eval_episodes * c.episode_len) as f32;
+    (
+        total / c.eval_episodes as f32,
+        decoded.then_some(sq_err / steps),
+    )
 }
 
 /// Mean episode cost of a fixed controller `u = f(x, v)` on the evaluation episodes (baselines).
@@ -248,30 +268,19 @@ pub fn train(c: &PomdpConfig, device: &Device) -> Vec<CurvePoint> {
         h.push([0.0, 0.0]);
     }
 
-    // A fixed batch for the decoder's error, drawn once the warm-up data exists.
-    let mut eval_batch = None;
     let mut curve = Vec::new();
-    for step in 0..c.total_steps {
-        if step == c.warmup_steps {
-            let mut probe = replay.clone();
-            probe.reseed(99);
-            eval_batch = Some(
-                probe
-                    .sample(256)
-                    .expect("warm-up data")
-                    .to_device(&rcfg, device),
-            );
+    let point = |learner: &SharedTd3, env_steps| {
+        let (eval_cost, decoder_velocity_mse) = evaluate(learner, c, device);
+        CurvePoint {
+            env_steps,
+            iterations: learner.iteration(),
+            eval_cost,
+            decoder_velocity_mse,
         }
+    };
+    for step in 0..c.total_steps {
         if step >= c.warmup_steps && (step - c.warmup_steps).is_multiple_of(c.eval_every) {
-            curve.push(CurvePoint {
-                env_steps: step * c.num_envs,
-                iterations: learner.iteration(),
-                eval_cost: evaluate(&learner, c, device),
-                decoder_velocity_mse: eval_batch
-                    .as_ref()
-                    .and_then(|b| learner.decoder_eval(b))
-                    .map(|g| g[0]),
-            });
+            curve.push(point(&learner, step * c.num_envs));
         }
         let actions: Vec<f32> = if step < c.warmup_steps {
             (0..c.num_envs)
@@ -279,6 +288,7 @@ pub fn train(c: &PomdpConfig, device: &Device) -> Vec<CurvePoint> {
                 .collect()
         } else {
             policy(&learner, &hist, &envs, device)
+                .0
                 .into_iter()
                 .map(|u| (u + noise.sample(&mut rng)).clamp(-1.0, 1.0))
                 .collect()
@@ -322,15 +332,7 @@ pub fn train(c: &PomdpConfig, device: &Device) -> Vec<CurvePoint> {
             }
         }
     }
-    curve.push(CurvePoint {
-        env_steps: c.total_steps * c.num_envs,
-        iterations: learner.iteration(),
-        eval_cost: evaluate(&learner, c, device),
-        decoder_velocity_mse: eval_batch
-            .as_ref()
-            .and_then(|b| learner.decoder_eval(b))
-            .map(|g| g[0]),
-    });
+    curve.push(point(&learner, c.total_steps * c.num_envs));
     curve
 }
 
@@ -341,7 +343,8 @@ mod tests {
     /// Mean episode cost (lower is better) the trained policy must reach within the budget
     /// (1 000 env steps x 4 envs, 4 000 iterations). Measured on the evaluation episodes: zero
     /// force 128.4, the best memoryless law `u = -k x` 17.3, a full-state PD law 2.8; the
-    /// untrained actor ~135, the trained one ~3.5 (curve in `docs/notes/issue-4.md`).
+    /// untrained actor ~135, the trained one 3.0-4.3 over seeds 1-5 (curve in
+    /// `docs/notes/issue-4.md`).
     const RETURN_THRESHOLD: f32 = 8.0;
 
     #[test]

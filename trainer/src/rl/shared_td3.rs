@@ -481,6 +481,13 @@ impl SharedTd3 {
         self.actor.valid().forward(x, s_a.inner())
     }
 
+    /// The decoder's estimate `y_hat: [B, d_target]` (raw: logits for the BCE groups) for a batch
+    /// of windows `s_t: [B, n, d_lag]`, `mask: [B, n]`, without gradient; `None` for the ablations.
+    pub fn decode(&self, s_t: Tensor<3>, mask: Tensor<2>) -> Option<Tensor<2>> {
+        let decoder = self.decoder.as_ref()?.valid();
+        Some(decoder.forward(self.encoder.valid().forward(s_t.inner(), mask.inner())))
+    }
+
     /// The decoder's per-group losses on `batch` without training (none for the ablations).
     pub fn decoder_eval(&self, batch: &Batch) -> Option<Vec<f32>> {
         let decoder = self.decoder.as_ref()?.valid();
