@@ -141,10 +141,12 @@ def time_variant(variant, n, args):
     learner, b = Learner(variant), batch(args.batch, n)
     for _ in range(args.warmup):
         learner.update(b)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(args.iters):
         learner.update(b)
-    return (time.perf_counter() - t0) * 1e3 / args.iters
+    wall = (time.perf_counter() - t0) * 1e3 / args.iters
+    cpu = (time.process_time() - c0) * 1e3 / args.iters  # all threads: insensitive to other load
+    return wall, cpu
 
 
 def main():
@@ -160,12 +162,14 @@ def main():
     results = []
     for n in [int(v) for v in args.seq_lens.split(",")]:
         ms = {v: time_variant(v, n, args) for v in ("shared-td3", "no-temporal-decoder", "standard-td3")}
-        r = {"seq_len": n, "shared_ms": ms["shared-td3"], "no_decoder_ms": ms["no-temporal-decoder"],
-             "standard_ms": ms["standard-td3"]}
+        r = {"seq_len": n, "shared_ms": ms["shared-td3"][0], "no_decoder_ms": ms["no-temporal-decoder"][0],
+             "standard_ms": ms["standard-td3"][0], "shared_cpu_ms": ms["shared-td3"][1],
+             "no_decoder_cpu_ms": ms["no-temporal-decoder"][1], "standard_cpu_ms": ms["standard-td3"][1]}
         r["shared_over_standard"] = r["shared_ms"] / r["standard_ms"]
         r["no_decoder_over_standard"] = r["no_decoder_ms"] / r["standard_ms"]
         print(f"n={n}: shared {r['shared_ms']:.2f} ms, no-dec {r['no_decoder_ms']:.2f} ms, standard "
-              f"{r['standard_ms']:.2f} ms, ratios {r['shared_over_standard']:.2f} / {r['no_decoder_over_standard']:.2f}",
+              f"{r['standard_ms']:.2f} ms, ratios {r['shared_over_standard']:.2f} / {r['no_decoder_over_standard']:.2f}; "
+              f"CPU ms shared {r['shared_cpu_ms']:.1f}, no-dec {r['no_decoder_cpu_ms']:.1f}, standard {r['standard_cpu_ms']:.1f}",
               flush=True)
         results.append(r)
     out = dict(results[0])
