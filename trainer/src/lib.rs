@@ -6,6 +6,7 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod error;

@@ -1,0 +1,346 @@
+//! Checkpoints on disk: `checkpoints/<step>/` holds named files plus `manifest.json` with each
+//! file's length and CRC-32. A checkpoint is written into a temp directory, every file and the
+//! directory fsynced, then renamed into place, so a crash or a full disk never leaves a
+//! half-written checkpoint under a step name and never touches the earlier ones. Loading
+//! verifies every checksum; a corrupt or truncated checkpoint is reported and skipped.
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const MANIFEST: &str = "manifest.json";
+
+/// One file's entry in the manifest.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileEntry {
+    pub len: u64,
+    pub crc32: u32,
+}
+
+/// The manifest of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub step: u64,
+    pub files: BTreeMap<String, FileEntry>,
+}
+
+/// Why a checkpoint could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{dir}: missing or unreadable manifest: {why}")]
+    Manifest { dir: PathBuf, why: String },
+    #[error("{dir}: file `{file}` is missing or unreadable: {why}")]
+    Missing {
+        dir: PathBuf,
+        file: String,
+        why: String,
+    },
+    #[error("{dir}: file `{file}` is corrupt ({why})")]
+    Corrupt {
+        dir: PathBuf,
+        file: String,
+        why: String,
+    },
+}
+
+/// A verified checkpoint's files, by name.
+#[derive(Debug)]
+pub struct Loaded {
+    pub step: u64,
+    pub dir: PathBuf,
+    pub files: BTreeMap<String, Vec<u8>>,
+}
+
+/// The checkpoints of one run directory.
+#[derive(Clone, Debug)]
+pub struct Store {
+    root: PathBuf,
+}
+
+impl Store {
+    /// `root` is the run's `checkpoints/` directory (created on the first write).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    pub fn dir(&self, step: u64) -> PathBuf {
+        self.root.join(step.to_string())
+    }
+
+    /// Writes checkpoint `step` atomically. An existing checkpoint of the same step is
+    /// replaced only once the new one is complete on disk.
+    pub fn write(&self, step: u64, files: &[(&str, &[u8])]) -> anyhow::Result<PathBuf> {
+        std::fs::create_dir_all(&self.root)
+            .with_context(|| format!("creating {}", self.root.display()))?;
+        let tmp = self
+            .root
+            .join(format!(".tmp-{step}-{}", std::process::id()));
+        let result = self.write_into(&tmp, step, files);
+        if let Err(e) = result {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+        let target = self.dir(step);
+        if target.exists() {
+            // Move the old one aside first so that the rename cannot fail on a non-empty dir.
+            let old = self
+                .root
+                .join(format!(".old-{step}-{}", std::process::id()));
+            std::fs::rename(&target, &old)
+                .with_context(|| format!("moving aside {}", target.display()))?;
+            std::fs::rename(&tmp, &target)
+                .with_context(|| format!("renaming into {}", target.display()))?;
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&tmp, &target)
+                .with_context(|| format!("renaming into {}", target.display()))?;
+        }
+        sync_dir(&self.root);
+        Ok(target)
+    }
+
+    fn write_into(&self, tmp: &Path, step: u64, files: &[(&str, &[u8])]) -> anyhow::Result<()> {
+        let _ = std::fs::remove_dir_all(tmp);
+        std::fs::create_dir_all(tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let mut manifest = Manifest {
+            step,
+            files: BTreeMap::new(),
+        };
+        for (name, bytes) in files {
+            anyhow::ensure!(
+                !name.is_empty()
+                    && *name != MANIFEST
+                    && !name.contains(['/', '\\'])
+                    && !name.starts_with('.'),
+                "invalid checkpoint file name `{name}`"
+            );
+            write_synced(&tmp.join(name), bytes)?;
+            manifest.files.insert(
+                name.to_string(),
+                FileEntry {
+                    len: bytes.len() as u64,
+                    crc32: crc32fast::hash(bytes),
+                },
+            );
+        }
+        write_synced(&tmp.join(MANIFEST), &serde_json::to_vec_pretty(&manifest)?)?;
+        sync_dir(tmp);
+        Ok(())
+    }
+
+    /// Steps of the complete-looking checkpoints (directories named by a number), ascending.
+    pub fn steps(&self) -> Vec<u64> {
+        let mut steps: Vec<u64> = std::fs::read_dir(&self.root)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.path().is_dir())
+            .filter_map(|e| e.file_name().to_str()?.parse().ok())
+            .collect();
+        steps.sort_unstable();
+        steps
+    }
+
+    /// Reads and verifies checkpoint `step`.
+    pub fn load(&self, step: u64) -> Result<Loaded, CheckpointError> {
+        let dir = self.dir(step);
+        let text = std::fs::read(dir.join(MANIFEST)).map_err(|e| CheckpointError::Manifest {
+            dir: dir.clone(),
+            why: e.to_string(),
+        })?;
+        let manifest: Manifest =
+            serde_json::from_slice(&text).map_err(|e| CheckpointError::Manifest {
+                dir: dir.clone(),
+                why: e.to_string(),
+            })?;
+        if manifest.step != step {
+            return Err(CheckpointError::Manifest {
+                dir,
+                why: format!("manifest says step {}", manifest.step),
+            });
+        }
+        let mut files = BTreeMap::new();
+        for (name, entry) in &manifest.files {
+            let bytes = std::fs::read(dir.join(name)).map_err(|e| CheckpointError::Missing {
+                dir: dir.clone(),
+                file: name.clone(),
+                why: e.to_string(),
+            })?;
+            if bytes.len() as u64 != entry.len {
+                return Err(CheckpointError::Corrupt {
+                    dir,
+                    file: name.clone(),
+                    why: format!("{} bytes, manifest says {}", bytes.len(), entry.len),
+                });
+            }
+            let crc = crc32fast::hash(&bytes);
+            if crc != entry.crc32 {
+                return Err(CheckpointError::Corrupt {
+                    dir,
+                    file: name.clone(),
+                    why: format!("crc32 {crc:08x}, manifest says {:08x}", entry.crc32),
+                });
+            }
+            files.insert(name.clone(), bytes);
+        }
+        Ok(Loaded { step, dir, files })
+    }
+
+    /// The newest checkpoint that verifies, plus the errors of newer ones that did not.
+    pub fn load_newest_valid(&self) -> (Option<Loaded>, Vec<CheckpointError>) {
+        let mut skipped = Vec::new();
+        for step in self.steps().into_iter().rev() {
+            match self.load(step) {
+                Ok(l) => return (Some(l), skipped),
+                Err(e) => skipped.push(e),
+            }
+        }
+        (None, skipped)
+    }
+
+    /// Deletes the checkpoints that [`retention`] says to drop; returns their steps.
+    pub fn prune(&self, keep_last: usize) -> anyhow::Result<Vec<u64>> {
+        let drop = retention(&self.steps(), keep_last);
+        for s in &drop {
+            std::fs::remove_dir_all(self.dir(*s))
+                .with_context(|| format!("removing {}", self.dir(*s).display()))?;
+        }
+        Ok(drop)
+    }
+}
+
+/// Which checkpoints to delete so that the newest `keep_last` remain (at least one is always
+/// kept). `steps` may be in any order; the result is ascending.
+pub fn retention(steps: &[u64], keep_last: usize) -> Vec<u64> {
+    let mut sorted = steps.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let keep = keep_last.max(1);
+    let n = sorted.len().saturating_sub(keep);
+    sorted.truncate(n);
+    sorted
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let mut f =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(bytes)
+        .with_context(|| format!("writing {}", path.display()))?;
+    f.sync_all()
+        .with_context(|| format!("syncing {}", path.display()))?;
+    Ok(())
+}
+
+fn sync_dir(dir: &Path) {
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("wingman-ckpt-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn round_trip_and_newest_valid() {
+        let store = Store::new(scratch("rt"));
+        store
+            .write(100, &[("model.bin", b"aaaa"), ("replay.bin", b"bb")])
+            .unwrap();
+        store
+            .write(200, &[("model.bin", b"cccc"), ("replay.bin", b"dd")])
+            .unwrap();
+        assert_eq!(store.steps(), vec![100, 200]);
+        let (l, skipped) = store.load_newest_valid();
+        let l = l.unwrap();
+        assert_eq!(
+            (l.step, l.files["model.bin"].as_slice()),
+            (200, b"cccc".as_slice())
+        );
+        assert!(skipped.is_empty());
+    }
+
+    #[test]
+    fn corrupt_and_truncated_checkpoints_are_skipped_with_a_reason() {
+        let store = Store::new(scratch("corrupt"));
+        store.write(1, &[("model.bin", b"good")]).unwrap();
+        store.write(2, &[("model.bin", b"good2")]).unwrap();
+        store.write(3, &[("model.bin", b"good3")]).unwrap();
+        // 3: flipped bytes; 2: truncated.
+        std::fs::write(store.dir(3).join("model.bin"), b"bad3!").unwrap();
+        std::fs::write(store.dir(2).join("model.bin"), b"go").unwrap();
+        let (l, skipped) = store.load_newest_valid();
+        assert_eq!(l.unwrap().step, 1);
+        assert_eq!(skipped.len(), 2);
+        let msgs: Vec<String> = skipped.iter().map(|e| e.to_string()).collect();
+        assert!(
+            msgs[0].contains("crc32") && msgs[0].contains("model.bin"),
+            "{}",
+            msgs[0]
+        );
+        assert!(msgs[1].contains("bytes"), "{}", msgs[1]);
+        // A missing manifest (e.g. a directory made by hand) is skipped too.
+        std::fs::create_dir_all(store.dir(9)).unwrap();
+        let (l, skipped) = store.load_newest_valid();
+        assert_eq!(l.unwrap().step, 1);
+        assert!(skipped[0].to_string().contains("manifest"));
+    }
+
+    #[test]
+    fn a_failed_write_keeps_the_earlier_checkpoint() {
+        let store = Store::new(scratch("fail"));
+        store.write(5, &[("model.bin", b"v1")]).unwrap();
+        // An invalid name fails half-way through, after a first file was written.
+        assert!(
+            store
+                .write(5, &[("model.bin", b"v2"), ("../escape", b"x")])
+                .is_err()
+        );
+        let l = store.load(5).unwrap();
+        assert_eq!(l.files["model.bin"], b"v1");
+        // No temp directories are left behind.
+        let names: Vec<String> = std::fs::read_dir(&store.root)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, vec!["5".to_string()]);
+        // Replacing a step with a complete new checkpoint works.
+        store.write(5, &[("model.bin", b"v3")]).unwrap();
+        assert_eq!(store.load(5).unwrap().files["model.bin"], b"v3");
+    }
+
+    #[test]
+    fn retention_by_hand() {
+        assert_eq!(retention(&[30, 10, 20, 40], 2), vec![10, 20]);
+        assert_eq!(retention(&[10], 3), Vec::<u64>::new());
+        assert_eq!(retention(&[10, 20], 0), vec![10], "always keeps one");
+        let store = Store::new(scratch("prune"));
+        for s in [1, 2, 3, 4] {
+            store.write(s, &[("m", b"x")]).unwrap();
+        }
+        assert_eq!(store.prune(2).unwrap(), vec![1, 2]);
+        assert_eq!(store.steps(), vec![3, 4]);
+    }
+
+    proptest! {
+        #[test]
+        fn retention_keeps_the_newest(steps in proptest::collection::vec(0u64..1000, 0..30), keep in 0usize..10) {
+            let drop = retention(&steps, keep);
+            let mut uniq = steps.clone();
+            uniq.sort_unstable();
+            uniq.dedup();
+            let kept: Vec<u64> = uniq.iter().copied().filter(|s| !drop.contains(s)).collect();
+            prop_assert_eq!(kept.len(), uniq.len().min(keep.max(1)));
+            prop_assert!(drop.iter().all(|d| kept.iter().all(|k| d < k)));
+        }
+    }
+}
