@@ -14,5 +14,6 @@ pub mod fsio;
 pub mod logging;
 pub mod output;
 pub mod progress;
+pub mod records;
 pub mod render_cmd;
 pub mod rl;

@@ -1,0 +1,136 @@
+//! envsim's named observations to the learner's flat records (the layouts of
+//! `envsim::obs`), with the perception latent filled in: one `s_T` lag, `s_A`, `s_C`, the
+//! action and the decoder targets `y` of one env step, ready for `rl::replay::Transition`.
+
+use envsim::obs::{
+    AssistantAction, CriticState, DecoderTargets, LATENT_DIM, Observation, PilotAction,
+    TemporalRecord,
+};
+
+/// Width of `s_A`: the current latent plus the pilot's current action.
+pub const ACTOR_DIM: usize = LATENT_DIM + PilotAction::DIM;
+/// Width of `s_C`: the privileged state plus the current latent.
+pub const CRITIC_DIM: usize = CriticState::DIM + LATENT_DIM;
+
+/// The flat records of one env step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecords {
+    /// `[latent_{t-1}, pilot_{t-1}, assistant_{t-1}]`, `[36]`.
+    pub lag: [f32; TemporalRecord::DIM],
+    /// `[latent_t, pilot_t]`, `[29]`.
+    pub s_a: [f32; ACTOR_DIM],
+    /// `[privileged_t, latent_t]`, `[63]`.
+    pub s_c: [f32; CRITIC_DIM],
+    /// `[9]`.
+    pub y: [f32; DecoderTargets::DIM],
+}
+
+/// Normalisation of pilot actions into the assistant's units (see `envsim::obs`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scales {
+    pub speed: f32,
+    pub yaw_rate: f32,
+}
+
+impl Scales {
+    pub fn from_env(cfg: &envsim::EnvConfig) -> Self {
+        Self {
+            speed: cfg.controller.assistant_speed_scale,
+            yaw_rate: cfg.controller.assistant_yaw_rate_scale,
+        }
+    }
+}
+
+/// Builds the records of an observation given the previous and the current mean latents.
+pub fn step_records(
+    obs: &Observation,
+    prev_latent: &[f32; LATENT_DIM],
+    latent: &[f32; LATENT_DIM],
+    s: Scales,
+) -> StepRecords {
+    let mut r = StepRecords {
+        lag: [0.0; TemporalRecord::DIM],
+        s_a: [0.0; ACTOR_DIM],
+        s_c: [0.0; CRITIC_DIM],
+        y: [0.0; DecoderTargets::DIM],
+    };
+    TemporalRecord {
+        latent: *prev_latent,
+        ..obs.temporal
+    }
+    .write_to(&mut r.lag, s.speed, s.yaw_rate);
+    r.s_a[..LATENT_DIM].copy_from_slice(latent);
+    obs.actor
+        .pilot
+        .write_to(&mut r.s_a[LATENT_DIM..], s.speed, s.yaw_rate);
+    obs.critic
+        .write_to(&mut r.s_c[..CriticState::DIM], s.speed, s.yaw_rate);
+    r.s_c[CriticState::DIM..].copy_from_slice(latent);
+    obs.targets.write_to(&mut r.y);
+    r
+}
+
+/// The action as the learner stores it, `[7]`.
+pub fn action_record(a: &AssistantAction) -> [f32; AssistantAction::DIM] {
+    let mut out = [0.0; AssistantAction::DIM];
+    a.write_to(&mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::shared_td3::SharedTd3Config;
+    use envsim::{AutoReset, EnvConfig, VecEnv};
+
+    #[test]
+    fn layouts_match_the_learners_default_dims() {
+        let c = SharedTd3Config::new();
+        assert_eq!(
+            (c.d_lag, c.d_actor, c.d_critic, c.d_action, c.d_target()),
+            (
+                TemporalRecord::DIM,
+                ACTOR_DIM,
+                CRITIC_DIM,
+                AssistantAction::DIM,
+                DecoderTargets::DIM
+            )
+        );
+    }
+
+    #[test]
+    fn records_carry_the_latents_and_the_observation() {
+        let mut env = VecEnv::new(
+            EnvConfig {
+                num_envs: 1,
+                physics_shards: 1,
+                ..EnvConfig::default()
+            },
+            AutoReset::Off,
+        )
+        .unwrap();
+        env.reset(5);
+        let a = AssistantAction::from_slice(&[0.5, -0.25, 0.0, 0.1, 1.0, -1.0, 1.0]);
+        let obs = env.step(Some(&[a])).pop().unwrap().obs;
+        let prev = [0.25; LATENT_DIM];
+        let cur: [f32; LATENT_DIM] = std::array::from_fn(|i| i as f32);
+        let r = step_records(
+            &obs,
+            &prev,
+            &cur,
+            Scales {
+                speed: 2.0,
+                yaw_rate: 1.0,
+            },
+        );
+        assert_eq!(&r.lag[..LATENT_DIM], &prev);
+        // The lag's assistant part is the action just taken; the pilot part is normalised.
+        assert_eq!(&r.lag[LATENT_DIM + 5..], &action_record(&a));
+        assert_eq!(r.lag[LATENT_DIM], obs.temporal.prev_pilot.velocity.x / 2.0);
+        assert_eq!(&r.s_a[..LATENT_DIM], &cur);
+        assert_eq!(r.s_a[LATENT_DIM + 3], obs.actor.pilot.yaw_rate);
+        assert_eq!(&r.s_c[CriticState::DIM..], &cur);
+        assert_eq!(r.s_c[0], obs.critic.position.x);
+        assert_eq!(r.y[..3], obs.targets.linear_velocity.to_array());
+    }
+}
