@@ -192,7 +192,8 @@ impl Forward {
 }
 
 /// `e^x` without libm: range reduction to `r in [-ln2/2, ln2/2]`, a degree-6 polynomial and an
-/// exponent bit shift; branch-free so loops over slices vectorise. Relative error < 2e-7.
+/// exponent bit shift; branch-free so loops over slices vectorise. Relative error < 5e-7 on
+/// [-20, 20] (tested).
 #[inline(always)]
 fn exp_fast(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
