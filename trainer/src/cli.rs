@@ -44,6 +44,8 @@ pub enum Command {
     Bench(BenchCommand),
     /// Render camera images of a scene in both fidelity modes to PNGs, for people to inspect.
     Render(crate::render_cmd::RenderArgs),
+    /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
+    Perception(crate::perception_cmd::PerceptionArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -54,6 +56,8 @@ pub enum BenchCommand {
     Render(crate::bench::render::RenderBenchArgs),
     /// Milliseconds per Shared-TD3 iteration for the three variants (batch 64, n = 50 and 10).
     Update(crate::bench::update::UpdateBenchArgs),
+    /// Frozen-encoder inference per 48-view batch, and transitions per second with rendering.
+    Encode(crate::bench::encode::EncodeBenchArgs),
 }
 
 /// Runs a parsed command line.
@@ -69,6 +73,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
         Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),
         Command::Bench(BenchCommand::Update(args)) => crate::bench::update::run(&args),
+        Command::Bench(BenchCommand::Encode(args)) => crate::bench::encode::run(&args),
+        Command::Perception(args) => crate::perception_cmd::run(&args),
         Command::Render(args) => crate::render_cmd::run(&args),
     }
 }

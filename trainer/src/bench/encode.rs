@@ -1,0 +1,179 @@
+//! `trainer bench encode`: the perception step of the policy loop, on this machine. A batch is
+//! one vector step of `--envs` envs (24: 48 views): render both low-fidelity cameras of every
+//! env (each env in its own random scene, a fresh random pose per batch), then encode all views
+//! in one batched forward of the frozen encoder to the mean latents. Reports encoder
+//! milliseconds per batch and views per second, and transitions per second with rendering
+//! included (rendering and encoding run one after the other, as in the loop). Median of
+//! `--repeats` timed runs.
+
+use crate::perception::dataset::Dims;
+use crate::perception::encoder::FrozenEncoder;
+use envsim::camera::{CameraRig, CameraRigConfig};
+use envsim::math::{UavPose, Vec3};
+use envsim::scene::{Scene, SceneConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, clap::Args)]
+pub struct EncodeBenchArgs {
+    /// Envs per batch (two camera views each).
+    #[arg(long, default_value_t = 24)]
+    pub envs: usize,
+    /// Batches per timed run.
+    #[arg(long, default_value_t = 20)]
+    pub batches: u32,
+    /// Timed runs; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    /// Exported encoder directory; default: an untrained encoder of the perception config's
+    /// `[model]` and `[env.camera]` (the cost does not depend on the weights).
+    #[arg(long, value_name = "DIR")]
+    pub encoder: Option<PathBuf>,
+    /// Perception config for the untrained encoder (`trainer perception`'s TOML and `--set`).
+    #[command(flatten)]
+    pub config: crate::cli::ConfigArgs,
+    /// Print one JSON object as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Report {
+    /// Views encoded per second (encoder only).
+    views_per_s: f64,
+    /// Env transitions per second, rendering plus encoding (`envs` per batch).
+    transitions_per_s: f64,
+    /// Encoder milliseconds per batch of `views_per_batch` views.
+    encode_ms_per_batch: f64,
+    /// Rendering milliseconds per batch (low fidelity, readback included).
+    render_ms_per_batch: f64,
+    views_per_batch: usize,
+    envs: usize,
+    batches_per_run: u32,
+    runs_transitions_per_s: Vec<f64>,
+    encoder: String,
+    stem_filters: usize,
+    block_filters: [usize; 3],
+    adapter: String,
+    threads: usize,
+    cpus: usize,
+}
+
+fn random_pose(rng: &mut ChaCha8Rng) -> UavPose {
+    let r = 2.6 * rng.random::<f32>().sqrt();
+    let phi = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    UavPose {
+        position: Vec3::new(r * phi.cos(), r * phi.sin(), rng.random_range(0.4..2.8)),
+        yaw: rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[s.len() / 2]
+}
+
+pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
+    if args.envs == 0 || args.batches == 0 || args.repeats == 0 {
+        return Err(crate::error::bad_input(
+            "--envs, --batches and --repeats must be positive",
+        ));
+    }
+    let device =
+        crate::rl::device::plain_device(Default::default()).map_err(crate::error::bad_input)?;
+    let mut enc = match &args.encoder {
+        Some(dir) => FrozenEncoder::load(dir, &device)?,
+        None => {
+            let cfg = crate::perception_cmd::load_config(&args.config)?;
+            let rig = CameraRig::new(&cfg.env.camera);
+            FrozenEncoder::untrained(&cfg.model, Dims::of(&rig), &device)
+        }
+    };
+    let d = enc.meta.dims;
+    let cam_cfg = CameraRigConfig {
+        width: d.cam_width as u32,
+        height: d.cam_height as u32,
+        target_width: d.target_width as u32,
+        target_height: d.target_height as u32,
+        ..CameraRigConfig::default()
+    };
+    let rig = CameraRig::new(&cam_cfg);
+    let mut r = Renderer::new(&RendererConfig::default(), &rig)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let scene_cfg = SceneConfig::default();
+    let scenes: Vec<Scene> = (0..args.envs)
+        .map(|_| scene_cfg.generate(&mut rng))
+        .collect();
+    let mut cams = ImageBatch::zeros(0, 0, 0);
+    let mut step = |rng: &mut ChaCha8Rng, enc: &mut FrozenEncoder| -> anyhow::Result<(f64, f64)> {
+        let views: Vec<EnvView> = scenes
+            .iter()
+            .enumerate()
+            .map(|(i, scene)| EnvView {
+                scene,
+                pose: random_pose(rng),
+                appearance_seed: i as u64,
+            })
+            .collect();
+        let t = Instant::now();
+        r.render_cameras_into(&views, Fidelity::Low, &mut cams)?;
+        let t_render = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        std::hint::black_box(enc.encode(&cams)?);
+        Ok((t_render, t.elapsed().as_secs_f64()))
+    };
+    for _ in 0..3 {
+        step(&mut rng, &mut enc)?;
+    }
+    let (mut rates, mut render_s, mut encode_s) = (Vec::new(), 0.0, 0.0);
+    for _ in 0..args.repeats {
+        let t = Instant::now();
+        for _ in 0..args.batches {
+            let (a, b) = step(&mut rng, &mut enc)?;
+            render_s += a;
+            encode_s += b;
+        }
+        rates.push((args.envs as f64 * args.batches as f64) / t.elapsed().as_secs_f64());
+    }
+    let n = (args.repeats * args.batches) as f64;
+    let views = 2 * args.envs;
+    let encode_ms = 1e3 * encode_s / n;
+    let report = Report {
+        views_per_s: views as f64 / (encode_s / n),
+        transitions_per_s: median(&rates),
+        encode_ms_per_batch: encode_ms,
+        render_ms_per_batch: 1e3 * render_s / n,
+        views_per_batch: views,
+        envs: args.envs,
+        batches_per_run: args.batches,
+        runs_transitions_per_s: rates,
+        encoder: args
+            .encoder
+            .as_ref()
+            .map_or("untrained".into(), |p| p.display().to_string()),
+        stem_filters: enc.meta.model.stem_filters,
+        block_filters: enc.meta.model.block_filters,
+        adapter: r.adapter().name.clone(),
+        threads: rayon::current_num_threads(),
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    eprintln!(
+        "encode: {} envs = {} views per batch; encoder {:.1} ms per batch ({:.0} views/s); render {:.1} ms; {:.0} transitions/s with rendering (median of {})",
+        args.envs,
+        views,
+        report.encode_ms_per_batch,
+        report.views_per_s,
+        report.render_ms_per_batch,
+        report.transitions_per_s,
+        args.repeats
+    );
+    if args.json {
+        crate::output::print_json_line(&report)?;
+    }
+    Ok(())
+}

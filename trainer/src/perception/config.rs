@@ -1,0 +1,231 @@
+//! `PerceptionConfig`: the TOML of `trainer perception` (`configs/perception*.toml`). Every
+//! section has defaults; unknown fields are rejected; [`PerceptionConfig::validate`] names the
+//! offending field.
+
+use crate::rl::device::DeviceKind;
+use envsim::EnvConfig;
+use renderer::RendererConfig;
+use serde::{Deserialize, Serialize};
+
+/// The whole perception run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionConfig {
+    /// Cameras (`[env.camera]`) and scene generation (`[env.scene]`), the same sections the
+    /// training run uses, so that an exported encoder matches the policy loop's cameras.
+    pub env: EnvConfig,
+    /// The renderer, with the sensor-noise function `G_n` (`[renderer.noise]`).
+    pub renderer: RendererConfig,
+    pub dataset: DatasetConfig,
+    pub model: CmSvaeConfig,
+    pub train: TrainConfig,
+}
+
+/// Dataset generation (`[dataset]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetConfig {
+    /// Random scenes (each with `N_p` platforms drawn by `[env.scene]`).
+    pub scenes: usize,
+    /// Random poses per scene, each rendered in both modes (paper: 10).
+    pub poses_per_scene: usize,
+    /// Seed of scenes, poses and high-fidelity appearance.
+    pub seed: u64,
+    /// Fraction of poses hovering above a random platform; the rest are uniform over the arena.
+    pub over_platform_fraction: f32,
+    /// Altitude range of the uniform poses, metres above the floor.
+    pub altitude_m: [f32; 2],
+    /// Height range of the hovering poses above the platform's top, metres.
+    pub hover_m: [f32; 2],
+    /// Scenes per shard file.
+    pub scenes_per_shard: usize,
+    /// Scenes rendered per renderer call.
+    pub scenes_per_batch: usize,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 200,
+            poses_per_scene: 10,
+            seed: 0,
+            over_platform_fraction: 0.5,
+            altitude_m: [0.3, 2.8],
+            hover_m: [0.3, 2.0],
+            scenes_per_shard: 20,
+            scenes_per_batch: 4,
+        }
+    }
+}
+
+/// The CM-SVAE (`[model]`): DroNet widths, latent, decoders, loss weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CmSvaeConfig {
+    /// Latent width (paper: 24; must equal envsim's `LATENT_DIM` for the policy loop).
+    pub latent: usize,
+    /// Filters of DroNet's first 5 x 5 stride-2 convolution (DroNet: 32).
+    pub stem_filters: usize,
+    /// Filters of DroNet's three residual blocks (DroNet: 32, 64, 128).
+    pub block_filters: [usize; 3],
+    /// Hidden width of the encoder `q_RGBD` between the concatenated features and the latent.
+    pub encoder_hidden: usize,
+    /// Channels of each decoder's first feature map, halved at every upsampling stage.
+    pub decoder_channels: usize,
+    /// Stride-2 transposed-convolution stages of each decoder: the decoders start from a
+    /// `target / 2^stages` map (96 x 64 with 4 stages: 6 x 4).
+    pub decoder_stages: usize,
+    /// Depth normalisation: input and target depth is divided by this and clipped to [0, 1].
+    pub depth_max_m: f32,
+    /// Loss weights (paper: 3.0, 1.0, 0.5, 4.0, 1.0).
+    pub w_gray: f32,
+    pub w_depth: f32,
+    pub w_seg: f32,
+    pub w_kl: f32,
+    pub w_sim: f32,
+    /// Seed of the parameter initialisation.
+    pub seed: u64,
+}
+
+impl Default for CmSvaeConfig {
+    fn default() -> Self {
+        Self {
+            latent: envsim::obs::LATENT_DIM,
+            stem_filters: 16,
+            block_filters: [16, 32, 64],
+            encoder_hidden: 128,
+            decoder_channels: 32,
+            decoder_stages: 4,
+            depth_max_m: 5.0,
+            w_gray: 3.0,
+            w_depth: 1.0,
+            w_seg: 0.5,
+            w_kl: 4.0,
+            w_sim: 1.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Training (`[train]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Poses per mini-batch (each gives four camera views: left/right x low/high).
+    pub batch: usize,
+    /// Optimisation steps in total (a resumed run continues up to this).
+    pub steps: u64,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Seed of batch order, sensor noise and latent sampling.
+    pub seed: u64,
+    /// Checkpoint every this many steps (and at the end).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept (oldest deleted first).
+    pub keep_checkpoints: usize,
+    /// Log losses every this many steps.
+    pub log_every: u64,
+    /// Poses in the PNG reconstruction grid.
+    pub grid_poses: usize,
+    /// Burn backend.
+    pub device: DeviceKind,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            batch: 16,
+            steps: 2000,
+            lr: 1e-3,
+            seed: 0,
+            checkpoint_every: 250,
+            keep_checkpoints: 3,
+            log_every: 10,
+            grid_poses: 6,
+            device: DeviceKind::Flex,
+        }
+    }
+}
+
+fn pos(x: f32) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+impl PerceptionConfig {
+    /// Checks ranges; returns the offending field (dotted path) and why.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        self.env
+            .validate()
+            .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
+        self.renderer
+            .validate()
+            .map_err(|(f, why)| (format!("renderer.{f}"), why))?;
+        let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
+        let d = &self.dataset;
+        if d.scenes == 0 || d.poses_per_scene == 0 {
+            return err(
+                "dataset.scenes",
+                "scenes and poses_per_scene must be positive",
+            );
+        }
+        if !(0.0..=1.0).contains(&d.over_platform_fraction) {
+            return err("dataset.over_platform_fraction", "must be in [0, 1]");
+        }
+        for (name, r) in [
+            ("dataset.altitude_m", d.altitude_m),
+            ("dataset.hover_m", d.hover_m),
+        ] {
+            if !(pos(r[0]) && r[1] > r[0] && r[1].is_finite()) {
+                return err(name, "need 0 < min < max");
+            }
+        }
+        if d.scenes_per_shard == 0 || d.scenes_per_batch == 0 {
+            return err(
+                "dataset.scenes_per_shard",
+                "scenes_per_shard and scenes_per_batch must be positive",
+            );
+        }
+        let m = &self.model;
+        if m.latent == 0 || m.stem_filters == 0 || m.block_filters.contains(&0) {
+            return err("model.latent", "latent and filter counts must be positive");
+        }
+        if m.encoder_hidden == 0 || m.decoder_channels >> m.decoder_stages.saturating_sub(1) == 0 {
+            return err(
+                "model.decoder_channels",
+                "encoder_hidden must be positive and decoder_channels >= 2^(decoder_stages - 1)",
+            );
+        }
+        let (tw, th) = (
+            self.env.camera.target_width as usize,
+            self.env.camera.target_height as usize,
+        );
+        let s = 1usize << m.decoder_stages;
+        if m.decoder_stages == 0 || m.decoder_stages > 6 || tw % s != 0 || th % s != 0 {
+            return err(
+                "model.decoder_stages",
+                &format!("must be in 1..=6 with the target size {tw} x {th} divisible by 2^stages"),
+            );
+        }
+        if !pos(m.depth_max_m) {
+            return err("model.depth_max_m", "must be positive");
+        }
+        let w = [m.w_gray, m.w_depth, m.w_seg, m.w_kl, m.w_sim];
+        if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            return err("model.w_gray", "loss weights must be finite and >= 0");
+        }
+        let t = &self.train;
+        if t.batch < 2 || t.steps == 0 || !(t.lr.is_finite() && t.lr > 0.0) {
+            return err("train.batch", "need batch >= 2, steps > 0 and lr > 0");
+        }
+        if t.checkpoint_every == 0 || t.keep_checkpoints == 0 || t.log_every == 0 {
+            return err(
+                "train.checkpoint_every",
+                "checkpoint_every, keep_checkpoints and log_every must be positive",
+            );
+        }
+        if t.grid_poses == 0 || t.grid_poses > 64 {
+            return err("train.grid_poses", "must be in 1..=64");
+        }
+        Ok(())
+    }
+}

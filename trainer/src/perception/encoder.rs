@@ -1,0 +1,164 @@
+//! The frozen encoder of the policy loop: `F_DN` and `q_RGBD` only, on a plain (non-autodiff)
+//! device, returning the mean latent `mu` of every env from both of its cameras in one batched
+//! forward pass per step.
+//!
+//! Exported as a directory: `encoder.bpk` (burnpack of the [`Encoder`] module) and
+//! `encoder.json` ([`EncoderMeta`]: the model config, the image sizes it was trained for, the
+//! training steps and dataset seed).
+
+use super::config::CmSvaeConfig;
+use super::dataset::{Dims, push_inputs};
+use super::model::Encoder;
+use anyhow::{Context, ensure};
+use burn::module::Module;
+use burn::prelude::*;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use renderer::ImageBatch;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// `encoder.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EncoderMeta {
+    pub model: CmSvaeConfig,
+    pub dims: Dims,
+    /// Training steps behind the weights (0: untrained).
+    pub steps: u64,
+    /// Seed of the dataset it was trained on.
+    pub dataset_seed: u64,
+}
+
+/// The encoder for inference.
+pub struct FrozenEncoder {
+    encoder: Encoder,
+    pub meta: EncoderMeta,
+    device: Device,
+    scratch: Vec<f32>,
+}
+
+impl FrozenEncoder {
+    /// Wraps a (trained) encoder, moved to the plain version of its device.
+    pub fn new(encoder: Encoder, meta: EncoderMeta) -> Self {
+        let encoder = encoder.valid();
+        let device = encoder
+            .devices()
+            .into_iter()
+            .next()
+            .expect("the encoder has parameters");
+        Self {
+            encoder,
+            meta,
+            device,
+            scratch: Vec::new(),
+        }
+    }
+
+    /// A freshly initialised encoder (benchmarks: the cost does not depend on the weights).
+    pub fn untrained(model: &CmSvaeConfig, dims: Dims, device: &Device) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(model.seed);
+        let encoder = Encoder::init(model, &dims, &mut rng, device);
+        Self::new(
+            encoder,
+            EncoderMeta {
+                model: model.clone(),
+                dims,
+                steps: 0,
+                dataset_seed: 0,
+            },
+        )
+    }
+
+    /// Writes `dir/encoder.bpk` and `dir/encoder.json` (atomically).
+    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        let bytes = self.encoder.clone().into_record().into_bytes()?;
+        crate::fsio::write_atomic(&dir.join("encoder.bpk"), &bytes)?;
+        crate::fsio::write_atomic(
+            &dir.join("encoder.json"),
+            serde_json::to_string_pretty(&self.meta)?.as_bytes(),
+        )
+    }
+
+    /// Loads an exported encoder onto `device` (plain or autodiff; it runs plain).
+    pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Self> {
+        let meta_path = dir.join("encoder.json");
+        let meta: EncoderMeta =
+            serde_json::from_str(&std::fs::read_to_string(&meta_path).map_err(|e| {
+                crate::error::bad_input(format!("encoder {}: {e}", meta_path.display()))
+            })?)
+            .map_err(|e| {
+                crate::error::bad_input(format!("encoder {}: {e}", meta_path.display()))
+            })?;
+        let mut rng = ChaCha8Rng::seed_from_u64(meta.model.seed);
+        let encoder = Encoder::init(&meta.model, &meta.dims, &mut rng, device);
+        let bytes = std::fs::read(dir.join("encoder.bpk"))
+            .with_context(|| format!("reading {}", dir.join("encoder.bpk").display()))?;
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))?;
+        let encoder = encoder
+            .try_load_record(record)
+            .with_context(|| format!("loading the encoder weights of {}", dir.display()))?;
+        Ok(Self::new(encoder, meta))
+    }
+
+    pub fn latent(&self) -> usize {
+        self.meta.model.latent
+    }
+
+    /// The input tensor `[2n, 2, H, W]` of `cams` (both cameras of `n` envs, image `2 env + side`).
+    fn input(&mut self, cams: &ImageBatch) -> anyhow::Result<Tensor<4>> {
+        let d = self.meta.dims;
+        ensure!(
+            cams.images.is_multiple_of(2)
+                && cams.width == d.cam_width
+                && cams.height == d.cam_height,
+            "encoder expects pairs of {} x {} camera images, got {} of {} x {}",
+            d.cam_width,
+            d.cam_height,
+            cams.images,
+            cams.width,
+            cams.height
+        );
+        self.scratch.clear();
+        push_inputs(&mut self.scratch, cams, self.meta.model.depth_max_m);
+        let shape = [cams.images, 2, d.cam_height, d.cam_width];
+        Ok(Tensor::<4>::from_data(
+            TensorData::new(std::mem::take(&mut self.scratch), shape),
+            &self.device,
+        ))
+    }
+
+    /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient.
+    pub fn encode(&mut self, cams: &ImageBatch) -> anyhow::Result<Vec<f32>> {
+        let x = self.input(cams)?; // [2n, 2, H, W]
+        let (mu, _) = self.encoder.forward(x); // [n, latent]
+        Ok(mu.into_data().try_to_vec::<f32>().expect("f32 latents"))
+    }
+
+    /// [`encode`](Self::encode) into fixed-size rows, e.g. envsim's `[f32; LATENT_DIM]`.
+    pub fn encode_into<const L: usize>(
+        &mut self,
+        cams: &ImageBatch,
+        out: &mut [[f32; L]],
+    ) -> anyhow::Result<()> {
+        ensure!(
+            L == self.latent(),
+            "latent width {} != {}",
+            L,
+            self.latent()
+        );
+        ensure!(
+            out.len() * 2 == cams.images,
+            "{} rows for {} images",
+            out.len(),
+            cams.images
+        );
+        let mu = self.encode(cams)?;
+        for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
+            row.copy_from_slice(src);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,452 @@
+//! Tests of the perception module on a tiny configuration (84 x 48 cameras, 48 x 32 targets,
+//! narrow widths) so that the whole file runs in well under a minute in release mode on two
+//! cores. Tests that render need Mesa's software Vulkan or GL (as the renderer's tests do).
+
+use super::config::PerceptionConfig;
+use super::dataset::{self, Dims, Records, batch_indices};
+use super::encoder::{EncoderMeta, FrozenEncoder};
+use super::model::{CmSvae, dronet_features};
+use super::train::{Trainer, batch_tensors};
+use burn::prelude::*;
+use envsim::camera::CameraRig;
+use renderer::{ImageBatch, Renderer};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+
+/// The tiny config the tests share.
+pub fn tiny_config(scenes: usize) -> PerceptionConfig {
+    let mut c = PerceptionConfig::default();
+    c.env.camera.width = 84;
+    c.env.camera.height = 48;
+    c.env.camera.target_width = 48;
+    c.env.camera.target_height = 32;
+    c.dataset.scenes = scenes;
+    c.dataset.seed = 3;
+    c.dataset.scenes_per_shard = 2;
+    c.model.stem_filters = 8;
+    c.model.block_filters = [8, 16, 16];
+    c.model.encoder_hidden = 64;
+    c.model.decoder_channels = 16;
+    c.model.decoder_stages = 3;
+    c.train.batch = 8;
+    c.train.lr = 2e-3;
+    c.train.log_every = 5;
+    c.train.grid_poses = 4;
+    c.validate().expect("tiny config is valid");
+    c
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wingman-perception-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn generate(cfg: &PerceptionConfig, dir: &Path) -> dataset::Manifest {
+    let rig = CameraRig::new(&cfg.env.camera);
+    let mut r = Renderer::new(&cfg.renderer, &rig).expect("a renderer adapter");
+    dataset::generate(cfg, &mut r, dir, |_| {}).expect("dataset generation")
+}
+
+/// The 8-scene (80-pose) tiny dataset, generated once per test binary.
+fn shared_dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = temp("shared");
+        generate(&tiny_config(8), &dir);
+        dir
+    })
+}
+
+fn dims(cfg: &PerceptionConfig) -> Dims {
+    Dims::of(&CameraRig::new(&cfg.env.camera))
+}
+
+#[test]
+fn dataset_generation_is_deterministic_by_seed() {
+    let cfg = tiny_config(3);
+    let (a, b, c) = (temp("det-a"), temp("det-b"), temp("det-c"));
+    let ma = generate(&cfg, &a);
+    let mb = generate(&cfg, &b);
+    let mut other = cfg.clone();
+    other.dataset.seed = 4;
+    let mc = generate(&other, &c);
+    assert_eq!(ma.records, 30);
+    assert_eq!(ma.shards.len(), 2, "3 scenes at 2 per shard");
+    assert_eq!(ma, mb, "same seed, same manifest (CRCs included)");
+    for s in &ma.shards {
+        let (x, y) = (
+            std::fs::read(a.join(&s.file)).unwrap(),
+            std::fs::read(b.join(&s.file)).unwrap(),
+        );
+        assert_eq!(
+            x, y,
+            "shard {} differs between two runs of the same seed",
+            s.file
+        );
+        assert_eq!(x.len(), s.records * ma.record_bytes);
+    }
+    assert_ne!(
+        ma.shards[0].crc32, mc.shards[0].crc32,
+        "another seed gives other data"
+    );
+    ma.verify(&a).unwrap();
+    assert!(ma.made_by(&cfg, &CameraRig::new(&cfg.env.camera)));
+    assert!(!mc.made_by(&cfg, &CameraRig::new(&cfg.env.camera)));
+    // Corruption is detected.
+    let shard = a.join(&ma.shards[1].file);
+    let mut bytes = std::fs::read(&shard).unwrap();
+    bytes[100] ^= 0xff;
+    std::fs::write(&shard, bytes).unwrap();
+    assert!(ma.verify(&a).is_err());
+    for d in [a, b, c] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn loader_batches_are_seeded_noised_and_shaped() {
+    let cfg = tiny_config(8);
+    let records = Arc::new(Records::open(shared_dataset()).unwrap());
+    let d = records.manifest.dims;
+    assert_eq!(records.len(), 80);
+    // Batch order: a permutation per epoch, the same for the same (seed, k).
+    let per_epoch = 80 / 8;
+    let epoch0: Vec<usize> = (0..per_epoch as u64)
+        .flat_map(|k| batch_indices(80, 8, 5, k))
+        .collect();
+    let mut sorted = epoch0.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (0..80).collect::<Vec<_>>());
+    assert_eq!(batch_indices(80, 8, 5, 3), batch_indices(80, 8, 5, 3));
+    assert_ne!(batch_indices(80, 8, 5, 3), batch_indices(80, 8, 6, 3));
+    assert_ne!(
+        batch_indices(80, 8, 5, 0),
+        batch_indices(80, 8, 5, per_epoch as u64)
+    );
+    let noise = &cfg.renderer.noise;
+    let b = records
+        .batch(&[0, 1, 2], noise, 9, cfg.model.depth_max_m)
+        .unwrap();
+    assert_eq!(b.low.len(), 3 * 2 * 2 * d.cam_width * d.cam_height);
+    assert_eq!(b.high.len(), b.low.len());
+    assert_eq!(b.targets.len(), 3 * 3 * d.target_width * d.target_height);
+    assert!(
+        b.low
+            .iter()
+            .chain(&b.high)
+            .chain(&b.targets)
+            .all(|x| (0.0..=1.0).contains(x))
+    );
+    assert_eq!(b.ids[1], (0, 1));
+    // G_n is applied on the fly: the same records with another noise seed differ only in the
+    // high-fidelity inputs; with no noise, high-fidelity depth equals low-fidelity depth.
+    let b2 = records
+        .batch(&[0, 1, 2], noise, 10, cfg.model.depth_max_m)
+        .unwrap();
+    assert_eq!(b.low, b2.low);
+    assert_eq!(b.targets, b2.targets);
+    assert_ne!(b.high, b2.high);
+    assert_eq!(
+        b,
+        records
+            .batch(&[0, 1, 2], noise, 9, cfg.model.depth_max_m)
+            .unwrap()
+    );
+    let quiet = renderer::SensorNoiseConfig {
+        gray_sigma: 0.0,
+        gain_jitter: 0.0,
+        offset_jitter: 0.0,
+        vignetting_max: 0.0,
+        depth_sigma_m: 0.0,
+        depth_sigma_quad: 0.0,
+        hole_prob: 0.0,
+        edge_hole_prob: 0.0,
+        edge_threshold_m: 0.05,
+    };
+    let clean = records
+        .batch(&[4], &quiet, 0, cfg.model.depth_max_m)
+        .unwrap();
+    let px = d.cam_width * d.cam_height;
+    assert_eq!(
+        clean.low[px..2 * px],
+        clean.high[px..2 * px],
+        "depth of the left camera"
+    );
+    assert_ne!(
+        clean.low[..px],
+        clean.high[..px],
+        "grey differs between the modes"
+    );
+    // The streaming loader yields exactly these batches, from any start.
+    let loader = dataset::Loader::new(
+        records.clone(),
+        8,
+        5,
+        2,
+        noise.clone(),
+        cfg.model.depth_max_m,
+    );
+    let first = loader.next_batch().unwrap();
+    let want = records
+        .batch(
+            &batch_indices(80, 8, 5, 2),
+            noise,
+            dataset::noise_seed(5, 2),
+            cfg.model.depth_max_m,
+        )
+        .unwrap();
+    assert_eq!(first, want);
+}
+
+#[test]
+fn tensor_shapes() {
+    let cfg = tiny_config(1);
+    let dims = dims(&cfg);
+    let device = Device::flex();
+    let model = CmSvae::init(&cfg.model, &dims, &device);
+    let b = 3;
+    let views = [2 * b, 2, dims.cam_height, dims.cam_width];
+    let low = Tensor::<4>::zeros(views, &device);
+    let high = Tensor::<4>::ones(views, &device);
+    let eps = Tensor::<2>::zeros([2 * b, 24], &device);
+    let fwd = model.forward_train(low, high, eps);
+    assert_eq!(fwd.mu.dims(), [2 * b, 24]);
+    assert_eq!(fwd.logvar.dims(), [2 * b, 24]);
+    for t in [&fwd.recon.gray, &fwd.recon.depth, &fwd.recon.seg_logits] {
+        assert_eq!(t.dims(), [2 * b, 1, 32, 48]);
+    }
+    let f = model
+        .encoder
+        .dronet
+        .forward(Tensor::<4>::zeros([1, 2, 48, 84], &device));
+    assert_eq!(f.dims(), [1, dronet_features(&cfg.model, 84, 48)]);
+    // The paper's sizes: 210 x 120 cameras -> 7 x 4 maps after the five stride-2 stages.
+    let paper = PerceptionConfig::default();
+    assert_eq!(
+        dronet_features(&paper.model, 210, 120),
+        paper.model.block_filters[2] * 4 * 7
+    );
+    let pdims = Dims::of(&CameraRig::new(&paper.env.camera));
+    let big = CmSvae::init(&paper.model, &pdims, &device);
+    let r = big.decode(Tensor::<2>::zeros([2, 24], &device));
+    assert_eq!(r.gray.dims(), [2, 1, 64, 96]);
+    // The frozen encoder: one mean latent per env from its two cameras.
+    let mut frozen = FrozenEncoder::new(
+        model.encoder.clone(),
+        EncoderMeta {
+            model: cfg.model.clone(),
+            dims,
+            steps: 0,
+            dataset_seed: 0,
+        },
+    );
+    let cams = ImageBatch::zeros(2 * 5, dims.cam_height, dims.cam_width);
+    assert_eq!(frozen.encode(&cams).unwrap().len(), 5 * 24);
+    let mut rows = vec![[0.0f32; envsim::obs::LATENT_DIM]; 5];
+    frozen.encode_into(&cams, &mut rows).unwrap();
+    assert!(
+        frozen
+            .encode(&ImageBatch::zeros(3, dims.cam_height, dims.cam_width))
+            .is_err()
+    );
+}
+
+/// Losses fall, and the high- and low-fidelity latents of the same pose line up, during a short
+/// training run on the tiny dataset.
+#[test]
+fn training_reduces_losses_and_aligns_latents() {
+    let cfg = tiny_config(8);
+    let records = Arc::new(Records::open(shared_dataset()).unwrap());
+    let device = crate::rl::device::training_device(Default::default(), 0).unwrap();
+    let mut trainer = Trainer::new(&cfg.model, &cfg.train, records.manifest.dims, &device);
+    let eval_idx: Vec<usize> = (0..16).map(|i| i * 5).collect();
+    let eval = records
+        .batch(&eval_idx, &cfg.renderer.noise, 77, cfg.model.depth_max_m)
+        .unwrap();
+    let before = trainer.evaluate(&eval);
+    let loader = dataset::Loader::new(
+        records,
+        8,
+        1,
+        0,
+        cfg.renderer.noise.clone(),
+        cfg.model.depth_max_m,
+    );
+    let steps = 600;
+    let mut mid = None;
+    for k in 0..steps {
+        trainer.step(&loader.next_batch().unwrap());
+        if k + 1 == steps / 3 {
+            mid = Some(trainer.evaluate(&eval));
+        }
+    }
+    let mid = mid.unwrap();
+    let after = trainer.evaluate(&eval);
+    eprintln!("before {before:?}\nmid {mid:?}\nafter {after:?}");
+    // At initialisation every latent is nearly the same vector (cosine ~1 for matched and
+    // mismatched poses alike: no information). Once the latents carry the pose (~step 150) the
+    // matched cosine drops, then rises again under the similarity loss, to > 0.9 by step 600
+    // while mismatched poses stay near 0 (measured: 0.46 at step 200, 0.97 at 600, mismatched
+    // -0.01).
+    assert!(
+        after.total < 0.6 * before.total,
+        "total {} -> {}",
+        before.total,
+        after.total
+    );
+    assert!(
+        after.gray < 0.5 * before.gray,
+        "grey {} -> {}",
+        before.gray,
+        after.gray
+    );
+    assert!(
+        after.depth < 0.5 * before.depth,
+        "depth {} -> {}",
+        before.depth,
+        after.depth
+    );
+    assert!(
+        after.seg < before.seg,
+        "seg {} -> {}",
+        before.seg,
+        after.seg
+    );
+    assert!(
+        after.cos_matched > mid.cos_matched + 0.2,
+        "matched cosine should rise from step {} ({}) to the end ({})",
+        mid.step,
+        mid.cos_matched,
+        after.cos_matched
+    );
+    assert!(
+        after.cos_matched > 0.9,
+        "matched cosine {}",
+        after.cos_matched
+    );
+    let gap = |s: &super::train::StepStats| s.cos_matched - s.cos_mismatched;
+    assert!(gap(&before).abs() < 0.05, "initial gap {}", gap(&before));
+    assert!(
+        gap(&after) > 0.5,
+        "matched {} vs mismatched {}",
+        after.cos_matched,
+        after.cos_mismatched
+    );
+}
+
+#[test]
+fn checkpoints_resume_exactly() {
+    let cfg = tiny_config(8);
+    let records = Arc::new(Records::open(shared_dataset()).unwrap());
+    let dims = records.manifest.dims;
+    let device = crate::rl::device::training_device(Default::default(), 0).unwrap();
+    let batches: Vec<_> = (0..4)
+        .map(|k| {
+            records
+                .batch(
+                    &batch_indices(80, 8, 2, k),
+                    &cfg.renderer.noise,
+                    k,
+                    cfg.model.depth_max_m,
+                )
+                .unwrap()
+        })
+        .collect();
+    let mut straight = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    let full: Vec<f32> = batches.iter().map(|b| straight.step(b).total).collect();
+    let dir = temp("ckpt");
+    let mut first = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    first.step(&batches[0]);
+    first.step(&batches[1]);
+    first.save_checkpoint(&dir).unwrap();
+    let mut resumed = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    assert_eq!(resumed.load_latest(&dir).unwrap(), Some(2));
+    let tail: Vec<f32> = batches[2..].iter().map(|b| resumed.step(b).total).collect();
+    assert_eq!(
+        tail,
+        full[2..],
+        "resumed losses equal the uninterrupted run's"
+    );
+    let (low, _, _) = batch_tensors(&batches[3], &device.clone().inner());
+    let a = straight
+        .model
+        .valid()
+        .encoder
+        .forward(low.clone())
+        .0
+        .into_data();
+    let b = resumed.model.valid().encoder.forward(low).0.into_data();
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// `trainer perception`'s whole path on the tiny config: dataset reuse, training, checkpoint,
+/// resume, MCAP log, grid PNG and the exported encoder, which reloads to the same latents.
+#[test]
+fn perception_command_trains_resumes_and_exports() {
+    let mut cfg = tiny_config(8);
+    cfg.train.steps = 4;
+    cfg.train.checkpoint_every = 2;
+    cfg.train.log_every = 1;
+    let run = temp("cmd");
+    let data = shared_dataset();
+    let s = crate::perception_cmd::train_run(&cfg, &run, Some(data), None).unwrap();
+    assert!(!s.dataset_generated);
+    assert_eq!((s.steps, s.resumed_from), (4, None));
+    cfg.train.steps = 6;
+    let s2 = crate::perception_cmd::train_run(&cfg, &run, Some(data), None).unwrap();
+    assert_eq!((s2.steps, s2.resumed_from), (6, Some(4)));
+    let png = renderer::image_io::read_png(&run.join("grid.png")).unwrap();
+    let d = dims(&cfg);
+    assert_eq!(
+        (png.width, png.height),
+        (super::grid::COLUMNS * d.cam_width, 4 * d.cam_height)
+    );
+    let msgs = crate::mcaplog::read_all(&run.join("logs/seg-0001.mcap")).unwrap();
+    let train: Vec<_> = msgs
+        .iter()
+        .filter(|(t, _)| t == "perception/train")
+        .collect();
+    assert_eq!(train.len(), 2, "steps 4 and 5 of the resumed segment");
+    assert_eq!(train[0].1["step"], 4);
+    assert!(train[1].1["total"].as_f64().unwrap().is_finite());
+    assert!(msgs.iter().any(|(t, _)| t == "perception/grid"));
+    let device = Device::flex();
+    let mut enc = FrozenEncoder::load(&run.join("encoder"), &device).unwrap();
+    assert_eq!(enc.meta.steps, 6);
+    let records = Records::open(data).unwrap();
+    let b = records
+        .batch(&[7, 8], &cfg.renderer.noise, 1, cfg.model.depth_max_m)
+        .unwrap();
+    let mut cams = ImageBatch::zeros(4, d.cam_height, d.cam_width);
+    let px = d.cam_width * d.cam_height;
+    for v in 0..4 {
+        let gray = &b.low[v * 2 * px..v * 2 * px + px];
+        let depth: Vec<f32> = b.low[v * 2 * px + px..(v + 1) * 2 * px]
+            .iter()
+            .map(|x| x * cfg.model.depth_max_m)
+            .collect();
+        cams.channel_mut(v, ImageBatch::GRAY).copy_from_slice(gray);
+        cams.channel_mut(v, ImageBatch::DEPTH)
+            .copy_from_slice(&depth);
+    }
+    let latents = enc.encode(&cams).unwrap();
+    let dev = Device::flex();
+    let mut trainer = Trainer::new(&cfg.model, &cfg.train, d, &dev.clone().autodiff());
+    trainer.load_latest(&run.join("checkpoints")).unwrap();
+    let (low, _, _) = batch_tensors(&b, &dev);
+    let want = trainer
+        .model
+        .valid()
+        .encoder
+        .forward(low)
+        .0
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    for (x, y) in latents.iter().zip(&want) {
+        assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+    }
+    std::fs::remove_dir_all(run).unwrap();
+}

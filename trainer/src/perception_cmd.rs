@@ -1,0 +1,309 @@
+//! `trainer perception --config FILE [--set key=value ...]`: generates (or reuses) the CM-SVAE
+//! dataset, trains the CM-SVAE, checkpoints (resuming from the run directory's newest
+//! checkpoint), logs losses to MCAP, writes the PNG grid of inputs and reconstructions and
+//! exports the encoder for the policy loop.
+//!
+//! Run directory (`--run`, default `runs/perception-s<train.seed>`):
+//! `config.toml` (the resolved config; a rerun must resolve to the same one), `dataset/`
+//! (unless `--dataset` points elsewhere), `checkpoints/step-NNNNNNNN/`, `logs/seg-NNNN.mcap`
+//! (one per invocation; topics `perception/train` every `log_every` steps and
+//! `perception/eval` at checkpoints), `grid.png`, `encoder/` (`encoder.bpk`, `encoder.json`).
+
+use crate::config::load;
+use crate::error::bad_input;
+use crate::mcaplog::{Logger, next_segment};
+use crate::perception::PerceptionConfig;
+use crate::perception::dataset::{self, Loader, Manifest, Records};
+use crate::perception::encoder::{EncoderMeta, FrozenEncoder};
+use crate::perception::grid::{GridStats, write_grid};
+use crate::perception::train::{StepStats, Trainer};
+use crate::progress::Progress;
+use burn::module::Module;
+use envsim::camera::CameraRig;
+use renderer::Renderer;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Debug, clap::Args)]
+pub struct PerceptionArgs {
+    #[command(flatten)]
+    pub config: crate::cli::ConfigArgs,
+    /// Run directory (default `runs/perception-s<train.seed>`).
+    #[arg(long, value_name = "DIR")]
+    pub run: Option<PathBuf>,
+    /// Dataset directory (default `RUN/dataset`); generated there unless it already holds the
+    /// dataset this config describes.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// Also copy the exported encoder to this directory (e.g. `assets/perception/encoder`).
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+    /// Print one JSON object as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What `trainer perception` reports.
+#[derive(Debug, Serialize)]
+pub struct PerceptionSummary {
+    pub run: String,
+    pub dataset: String,
+    pub records: usize,
+    pub dataset_generated: bool,
+    pub dataset_s: f64,
+    pub resumed_from: Option<u64>,
+    pub steps: u64,
+    pub train_s: f64,
+    pub s_per_step: f64,
+    /// Mean training losses over the first and the last `log window` steps of this invocation.
+    pub first: Option<StepStats>,
+    pub last: Option<StepStats>,
+    /// Evaluation (fixed batch, no training) before and after this invocation's steps.
+    pub eval_before: StepStats,
+    pub eval_after: StepStats,
+    pub grid: GridStats,
+    pub grid_png: String,
+    pub encoder: String,
+    pub log: String,
+}
+
+/// Mean of a window of step figures.
+fn mean_stats(w: &[StepStats]) -> Option<StepStats> {
+    let n = w.len() as f32;
+    let last = w.last()?;
+    let m = |f: fn(&StepStats) -> f32| w.iter().map(f).sum::<f32>() / n;
+    Some(StepStats {
+        step: last.step,
+        total: m(|s| s.total),
+        gray: m(|s| s.gray),
+        depth: m(|s| s.depth),
+        seg: m(|s| s.seg),
+        kl: m(|s| s.kl),
+        sim: m(|s| s.sim),
+        cos_matched: m(|s| s.cos_matched),
+        cos_mismatched: m(|s| s.cos_mismatched),
+    })
+}
+
+/// Loads and validates the config.
+pub fn load_config(args: &crate::cli::ConfigArgs) -> anyhow::Result<PerceptionConfig> {
+    let cfg: PerceptionConfig = load(args.config.as_deref(), &args.overrides)?;
+    let origin = args
+        .config
+        .as_ref()
+        .map_or("<defaults>".to_string(), |p| p.display().to_string());
+    cfg.validate()
+        .map_err(|(field, why)| bad_input(format!("config {origin}: field `{field}`: {why}")))?;
+    Ok(cfg)
+}
+
+/// Reuses the dataset in `dir` if it is the one `cfg` describes (and passes its CRC checks),
+/// else generates it. Returns the manifest and whether it was generated.
+pub fn ensure_dataset(
+    cfg: &PerceptionConfig,
+    rig: &CameraRig,
+    dir: &Path,
+) -> anyhow::Result<(Manifest, bool)> {
+    if let Ok(m) = Manifest::read(dir)
+        && m.made_by(cfg, rig)
+        && m.verify(dir).is_ok()
+    {
+        tracing::info!(
+            "reusing the dataset in {} ({} records)",
+            dir.display(),
+            m.records
+        );
+        return Ok((m, false));
+    }
+    let mut renderer = Renderer::new(&cfg.renderer, rig)?;
+    tracing::info!(
+        "generating {} scenes x {} poses into {} ({}, {})",
+        cfg.dataset.scenes,
+        cfg.dataset.poses_per_scene,
+        dir.display(),
+        renderer.adapter().name,
+        renderer.adapter().backend
+    );
+    let mut progress = Progress::new("dataset scenes", cfg.dataset.scenes as u64);
+    let m = dataset::generate(cfg, &mut renderer, dir, |done| progress.set(done as u64))?;
+    progress.finish();
+    Ok((m, true))
+}
+
+/// The fixed evaluation batch: `n` records spread evenly over the dataset, noise seed fixed.
+fn eval_batch(
+    records: &Records,
+    cfg: &PerceptionConfig,
+    n: usize,
+) -> anyhow::Result<dataset::Batch> {
+    let total = records.len();
+    let n = n.min(total).max(2.min(total));
+    let idx: Vec<usize> = (0..n).map(|i| i * total / n).collect();
+    records.batch(
+        &idx,
+        &cfg.renderer.noise,
+        cfg.train.seed ^ 0xe7a1_0000,
+        cfg.model.depth_max_m,
+    )
+}
+
+/// Writes (or checks) `run/config.toml`.
+fn pin_config(run: &Path, cfg: &PerceptionConfig) -> anyhow::Result<()> {
+    let text = toml::to_string(cfg)?;
+    let path = run.join("config.toml");
+    if let Ok(old) = std::fs::read_to_string(&path) {
+        let old: PerceptionConfig =
+            toml::from_str(&old).map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        if &old != cfg {
+            return Err(bad_input(format!(
+                "run directory {} was made with another config ({}); use a new --run",
+                run.display(),
+                path.display()
+            )));
+        }
+        return Ok(());
+    }
+    crate::fsio::write_atomic(&path, text.as_bytes())
+}
+
+pub fn run(args: &PerceptionArgs) -> anyhow::Result<()> {
+    let cfg = load_config(&args.config)?;
+    let run = args
+        .run
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/perception-s{}", cfg.train.seed)));
+    std::fs::create_dir_all(&run)
+        .map_err(|e| bad_input(format!("--run {}: {e}", run.display())))?;
+    pin_config(&run, &cfg)?;
+    let summary = train_run(&cfg, &run, args.dataset.as_deref(), args.export.as_deref())?;
+    eprintln!(
+        "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}",
+        summary.steps,
+        summary.s_per_step,
+        summary.first.as_ref().map_or(f32::NAN, |s| s.total),
+        summary.last.as_ref().map_or(f32::NAN, |s| s.total),
+        summary.eval_before.cos_matched,
+        summary.eval_after.cos_matched,
+        summary.eval_after.cos_mismatched,
+        summary.grid_png,
+        summary.encoder
+    );
+    if args.json {
+        crate::output::print_json_line(&summary)?;
+    }
+    Ok(())
+}
+
+/// The whole command for a resolved config (also what the tests call).
+pub fn train_run(
+    cfg: &PerceptionConfig,
+    run: &Path,
+    dataset_dir: Option<&Path>,
+    export: Option<&Path>,
+) -> anyhow::Result<PerceptionSummary> {
+    let rig = CameraRig::new(&cfg.env.camera);
+    let data_dir = dataset_dir.map_or_else(|| run.join("dataset"), Path::to_path_buf);
+    let t0 = Instant::now();
+    let (_, generated) = ensure_dataset(cfg, &rig, &data_dir)?;
+    let dataset_s = t0.elapsed().as_secs_f64();
+    let records = Arc::new(Records::open(&data_dir)?);
+    let device =
+        crate::rl::device::training_device(cfg.train.device, cfg.train.seed).map_err(bad_input)?;
+    let dims = records.manifest.dims;
+    let mut trainer = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    let ckpt_dir = run.join("checkpoints");
+    let resumed_from = trainer.load_latest(&ckpt_dir)?;
+    if let Some(s) = resumed_from {
+        tracing::info!("resuming from checkpoint step {s}");
+    }
+    let log_path = next_segment(&run.join("logs"))?;
+    let mut log = Logger::new(&log_path)?;
+    let eval = eval_batch(&records, cfg, cfg.train.grid_poses.max(8))?;
+    let eval_before = trainer.evaluate(&eval);
+    log.log("perception/eval", trainer.step, &eval_before)?;
+    let loader = Loader::new(
+        records.clone(),
+        cfg.train.batch,
+        cfg.train.seed,
+        trainer.step,
+        cfg.renderer.noise.clone(),
+        cfg.model.depth_max_m,
+    );
+    let start_step = trainer.step;
+    let todo = cfg.train.steps.saturating_sub(start_step);
+    let mut progress = Progress::new("perception steps", todo);
+    let window = (cfg.train.log_every as usize).min(todo.max(1) as usize);
+    let (mut first, mut recent) = (Vec::new(), std::collections::VecDeque::new());
+    let t1 = Instant::now();
+    while trainer.step < cfg.train.steps {
+        let batch = loader.next_batch()?;
+        let s = trainer.step(&batch);
+        if !s.total.is_finite() {
+            anyhow::bail!("perception: loss is {} at step {}", s.total, s.step);
+        }
+        if first.len() < window {
+            first.push(s.clone());
+        }
+        recent.push_back(s.clone());
+        if recent.len() > window {
+            recent.pop_front();
+        }
+        if s.step.is_multiple_of(cfg.train.log_every) {
+            log.log("perception/train", s.step, &s)?;
+        }
+        if trainer.step.is_multiple_of(cfg.train.checkpoint_every) && trainer.step < cfg.train.steps
+        {
+            trainer.save_checkpoint(&ckpt_dir)?;
+            log.log("perception/eval", trainer.step, &trainer.evaluate(&eval))?;
+            log.flush()?;
+        }
+        progress.set(trainer.step - start_step);
+    }
+    progress.finish();
+    drop(loader);
+    let train_s = t1.elapsed().as_secs_f64();
+    trainer.save_checkpoint(&ckpt_dir)?;
+    let eval_after = trainer.evaluate(&eval);
+    log.log("perception/eval", trainer.step, &eval_after)?;
+    let grid_png = run.join("grid.png");
+    let grid_batch = eval_batch(&records, cfg, cfg.train.grid_poses)?;
+    let grid = write_grid(&trainer.model.valid(), &grid_batch, &grid_png)?;
+    log.log("perception/grid", trainer.step, &grid)?;
+    log.finish()?;
+    let frozen = FrozenEncoder::new(
+        trainer.model.encoder.clone(),
+        EncoderMeta {
+            model: cfg.model.clone(),
+            dims,
+            steps: trainer.step,
+            dataset_seed: cfg.dataset.seed,
+        },
+    );
+    let enc_dir = run.join("encoder");
+    frozen.save(&enc_dir)?;
+    if let Some(dir) = export {
+        frozen.save(dir)?;
+    }
+    let done = trainer.step - start_step;
+    Ok(PerceptionSummary {
+        run: run.display().to_string(),
+        dataset: data_dir.display().to_string(),
+        records: records.len(),
+        dataset_generated: generated,
+        dataset_s,
+        resumed_from,
+        steps: trainer.step,
+        train_s,
+        s_per_step: train_s / done.max(1) as f64,
+        first: mean_stats(&first),
+        last: mean_stats(recent.make_contiguous()),
+        eval_before,
+        eval_after,
+        grid,
+        grid_png: grid_png.display().to_string(),
+        encoder: enc_dir.display().to_string(),
+        log: log_path.display().to_string(),
+    })
+}
