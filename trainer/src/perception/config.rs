@@ -64,7 +64,8 @@ impl Default for DatasetConfig {
 pub struct CmSvaeConfig {
     /// Latent width (paper: 24; must equal envsim's `LATENT_DIM` for the policy loop).
     pub latent: usize,
-    /// Filters of DroNet's first 5 x 5 stride-2 convolution (DroNet: 32).
+    /// Filters of DroNet's first 5 x 5 stride-2 convolution (DroNet: 32). It dominates the
+    /// encoder's CPU cost (the only layer at 105 x 60): 16 filters cost twice what 8 do.
     pub stem_filters: usize,
     /// Filters of DroNet's three residual blocks (DroNet: 32, 64, 128).
     pub block_filters: [usize; 3],
@@ -91,8 +92,8 @@ impl Default for CmSvaeConfig {
     fn default() -> Self {
         Self {
             latent: envsim::obs::LATENT_DIM,
-            stem_filters: 16,
-            block_filters: [16, 32, 64],
+            stem_filters: 8,
+            block_filters: [8, 16, 32],
             encoder_hidden: 128,
             decoder_channels: 32,
             decoder_stages: 4,
