@@ -9,9 +9,8 @@
 use crate::perception::dataset::Dims;
 use crate::perception::encoder::FrozenEncoder;
 use envsim::camera::{CameraRig, CameraRigConfig};
-use envsim::math::{UavPose, Vec3};
 use envsim::scene::{Scene, SceneConfig};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
@@ -63,21 +62,6 @@ struct Report {
     cpus: usize,
 }
 
-fn random_pose(rng: &mut ChaCha8Rng) -> UavPose {
-    let r = 2.6 * rng.random::<f32>().sqrt();
-    let phi = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
-    UavPose {
-        position: Vec3::new(r * phi.cos(), r * phi.sin(), rng.random_range(0.4..2.8)),
-        yaw: rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
-    }
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[s.len() / 2]
-}
-
 pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
     if args.envs == 0 || args.batches == 0 || args.repeats == 0 {
         return Err(crate::error::bad_input(
@@ -116,7 +100,7 @@ pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
             .enumerate()
             .map(|(i, scene)| EnvView {
                 scene,
-                pose: random_pose(rng),
+                pose: super::random_pose(rng),
                 appearance_seed: i as u64,
             })
             .collect();
@@ -145,7 +129,7 @@ pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
     let encode_ms = 1e3 * encode_s / n;
     let report = Report {
         views_per_s: views as f64 / (encode_s / n),
-        transitions_per_s: median(&rates),
+        transitions_per_s: super::median(&rates),
         encode_ms_per_batch: encode_ms,
         render_ms_per_batch: 1e3 * render_s / n,
         views_per_batch: views,

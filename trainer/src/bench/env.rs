@@ -75,9 +75,7 @@ pub fn run(args: &EnvBenchArgs) -> anyhow::Result<()> {
         total_steps += n as u64 * args.steps as u64;
     }
     let times = env.take_stage_times();
-    let mut sorted = rates.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let median = super::median(&rates);
     let stage_us_per_env_step = times
         .stages()
         .iter()

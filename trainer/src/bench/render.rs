@@ -5,9 +5,9 @@
 //! time per stage, and the combined-view (CM-SVAE target) rate.
 
 use envsim::camera::{CameraRig, CameraRigConfig};
-use envsim::math::{UavPose, Vec3};
+use envsim::math::UavPose;
 use envsim::scene::{Scene, SceneConfig};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
@@ -73,19 +73,10 @@ fn process_cpu_s() -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-fn random_pose(rng: &mut ChaCha8Rng) -> UavPose {
-    let r = 2.6 * rng.random::<f32>().sqrt();
-    let phi = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
-    UavPose {
-        position: Vec3::new(r * phi.cos(), r * phi.sin(), rng.random_range(0.4..2.8)),
-        yaw: rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
-    }
-}
-
 /// Batches of poses for one timed run, drawn before the clock starts.
 fn pose_batches(rng: &mut ChaCha8Rng, envs: usize, batches: u32) -> Vec<Vec<UavPose>> {
     (0..batches)
-        .map(|_| (0..envs).map(|_| random_pose(rng)).collect())
+        .map(|_| (0..envs).map(|_| super::random_pose(rng)).collect())
         .collect()
 }
 
@@ -133,9 +124,7 @@ fn bench_mode(
     let n = (args.repeats * args.batches) as f64;
     // Includes drawing the poses, which is negligible next to rendering.
     let cpu_ms_per_batch = cpu0.zip(process_cpu_s()).map(|(a, b)| 1e3 * (b - a) / n);
-    let mut sorted = rates.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let median = super::median(&rates);
     Ok(ModeReport {
         views_per_s: median,
         ms_per_batch: 1e3 * views_per_batch as f64 / median,
