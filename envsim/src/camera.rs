@@ -214,17 +214,24 @@ impl CameraRig {
         Some((k.cx + k.fx * c.x / c.z, k.cy + k.fy * c.y / c.z, c.z))
     }
 
+    /// The camera behind continuous row `r` of the combined view: its body-frame optical
+    /// centre and the row `v` of that camera the combined row shows (the one place that maps
+    /// combined rows to cameras; see the module docs).
+    pub fn combined_row_source(&self, r: f32) -> (Vec3, f32) {
+        let (half, n) = (self.intrinsics.cy, self.intermediate as f32);
+        if r < half {
+            (self.left, r)
+        } else if r < half + n {
+            (self.baseline_origin((r - half) / n), half)
+        } else {
+            (self.right, r - n)
+        }
+    }
+
     /// Ray through continuous coordinates `(u, r)` of the combined view, body frame, unit depth.
     pub fn combined_ray(&self, u: f32, r: f32) -> (Vec3, Vec3) {
         let k = &self.intrinsics;
-        let (half, n) = (k.cy, self.intermediate as f32);
-        let (origin, v) = if r < half {
-            (self.left, r)
-        } else if r < half + n {
-            (self.baseline_origin((r - half) / n), k.cy)
-        } else {
-            (self.right, r - n)
-        };
+        let (origin, v) = self.combined_row_source(r);
         let d_cam = Vec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
         (origin, cam_to_body_dir(d_cam))
     }
@@ -269,19 +276,13 @@ impl CameraRig {
     pub fn platform_pixel_fraction(&self, pose: &UavPose, platform: &Platform) -> f32 {
         let (w, h) = self.combined_size();
         let k = &self.intrinsics;
-        let n = self.intermediate as f32;
         let (hw, hl) = (0.5 * platform.width, 0.5 * platform.length);
         let rel_yaw = pose.yaw - platform.yaw;
         let mut pixels = 0u32;
         for row in 0..h {
             let r = row as f32 + 0.5;
-            let (origin_body, dv) = if r < k.cy {
-                (self.left, (r - k.cy) / k.fy)
-            } else if r < k.cy + n {
-                (self.baseline_origin((r - k.cy) / n), 0.0)
-            } else {
-                (self.right, (r - n - k.cy) / k.fy)
-            };
+            let (origin_body, v) = self.combined_row_source(r);
+            let dv = (v - k.cy) / k.fy;
             let origin = pose.to_env(origin_body);
             let depth = origin.z - platform.height;
             if depth < self.near || depth > self.far {
