@@ -37,6 +37,10 @@ pub struct ConfigArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train the assistant (Shared-TD3 or an ablation) in a new run directory.
+    Train(crate::train::TrainArgs),
+    /// Continue a run from its newest valid checkpoint.
+    Resume(crate::train::ResumeArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
     Baseline(crate::baseline::BaselineArgs),
     /// Benchmarks of the hot paths.
@@ -69,6 +73,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             .map_err(|e| crate::error::bad_input(format!("--threads {threads}: {e}")))?;
     }
     match cli.command {
+        Command::Train(args) => crate::train::train(&args),
+        Command::Resume(args) => crate::train::resume(&args),
         Command::Baseline(args) => crate::baseline::run(&args),
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
         Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),

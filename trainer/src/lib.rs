@@ -20,3 +20,4 @@ pub mod progress;
 pub mod records;
 pub mod render_cmd;
 pub mod rl;
+pub mod train;

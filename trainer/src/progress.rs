@@ -1,9 +1,13 @@
 //! Progress of long jobs: an indicatif bar when stderr is a terminal, plain tracing lines
 //! (every 10 %) otherwise.
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
+use std::sync::LazyLock;
 use std::time::Instant;
+
+/// All bars share one terminal area, so several can run at once (e.g. collection and updates).
+static BARS: LazyLock<MultiProgress> = LazyLock::new(MultiProgress::new);
 
 pub struct Progress {
     bar: Option<ProgressBar>,
@@ -16,7 +20,7 @@ pub struct Progress {
 impl Progress {
     pub fn new(label: &str, total: u64) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
-            let b = ProgressBar::new(total);
+            let b = BARS.add(ProgressBar::new(total));
             b.set_style(
                 ProgressStyle::with_template(
                     "{msg} [{elapsed_precise}] {bar:40} {pos}/{len} ({per_sec}, eta {eta})",

@@ -103,6 +103,11 @@ impl FrozenEncoder {
         Ok(Self::new(encoder, meta))
     }
 
+    /// The plain device the encoder runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
     pub fn latent(&self) -> usize {
         self.meta.model.latent
     }

@@ -36,8 +36,9 @@
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::TensorData;
+use burn::store::ModuleRecord;
 use burn::tensor::activation::log_sigmoid;
+use burn::tensor::{Bytes, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -508,6 +509,197 @@ impl SharedTd3 {
     }
 }
 
+/// The learner's whole state as named files (a checkpoint's `learner/*`): every online and
+/// target network (burnpack records), the three Adam states and `learner.bin` (iteration
+/// counter and target-policy noise RNG). [`SharedTd3::load_state_files`] restores it exactly.
+impl SharedTd3 {
+    pub fn state_files(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        let mut out = vec![
+            ("encoder.bpk".to_string(), module_bytes(&self.encoder)?),
+            ("actor.bpk".into(), module_bytes(&self.actor)?),
+            ("critic.bpk".into(), module_bytes(&self.critic)?),
+            (
+                "target_encoder.bpk".into(),
+                module_bytes(&self.target_encoder)?,
+            ),
+            ("target_actor.bpk".into(), module_bytes(&self.target_actor)?),
+            (
+                "target_critic.bpk".into(),
+                module_bytes(&self.target_critic)?,
+            ),
+            (
+                "opt_decoder_step.bpk".into(),
+                self.opt_decoder_step.into_bytes()?.to_vec(),
+            ),
+            (
+                "opt_critic_step.bpk".into(),
+                self.opt_critic_step.into_bytes()?.to_vec(),
+            ),
+            (
+                "opt_actor_step.bpk".into(),
+                self.opt_actor_step.into_bytes()?.to_vec(),
+            ),
+        ];
+        if let Some(m) = &self.actor_encoder {
+            out.push(("actor_encoder.bpk".into(), module_bytes(m)?));
+        }
+        if let Some(m) = &self.target_actor_encoder {
+            out.push(("target_actor_encoder.bpk".into(), module_bytes(m)?));
+        }
+        if let Some(m) = &self.decoder {
+            out.push(("decoder.bpk".into(), module_bytes(m)?));
+        }
+        let counters = LearnerCounters {
+            iteration: self.iteration,
+            noise_rng: self.noise_rng.clone(),
+        };
+        out.push((
+            "learner.bin".into(),
+            bincode::serde::encode_to_vec(&counters, bincode::config::standard())?,
+        ));
+        Ok(out)
+    }
+
+    /// Restores [`state_files`](Self::state_files) into a learner built from the same config.
+    /// `get(name)` returns a file's bytes; a missing or malformed file is an error naming it.
+    pub fn load_state_files<'a>(
+        &mut self,
+        get: impl Fn(&str) -> anyhow::Result<&'a [u8]>,
+    ) -> anyhow::Result<()> {
+        use anyhow::Context;
+        self.encoder = load_module(self.encoder.clone(), get("encoder.bpk")?, "encoder.bpk")?;
+        self.actor = load_module(self.actor.clone(), get("actor.bpk")?, "actor.bpk")?;
+        self.critic = load_module(self.critic.clone(), get("critic.bpk")?, "critic.bpk")?;
+        self.target_encoder = load_module(
+            self.target_encoder.clone(),
+            get("target_encoder.bpk")?,
+            "target_encoder.bpk",
+        )?;
+        self.target_actor = load_module(
+            self.target_actor.clone(),
+            get("target_actor.bpk")?,
+            "target_actor.bpk",
+        )?;
+        self.target_critic = load_module(
+            self.target_critic.clone(),
+            get("target_critic.bpk")?,
+            "target_critic.bpk",
+        )?;
+        for (opt, name) in [
+            (&mut self.opt_decoder_step, "opt_decoder_step.bpk"),
+            (&mut self.opt_critic_step, "opt_critic_step.bpk"),
+            (&mut self.opt_actor_step, "opt_actor_step.bpk"),
+        ] {
+            let fresh = std::mem::replace(opt, AdamConfig::new().init());
+            *opt = fresh
+                .from_bytes(Bytes::from_bytes_vec(get(name)?.to_vec()))
+                .with_context(|| format!("optimiser state {name}"))?;
+        }
+        if let Some(m) = self.actor_encoder.take() {
+            let name = "actor_encoder.bpk";
+            self.actor_encoder = Some(load_module(m, get(name)?, name)?);
+        }
+        if let Some(m) = self.target_actor_encoder.take() {
+            let name = "target_actor_encoder.bpk";
+            self.target_actor_encoder = Some(load_module(m, get(name)?, name)?);
+        }
+        if let Some(m) = self.decoder.take() {
+            self.decoder = Some(load_module(m, get("decoder.bpk")?, "decoder.bpk")?);
+        }
+        let (counters, _): (LearnerCounters, usize) =
+            bincode::serde::decode_from_slice(get("learner.bin")?, bincode::config::standard())
+                .context("learner.bin")?;
+        self.iteration = counters.iteration;
+        self.noise_rng = counters.noise_rng;
+        Ok(())
+    }
+
+    /// The acting networks as they are now, on the plain device (what the collector runs).
+    pub fn policy(&self) -> Policy {
+        Policy {
+            encoder: self.actor_encoder.as_ref().unwrap_or(&self.encoder).valid(),
+            actor: self.actor.valid(),
+        }
+    }
+
+    /// Every float parameter of the online and target networks, in a fixed order (for health
+    /// checks and the bit-identity tests).
+    pub fn parameters(&self) -> Vec<f32> {
+        let mut c = CollectParams(Vec::new());
+        self.encoder.visit(&mut c);
+        if let Some(m) = &self.actor_encoder {
+            m.visit(&mut c);
+        }
+        if let Some(m) = &self.decoder {
+            m.visit(&mut c);
+        }
+        self.actor.visit(&mut c);
+        self.critic.visit(&mut c);
+        self.target_encoder.visit(&mut c);
+        if let Some(m) = &self.target_actor_encoder {
+            m.visit(&mut c);
+        }
+        self.target_actor.visit(&mut c);
+        self.target_critic.visit(&mut c);
+        c.0.into_iter()
+            .flat_map(|t| t.into_data().try_to_vec::<f32>().expect("f32 parameters"))
+            .collect()
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct LearnerCounters {
+    iteration: u64,
+    noise_rng: ChaCha8Rng,
+}
+
+/// The deterministic policy's networks on the plain device: a snapshot of the learner's actor
+/// and its Temporal-Encoder (the shared `q_T`, or standard-td3's actor LSTM).
+#[derive(Clone, Debug)]
+pub struct Policy {
+    pub encoder: TemporalEncoder,
+    pub actor: Actor,
+}
+
+impl Policy {
+    /// `s_t: [B, n, d_lag]`, `mask: [B, n]`, `s_a: [B, d_actor]` (plain device) -> `[B, d_action]`.
+    pub fn act(&self, s_t: Tensor<3>, mask: Tensor<2>, s_a: Tensor<2>) -> Tensor<2> {
+        self.actor.forward(self.encoder.forward(s_t, mask), s_a)
+    }
+
+    pub fn state_files(&self) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+        Ok(vec![
+            ("policy_encoder.bpk".into(), module_bytes(&self.encoder)?),
+            ("policy_actor.bpk".into(), module_bytes(&self.actor)?),
+        ])
+    }
+
+    /// Loads [`state_files`](Self::state_files) over a policy of the same shape.
+    pub fn load_state_files<'a>(
+        &mut self,
+        get: impl Fn(&str) -> anyhow::Result<&'a [u8]>,
+    ) -> anyhow::Result<()> {
+        let name = "policy_encoder.bpk";
+        self.encoder = load_module(self.encoder.clone(), get(name)?, name)?;
+        let name = "policy_actor.bpk";
+        self.actor = load_module(self.actor.clone(), get(name)?, name)?;
+        Ok(())
+    }
+}
+
+fn module_bytes<M: Module>(m: &M) -> anyhow::Result<Vec<u8>> {
+    Ok(m.clone().into_record().into_bytes()?.to_vec())
+}
+
+fn load_module<M: Module>(template: M, bytes: &[u8], name: &str) -> anyhow::Result<M> {
+    use anyhow::Context;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+        .with_context(|| format!("decoding {name}"))?;
+    template
+        .try_load_record(record)
+        .with_context(|| format!("loading {name}"))
+}
+
 /// `L_TD = sum_g w_g L_g`: per group, the loss summed over the group's elements and averaged
 /// over the batch. Returns the weighted total and each group's unweighted value.
 pub fn decoder_loss_fn(
@@ -644,6 +836,42 @@ mod tests {
             .into_iter()
             .map(|t| t.into_data().try_to_vec::<f32>().unwrap())
             .collect()
+    }
+
+    /// Saving mid-run and loading into a fresh learner continues bit for bit: networks,
+    /// targets, Adam moments, the iteration counter and the target-noise RNG all come back.
+    #[test]
+    fn state_files_restore_exactly() {
+        for variant in Variant::ALL {
+            let c = small(variant);
+            let mut a = SharedTd3::new(c.clone(), &device());
+            for k in 0..3 {
+                a.update(&batch(&c, k));
+            }
+            let files: std::collections::BTreeMap<String, Vec<u8>> =
+                a.state_files().unwrap().into_iter().collect();
+            let mut b = SharedTd3::new(c.clone().with_seed(99), &device());
+            b.load_state_files(|name| {
+                files
+                    .get(name)
+                    .map(Vec::as_slice)
+                    .ok_or_else(|| anyhow::anyhow!("missing {name}"))
+            })
+            .unwrap();
+            assert_eq!(a.parameters(), b.parameters(), "{variant:?} after load");
+            for k in 3..6 {
+                let (sa, sb) = (a.update(&batch(&c, k)), b.update(&batch(&c, k)));
+                assert_eq!(sa, sb, "{variant:?} iteration {k}");
+            }
+            assert_eq!(a.parameters(), b.parameters(), "{variant:?} continued");
+            let (pa, pb) = (a.policy(), b.policy());
+            let files: std::collections::BTreeMap<String, Vec<u8>> =
+                pa.state_files().unwrap().into_iter().collect();
+            let mut pc = SharedTd3::new(c.clone().with_seed(5), &device()).policy();
+            pc.load_state_files(|n| Ok(files[n].as_slice())).unwrap();
+            assert_eq!(values(&pb.actor), values(&pc.actor));
+            assert_eq!(values(&pb.encoder), values(&pc.encoder));
+        }
     }
 
     fn grad_values(enc: &TemporalEncoder, grads: &burn::tensor::Gradients) -> Vec<f32> {

@@ -1,0 +1,375 @@
+//! `TrainConfig`: the TOML of `trainer train` (`configs/shared_td3.toml`, ...). Every section has
+//! defaults (the paper's settings where the paper gives them); unknown fields are rejected;
+//! [`TrainConfig::validate`] names the offending field and what is allowed.
+
+use crate::rl::device::DeviceKind;
+use crate::rl::shared_td3::{SharedTd3Config, Variant};
+use envsim::EnvConfig;
+use renderer::RendererConfig;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The whole training run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub run: RunConfig,
+    /// The vector env (`[env]`, `[env.pilot]`, ...): 24 envs, 900-step epochs by default.
+    pub env: EnvConfig,
+    /// The low-fidelity renderer of the policy loop.
+    pub renderer: RendererConfig,
+    pub perception: PerceptionLink,
+    pub learner: LearnerConfig,
+    pub replay: ReplaySettings,
+    pub exploration: OuConfig,
+    pub checkpoint: CheckpointConfig,
+    pub log: LogConfig,
+}
+
+/// How collection and learning are scheduled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The paper's loop: collect one epoch, then as many updates as it gave transitions.
+    #[default]
+    Synchronous,
+    /// Collect epoch `k + 1` with the policy of the end of epoch `k` on another thread while the
+    /// learner runs epoch `k`'s updates; the same update-to-data ratio, deterministic.
+    Overlapped,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Synchronous => "synchronous",
+            Self::Overlapped => "overlapped",
+        }
+    }
+}
+
+/// `[run]`: seeds, length and schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Seeds everything: env episodes and pilot populations, exploration noise, network
+    /// initialisation, replay sampling, target-policy noise.
+    pub seed: u64,
+    /// Epochs to collect (0: no limit).
+    pub epochs: u64,
+    /// Stop once the learner has done this many iterations (0: no limit; paper: 4 M).
+    pub max_iterations: u64,
+    pub mode: Mode,
+    /// The learner's burn backend (`flex` CPU; `wgpu`/`cuda` need the cargo features).
+    pub device: DeviceKind,
+    /// Update iterations per collected transition (paper: 1).
+    pub update_to_data: f64,
+    /// Transitions the replay must hold before the first update phase; epochs before that add
+    /// no iterations.
+    pub learning_starts: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            epochs: 0,
+            max_iterations: 4_000_000,
+            mode: Mode::Synchronous,
+            device: DeviceKind::Flex,
+            update_to_data: 1.0,
+            learning_starts: 1_000,
+        }
+    }
+}
+
+/// `[perception]`: the frozen CM-SVAE encoder (a directory written by `trainer perception`).
+/// `trainer train` copies it into the run directory, so a resumed run never depends on it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionLink {
+    pub encoder: PathBuf,
+}
+
+impl Default for PerceptionLink {
+    fn default() -> Self {
+        Self {
+            encoder: PathBuf::from("assets/perception/encoder"),
+        }
+    }
+}
+
+/// `[learner]`: Shared-TD3 and its ablations (paper values; see `rl::shared_td3`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    pub variant: Variant,
+    /// LSTM hidden size.
+    pub d_hidden: usize,
+    /// Hidden sizes of the decoder, actor and critic MLPs.
+    pub hidden: [usize; 2],
+    /// Lags per window `n` (paper: 50 = 10 s).
+    pub seq_len: usize,
+    /// Mini-batch size (paper: 64).
+    pub batch_size: usize,
+    pub gamma: f64,
+    pub tau: f64,
+    pub policy_noise: f64,
+    pub noise_clip: f64,
+    pub policy_delay: u64,
+    pub lr: f64,
+    pub fused_lstm: bool,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        let c = SharedTd3Config::new();
+        Self {
+            variant: c.variant,
+            d_hidden: c.d_hidden,
+            hidden: c.hidden,
+            seq_len: c.seq_len,
+            batch_size: c.batch_size,
+            gamma: c.gamma,
+            tau: c.tau,
+            policy_noise: c.policy_noise,
+            noise_clip: c.noise_clip,
+            policy_delay: c.policy_delay,
+            lr: c.lr,
+            fused_lstm: c.fused_lstm,
+        }
+    }
+}
+
+/// `[replay]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReplaySettings {
+    /// Steps kept per env stream (ring); 24 x 50 000 x 581 B = 0.7 GB.
+    pub capacity_per_stream: usize,
+}
+
+impl Default for ReplaySettings {
+    fn default() -> Self {
+        Self {
+            capacity_per_stream: 50_000,
+        }
+    }
+}
+
+/// `[exploration]`: Ornstein-Uhlenbeck noise added to the actor's 7 outputs,
+/// `x += theta (0 - x) dt + sigma_e sqrt(dt) N(0, 1)`, reset at each episode start, with
+/// `sigma_e = max(sigma_min, sigma * decay^e)` in epoch `e`. The paper names the process and the
+/// per-epoch decay but not the constants; these are the usual DDPG values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OuConfig {
+    pub theta: f64,
+    pub sigma: f64,
+    pub dt: f64,
+    pub decay: f64,
+    pub sigma_min: f64,
+}
+
+impl Default for OuConfig {
+    fn default() -> Self {
+        Self {
+            theta: 0.15,
+            sigma: 0.3,
+            dt: 1.0,
+            decay: 0.99,
+            sigma_min: 0.02,
+        }
+    }
+}
+
+impl OuConfig {
+    /// The noise scale of epoch `epoch`.
+    pub fn sigma_at(&self, epoch: u64) -> f64 {
+        let e = i32::try_from(epoch).unwrap_or(i32::MAX);
+        (self.sigma * self.decay.powi(e)).max(self.sigma_min)
+    }
+}
+
+/// `[checkpoint]`: when to write `checkpoints/<step>/` and how many to keep.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CheckpointConfig {
+    /// Every this many learner iterations (0: off).
+    pub every_iterations: u64,
+    /// Every this many minutes of wall time (0: off).
+    pub every_minutes: f64,
+    /// The newest checkpoints kept; older ones are deleted after a successful write.
+    pub keep_last: usize,
+}
+
+impl Default for CheckpointConfig {
+    fn default() -> Self {
+        Self {
+            every_iterations: 20_000,
+            every_minutes: 30.0,
+            keep_last: 3,
+        }
+    }
+}
+
+/// `[log]`: MCAP curves.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// `train/update` averages over windows of this many iterations (and at each phase end).
+    pub update_every: u64,
+    /// Check every parameter for NaN/inf every this many iterations (losses: every iteration;
+    /// parameters: also before every checkpoint).
+    pub health_every: u64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self {
+            update_every: 500,
+            health_every: 1_000,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learner's config for these settings.
+    pub fn learner_config(&self) -> SharedTd3Config {
+        let l = &self.learner;
+        SharedTd3Config::new()
+            .with_variant(l.variant)
+            .with_d_hidden(l.d_hidden)
+            .with_hidden(l.hidden)
+            .with_seq_len(l.seq_len)
+            .with_batch_size(l.batch_size)
+            .with_gamma(l.gamma)
+            .with_tau(l.tau)
+            .with_policy_noise(l.policy_noise)
+            .with_noise_clip(l.noise_clip)
+            .with_policy_delay(l.policy_delay)
+            .with_lr(l.lr)
+            .with_fused_lstm(l.fused_lstm)
+            .with_seed(self.run.seed)
+    }
+
+    /// The first offending field and why, if any.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        self.env
+            .validate()
+            .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
+        self.renderer
+            .validate()
+            .map_err(|(f, why)| (format!("renderer.{f}"), why))?;
+        let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
+        let r = &self.run;
+        if !(r.update_to_data.is_finite() && r.update_to_data > 0.0) {
+            return err("run.update_to_data", "must be a positive number");
+        }
+        let l = &self.learner;
+        if l.d_hidden == 0 || l.hidden.contains(&0) {
+            return err(
+                "learner.d_hidden",
+                "d_hidden and hidden sizes must be positive",
+            );
+        }
+        if l.seq_len == 0 {
+            return err("learner.seq_len", "must be at least 1");
+        }
+        if l.batch_size == 0 {
+            return err("learner.batch_size", "must be at least 1");
+        }
+        if !(l.gamma > 0.0 && l.gamma <= 1.0) {
+            return err("learner.gamma", "must be in (0, 1]");
+        }
+        if !(l.tau > 0.0 && l.tau <= 1.0) {
+            return err("learner.tau", "must be in (0, 1]");
+        }
+        if !(l.policy_noise.is_finite() && l.policy_noise >= 0.0) {
+            return err("learner.policy_noise", "must be a number >= 0");
+        }
+        if !(l.noise_clip.is_finite() && l.noise_clip >= 0.0) {
+            return err("learner.noise_clip", "must be a number >= 0");
+        }
+        if l.policy_delay == 0 {
+            return err("learner.policy_delay", "must be at least 1");
+        }
+        if !(l.lr.is_finite() && l.lr > 0.0) {
+            return err("learner.lr", "must be a positive number");
+        }
+        if self.replay.capacity_per_stream < 2 {
+            return err("replay.capacity_per_stream", "must be at least 2");
+        }
+        if r.learning_starts < l.batch_size {
+            return err(
+                "run.learning_starts",
+                "must be at least learner.batch_size (the first batch needs that many transitions)",
+            );
+        }
+        let o = &self.exploration;
+        for (name, v) in [
+            ("exploration.theta", o.theta),
+            ("exploration.sigma", o.sigma),
+            ("exploration.sigma_min", o.sigma_min),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return err(name, "must be a number >= 0");
+            }
+        }
+        if !(o.dt.is_finite() && o.dt > 0.0) {
+            return err("exploration.dt", "must be a positive number");
+        }
+        if !(o.decay > 0.0 && o.decay <= 1.0) {
+            return err("exploration.decay", "must be in (0, 1]");
+        }
+        let c = &self.checkpoint;
+        if c.keep_last == 0 {
+            return err("checkpoint.keep_last", "must be at least 1");
+        }
+        if !(c.every_minutes.is_finite() && c.every_minutes >= 0.0) {
+            return err("checkpoint.every_minutes", "must be a number >= 0 (0: off)");
+        }
+        if self.log.update_every == 0 || self.log.health_every == 0 {
+            return err(
+                "log.update_every",
+                "update_every and health_every must be at least 1",
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_the_papers() {
+        let c = TrainConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.env.num_envs, 24);
+        assert_eq!(c.learner.batch_size, 64);
+        assert_eq!(c.learner.seq_len, 50);
+        assert_eq!(c.run.mode, Mode::Synchronous);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut c = TrainConfig::default();
+        c.learner.gamma = 1.5;
+        assert_eq!(c.validate().unwrap_err().0, "learner.gamma");
+        let mut c = TrainConfig::default();
+        c.run.learning_starts = 3;
+        assert_eq!(c.validate().unwrap_err().0, "run.learning_starts");
+        let mut c = TrainConfig::default();
+        c.env.num_envs = 0;
+        assert!(c.validate().unwrap_err().0.starts_with("env."));
+    }
+
+    #[test]
+    fn noise_decays_to_its_floor() {
+        let o = OuConfig::default();
+        assert_eq!(o.sigma_at(0), 0.3);
+        assert!((o.sigma_at(1) - 0.297).abs() < 1e-12);
+        assert_eq!(o.sigma_at(10_000), o.sigma_min);
+    }
+}
