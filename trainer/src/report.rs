@@ -1,0 +1,1127 @@
+//! `trainer report RUN_DIR`: plots a run's MCAP curves (`RUN_DIR/logs/seg-NNNN.mcap`) to PNGs
+//! and writes a one-page `summary.txt`, by default into `RUN_DIR/report`.
+//!
+//! Segments are read in name order and merged per topic by step: when the same (topic, step)
+//! appears in several segments the later segment wins (a resumed run repeats the steps between
+//! its checkpoint and the crash), and each series is ordered by step. A segment cut short by a
+//! crash yields the messages before the cut (everything up to the logger's last flush); one that
+//! yields nothing is skipped. Both are warned about and listed in the summary. Unknown topics
+//! and fields are ignored.
+//!
+//! Merging and summarising ([`merge`], [`summarise`], [`summary_text`], [`plots`]) are pure;
+//! only [`run`], [`read_segment`] and [`write_plot`] touch files. The plots need a TrueType font
+//! at run time (plotters' `ab_glyph`): `$WINGMAN_REPORT_FONT`, else DejaVu Sans (Debian package
+//! `fonts-dejavu-core`) or one of a few other system fonts.
+
+use crate::error::bad_input;
+use anyhow::Context;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReportArgs {
+    /// The run directory (its MCAP segments are in `logs/`).
+    pub run_dir: PathBuf,
+    /// Output directory (created if missing) [default: RUN_DIR/report].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object as the last stdout line: the files written and the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub const EPOCH_TOPIC: &str = "train/epoch";
+pub const UPDATE_TOPIC: &str = "train/update";
+pub const RUN_TOPIC: &str = "train/run";
+
+/// Width of every plot and height of each of its panels, pixels.
+pub const PLOT_WIDTH: u32 = 1000;
+pub const PANEL_HEIGHT: u32 = 400;
+
+/// Environment variable naming the font file for the plots (tried first).
+pub const FONT_ENV: &str = "WINGMAN_REPORT_FONT";
+
+/// Font files tried after `$WINGMAN_REPORT_FONT`, in order.
+const FONT_PATHS: [&str; 6] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", // Debian, Ubuntu: fonts-dejavu-core
+    "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf", // Fedora
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",             // Arch
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",          // Alpine, older Fedora
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/System/Library/Fonts/Supplemental/Arial.ttf", // macOS
+];
+
+/// One message's JSON object (with its `step`).
+pub type Record = serde_json::Map<String, Value>;
+
+/// The merged curves of a run.
+#[derive(Debug, Default)]
+pub struct Curves {
+    /// Segments merged.
+    pub segments: usize,
+    /// `train/epoch` by epoch.
+    pub epochs: BTreeMap<u64, Record>,
+    /// `train/update` by learner iteration.
+    pub updates: BTreeMap<u64, Record>,
+    /// `train/run`, in segment order.
+    pub runs: Vec<Record>,
+}
+
+/// Merges segments (in order; the later wins for a repeated topic and step). Messages that are
+/// not objects with an integer `step`, and unknown topics, are ignored.
+pub fn merge(segments: Vec<Vec<(String, Value)>>) -> Curves {
+    let mut c = Curves {
+        segments: segments.len(),
+        ..Curves::default()
+    };
+    for (topic, value) in segments.into_iter().flatten() {
+        let Value::Object(rec) = value else { continue };
+        let Some(step) = rec.get("step").and_then(Value::as_u64) else {
+            continue;
+        };
+        match topic.as_str() {
+            EPOCH_TOPIC => {
+                c.epochs.insert(step, rec);
+            }
+            UPDATE_TOPIC => {
+                c.updates.insert(step, rec);
+            }
+            RUN_TOPIC => c.runs.push(rec),
+            _ => {}
+        }
+    }
+    c
+}
+
+fn num(r: &Record, key: &str) -> Option<f64> {
+    r.get(key)?.as_f64().filter(|x| x.is_finite())
+}
+
+/// `(step, record[key])` for the records holding a finite number under `key`, by step.
+pub fn series(records: &BTreeMap<u64, Record>, key: &str) -> Vec<(f64, f64)> {
+    records
+        .iter()
+        .filter_map(|(&s, r)| Some((s as f64, num(r, key)?)))
+        .collect()
+}
+
+/// The rate series `key`: the training loop logs 0 where it measured nothing.
+fn rates(records: &BTreeMap<u64, Record>, key: &str) -> Vec<(f64, f64)> {
+    let mut v = series(records, key);
+    v.retain(|p| p.1 > 0.0);
+    v
+}
+
+/// The keys starting with `prefix` in any record, sorted by `rank` then name.
+fn keys_with(
+    records: &BTreeMap<u64, Record>,
+    prefix: &str,
+    rank: impl Fn(&str) -> usize,
+) -> Vec<String> {
+    let keys: BTreeSet<&String> = records
+        .values()
+        .flat_map(|r| r.keys())
+        .filter(|k| k.starts_with(prefix))
+        .collect();
+    let mut keys: Vec<String> = keys.into_iter().cloned().collect();
+    keys.sort_by_key(|k| rank(k));
+    keys
+}
+
+/// `cost_<term>` keys in `CostTerms::NAMES` order, unknown terms last.
+fn cost_keys(c: &Curves) -> Vec<String> {
+    let names = envsim::costs::CostTerms::NAMES;
+    keys_with(&c.epochs, "cost_", |k| {
+        names
+            .iter()
+            .position(|n| k.strip_prefix("cost_") == Some(n))
+            .unwrap_or(names.len())
+    })
+}
+
+/// `decoder_*` keys, `decoder_loss` first.
+fn decoder_keys(c: &Curves) -> Vec<String> {
+    keys_with(&c.updates, "decoder_", |k| usize::from(k != "decoder_loss"))
+}
+
+/// A value at an epoch.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Point {
+    pub epoch: u64,
+    pub value: f64,
+}
+
+/// The figures of `summary.txt` (and of `--json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// From the last `train/run` message that has them.
+    pub variant: Option<String>,
+    pub mode: Option<String>,
+    pub seed: Option<u64>,
+    /// `resumed_from` of each resumed segment, in order.
+    pub resumed_from: Vec<u64>,
+    pub segments: usize,
+    pub epochs: usize,
+    pub last_epoch: Option<u64>,
+    pub total_transitions: Option<f64>,
+    /// Learner iterations: the last `train/update` step or epoch `iteration`, whichever is later.
+    pub iterations: Option<u64>,
+    pub landing_last: Option<Point>,
+    pub landing_best: Option<Point>,
+    pub inspection_last: Option<Point>,
+    pub inspection_best: Option<Point>,
+    pub episode_cost_last: Option<Point>,
+    /// The lowest episode cost.
+    pub episode_cost_best: Option<Point>,
+    /// The last `train/update`'s iteration, losses (`critic_loss`, `actor_loss`, `decoder_*`)
+    /// and `q1_mean`.
+    pub losses_iteration: Option<u64>,
+    pub losses: BTreeMap<String, f64>,
+    pub q1_mean: Option<f64>,
+    /// Medians of the measured (positive) rates.
+    pub median_collect_transitions_per_s: Option<f64>,
+    pub median_iterations_per_s: Option<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
+    }
+}
+
+fn last_point(c: &Curves, key: &str) -> Option<Point> {
+    series(&c.epochs, key).last().map(|&(e, value)| Point {
+        epoch: e as u64,
+        value,
+    })
+}
+
+/// The highest (`lowest` false) or lowest value of an epoch series; the earliest on ties.
+fn best_point(c: &Curves, key: &str, lowest: bool) -> Option<Point> {
+    let better = |a: f64, b: f64| if lowest { a < b } else { a > b };
+    series(&c.epochs, key)
+        .into_iter()
+        .fold(None, |best: Option<Point>, (e, value)| match best {
+            Some(b) if !better(value, b.value) => Some(b),
+            _ => Some(Point {
+                epoch: e as u64,
+                value,
+            }),
+        })
+}
+
+pub fn summarise(c: &Curves) -> Summary {
+    let run_str = |k: &str| {
+        c.runs
+            .iter()
+            .rev()
+            .find_map(|r| Some(r.get(k)?.as_str()?.to_string()))
+    };
+    let last_update = c.updates.iter().next_back();
+    let epoch_iterations = series(&c.epochs, "iteration").last().map(|p| p.1 as u64);
+    let mut losses = BTreeMap::new();
+    if let Some((_, r)) = last_update {
+        let keys = ["critic_loss", "actor_loss"].into_iter().map(String::from);
+        for k in keys.chain(decoder_keys(c)) {
+            if let Some(v) = num(r, &k) {
+                losses.insert(k, v);
+            }
+        }
+    }
+    let values = |m: &BTreeMap<u64, Record>, k| rates(m, k).into_iter().map(|p| p.1).collect();
+    Summary {
+        variant: run_str("variant"),
+        mode: run_str("mode"),
+        seed: c.runs.iter().rev().find_map(|r| r.get("seed")?.as_u64()),
+        resumed_from: c
+            .runs
+            .iter()
+            .filter_map(|r| r.get("resumed_from")?.as_u64())
+            .collect(),
+        segments: c.segments,
+        epochs: c.epochs.len(),
+        last_epoch: c.epochs.keys().next_back().copied(),
+        total_transitions: series(&c.epochs, "total_transitions").last().map(|p| p.1),
+        iterations: last_update.map(|(&s, _)| s).max(epoch_iterations),
+        landing_last: last_point(c, "landing_success_rate"),
+        landing_best: best_point(c, "landing_success_rate", false),
+        inspection_last: last_point(c, "inspection_success_rate"),
+        inspection_best: best_point(c, "inspection_success_rate", false),
+        episode_cost_last: last_point(c, "episode_cost"),
+        episode_cost_best: best_point(c, "episode_cost", true),
+        losses_iteration: last_update.map(|(&s, _)| s),
+        losses,
+        q1_mean: last_update.and_then(|(_, r)| num(r, "q1_mean")),
+        median_collect_transitions_per_s: median(values(&c.epochs, "collect_transitions_per_s")),
+        median_iterations_per_s: median(values(&c.updates, "iterations_per_s")),
+    }
+}
+
+/// A number in at most 4 significant digits, without trailing zeros (integers whole).
+fn num_text(x: f64) -> String {
+    let a = x.abs();
+    if x.fract() == 0.0 && a < 1e15 {
+        format!("{x:.0}")
+    } else if (1e-3..1e6).contains(&a) {
+        let digits = (3 - a.log10().floor() as i32).max(0) as usize;
+        let t = format!("{x:.digits$}");
+        let t = if t.contains('.') {
+            t.trim_end_matches('0').trim_end_matches('.')
+        } else {
+            &t
+        };
+        t.to_string()
+    } else {
+        format!("{x:.3e}")
+    }
+}
+
+fn opt_text<T>(x: Option<T>, f: impl Fn(T) -> String) -> String {
+    x.map_or_else(|| "-".to_string(), f)
+}
+
+/// The one-page `summary.txt`; `warnings` are listed at its end.
+pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String {
+    let rate = |p: Option<Point>| opt_text(p, |p| format!("{:.3} (epoch {})", p.value, p.epoch));
+    let value =
+        |p: Option<Point>| opt_text(p, |p| format!("{} (epoch {})", num_text(p.value), p.epoch));
+    let n = |x: Option<f64>| opt_text(x, num_text);
+    let mut t = String::new();
+    let mut line = |label: &str, text: String| {
+        writeln!(t, "{:<22}{text}", format!("{label}:")).expect("writing to a String");
+    };
+    line("run dir", run_dir.display().to_string());
+    line("variant", opt_text(s.variant.clone(), |v| v));
+    line("mode", opt_text(s.mode.clone(), |v| v));
+    line("seed", opt_text(s.seed, |v| v.to_string()));
+    let resumed = if s.resumed_from.is_empty() {
+        String::new()
+    } else {
+        let its: Vec<String> = s.resumed_from.iter().map(u64::to_string).collect();
+        format!(" (resumed from iteration {})", its.join(", "))
+    };
+    line("segments read", format!("{}{resumed}", s.segments));
+    line(
+        "epochs",
+        format!(
+            "{} (last epoch {})",
+            s.epochs,
+            opt_text(s.last_epoch, |e| e.to_string())
+        ),
+    );
+    line("total transitions", n(s.total_transitions));
+    line(
+        "learner iterations",
+        opt_text(s.iterations, |i| i.to_string()),
+    );
+    for (label, last, best) in [
+        ("landing success", s.landing_last, s.landing_best),
+        ("inspection success", s.inspection_last, s.inspection_best),
+    ] {
+        line(label, format!("last {}, best {}", rate(last), rate(best)));
+    }
+    line(
+        "episode cost",
+        format!(
+            "last {}, lowest {}",
+            value(s.episode_cost_last),
+            value(s.episode_cost_best)
+        ),
+    );
+    line(
+        "last losses",
+        opt_text(s.losses_iteration, |i| format!("at iteration {i}")),
+    );
+    let mut keys: Vec<&String> = s.losses.keys().collect();
+    keys.sort_by_key(|k| (loss_rank(k), k.as_str()));
+    for k in keys {
+        line(&format!("  {k}"), num_text(s.losses[k]));
+    }
+    line("  q1_mean", n(s.q1_mean));
+    line(
+        "median collection",
+        format!("{} transitions/s", n(s.median_collect_transitions_per_s)),
+    );
+    line(
+        "median update",
+        format!("{} iterations/s", n(s.median_iterations_per_s)),
+    );
+    if !warnings.is_empty() {
+        writeln!(t, "warnings:").expect("writing to a String");
+        for w in warnings {
+            writeln!(t, "  - {w}").expect("writing to a String");
+        }
+    }
+    t
+}
+
+fn loss_rank(k: &str) -> usize {
+    match k {
+        "critic_loss" => 0,
+        "actor_loss" => 1,
+        "decoder_loss" => 2,
+        _ => 3,
+    }
+}
+
+/// A named series of `(x, y)` points.
+pub type Line = (String, Vec<(f64, f64)>);
+
+/// One chart of a plot: named lines over one x axis.
+#[derive(Debug)]
+pub struct Panel {
+    pub title: &'static str,
+    pub x_label: &'static str,
+    pub y_label: &'static str,
+    pub lines: Vec<Line>,
+    /// Log-scale y when every value is positive.
+    pub log_y: bool,
+    /// Fixed y range instead of the data's.
+    pub y_range: Option<(f64, f64)>,
+}
+
+impl Panel {
+    fn new(title: &'static str, x: &'static str, y: &'static str, lines: Vec<Line>) -> Self {
+        Self {
+            title,
+            x_label: x,
+            y_label: y,
+            lines,
+            log_y: false,
+            y_range: None,
+        }
+    }
+
+    fn logarithmic(self) -> Self {
+        Self {
+            log_y: true,
+            ..self
+        }
+    }
+}
+
+/// The plots, by file name, each a column of panels.
+pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
+    const EPOCH: &str = "epoch";
+    const ITER: &str = "learner iteration";
+    let e = |k: &str| series(&c.epochs, k);
+    let u = |k: &str| series(&c.updates, k);
+    let one = |name: &str, pts| vec![(name.to_string(), pts)];
+    // The `<prefix><name>` keys as lines called `name` (`decoder_loss`: `total`).
+    let named = |keys: Vec<String>, prefix: &str, f: &dyn Fn(&str) -> Vec<(f64, f64)>| {
+        let name = |k: &str| match k.strip_prefix(prefix).unwrap_or(k) {
+            "loss" => "total".to_string(),
+            n => n.to_string(),
+        };
+        keys.iter().map(|k| (name(k), f(k))).collect::<Vec<_>>()
+    };
+    let success = vec![
+        ("landing".into(), e("landing_success_rate")),
+        ("inspection".into(), e("inspection_success_rate")),
+    ];
+    let cost = one("episode cost", e("episode_cost"));
+    let mut losses = vec![
+        Panel::new(
+            "Critic loss",
+            ITER,
+            "critic loss",
+            one("critic", u("critic_loss")),
+        )
+        .logarithmic(),
+        Panel::new(
+            "Actor loss",
+            ITER,
+            "actor loss",
+            one("actor", u("actor_loss")),
+        ),
+    ];
+    let decoder = named(decoder_keys(c), "decoder_", &u);
+    if !decoder.is_empty() {
+        losses.push(Panel::new("Decoder loss", ITER, "decoder loss", decoder).logarithmic());
+    }
+    let per_episode = "mean cost per episode";
+    vec![
+        (
+            "success.png",
+            vec![Panel {
+                y_range: Some((-0.02, 1.02)),
+                ..Panel::new("Success rate", EPOCH, "success rate", success)
+            }],
+        ),
+        (
+            "cost.png",
+            vec![
+                Panel::new("Episode cost (lower is better)", EPOCH, per_episode, cost),
+                Panel::new(
+                    "Cost terms",
+                    EPOCH,
+                    per_episode,
+                    named(cost_keys(c), "cost_", &e),
+                ),
+            ],
+        ),
+        ("losses.png", losses),
+        (
+            "q.png",
+            vec![Panel::new(
+                "Q estimate",
+                ITER,
+                "mean Q1",
+                one("q1_mean", u("q1_mean")),
+            )],
+        ),
+        (
+            "exploration.png",
+            vec![Panel::new(
+                "Exploration noise",
+                EPOCH,
+                "sigma",
+                one("sigma", e("exploration_sigma")),
+            )],
+        ),
+        (
+            "throughput.png",
+            vec![
+                Panel::new(
+                    "Collection throughput",
+                    EPOCH,
+                    "transitions/s",
+                    one("collection", rates(&c.epochs, "collect_transitions_per_s")),
+                ),
+                Panel::new(
+                    "Update throughput",
+                    ITER,
+                    "iterations/s",
+                    one("update", rates(&c.updates, "iterations_per_s")),
+                ),
+            ],
+        ),
+    ]
+}
+
+/// Line colours (tab10 and two more), in series order.
+const COLORS: [RGBColor; 12] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(0, 0, 0),
+    RGBColor(0, 0, 128),
+];
+
+/// The range of `values`, widened by `pad` of its span (or around a single value).
+fn span(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    if lo > hi {
+        (0.0, 1.0)
+    } else if hi - lo <= 1e-9 * lo.abs().max(1e-9) {
+        let d = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+        (lo - d, hi + d)
+    } else {
+        let d = (hi - lo) * pad;
+        (lo - d, hi + d)
+    }
+}
+
+/// Draws `p` on `area`; a log y axis plots `log10(y)` with tick labels in `y`.
+fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow::Result<()> {
+    let points = || p.lines.iter().flat_map(|l| l.1.iter());
+    let empty = points().next().is_none();
+    let log = p.log_y && !empty && points().all(|&(_, y)| y > 0.0);
+    let lines: Vec<(&str, Vec<(f64, f64)>)> = p
+        .lines
+        .iter()
+        .map(|(name, pts)| {
+            let pts = pts
+                .iter()
+                .map(|&(x, y)| (x, if log { y.log10() } else { y }));
+            (name.as_str(), pts.collect())
+        })
+        .collect();
+    let (x0, x1) = span(points().map(|q| q.0), 0.0);
+    let (y0, y1) = p
+        .y_range
+        .unwrap_or_else(|| span(lines.iter().flat_map(|l| l.1.iter().map(|q| q.1)), 0.05));
+    let title = match (empty, log) {
+        (true, _) => format!("{} (no data)", p.title),
+        (false, true) => format!("{} (log scale)", p.title),
+        (false, false) => p.title.to_string(),
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(75)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    let y_text = |v: &f64| num_text(if log { 10f64.powf(*v) } else { *v });
+    // Steps are whole: no more x ticks than steps.
+    let x_ticks = ((x1 - x0).round() as usize + 1).clamp(2, 10);
+    chart
+        .configure_mesh()
+        .x_labels(x_ticks)
+        .x_desc(p.x_label)
+        .y_desc(p.y_label)
+        .x_label_formatter(&|v| num_text(*v))
+        .y_label_formatter(&y_text)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()?;
+    for (i, (name, pts)) in lines.into_iter().enumerate() {
+        let style = COLORS[i % COLORS.len()].stroke_width(2);
+        let dots = if pts.len() <= 40 { 3 } else { 0 };
+        chart
+            .draw_series(LineSeries::new(pts, style).point_size(dots))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
+    }
+    if !p.lines.is_empty() {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()?;
+    }
+    Ok(())
+}
+
+/// Writes `panels` as one column, `PLOT_WIDTH` by `PANEL_HEIGHT` each, to the PNG `path`.
+pub fn write_plot(path: &Path, panels: &[Panel]) -> anyhow::Result<()> {
+    register_font()?;
+    let (w, h) = (PLOT_WIDTH, PANEL_HEIGHT * panels.len().max(1) as u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        for (area, p) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            draw_panel(area, p).with_context(|| format!("drawing {}", path.display()))?;
+        }
+        root.present()?;
+    }
+    renderer::image_io::write_png8(path, w as usize, h as usize, 3, &rgb)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Registers the plots' `sans-serif` font once: `$WINGMAN_REPORT_FONT` or the first of
+/// [`FONT_PATHS`] that loads.
+fn register_font() -> anyhow::Result<()> {
+    static FONT: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    let found = FONT.get_or_init(|| {
+        let from_env = std::env::var_os(FONT_ENV).map(PathBuf::from);
+        let mut tried = Vec::new();
+        for path in from_env.into_iter().chain(FONT_PATHS.map(PathBuf::from)) {
+            let Ok(bytes) = std::fs::read(&path) else {
+                tried.push(path.display().to_string());
+                continue;
+            };
+            // plotters keeps fonts for the life of the process.
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                return Ok(path);
+            }
+            tried.push(format!("{} (not a usable TrueType font)", path.display()));
+        }
+        Err(format!(
+            "no font for the plots: install the Debian package fonts-dejavu-core \
+             (scripts/setup does) or set {FONT_ENV} to a .ttf file; tried {}",
+            tried.join(", ")
+        ))
+    });
+    found.as_ref().map(|_| ()).map_err(anyhow::Error::msg)
+}
+
+/// A segment's messages. A read cut short (a crash mid-chunk, a file that is not MCAP) keeps
+/// the messages before the cut and says why in `error`.
+#[derive(Debug, Default)]
+pub struct Segment {
+    pub messages: Vec<(String, Value)>,
+    pub error: Option<String>,
+}
+
+/// Reads one MCAP segment, tolerating a truncated end (unlike [`crate::mcaplog::read_all`]).
+pub fn read_segment(path: &Path) -> anyhow::Result<Segment> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut seg = Segment::default();
+    if bytes.is_empty() {
+        seg.error = Some("empty file".into());
+        return Ok(seg);
+    }
+    let mut bad_json = 0usize;
+    match mcap::MessageStream::new(&bytes) {
+        Err(e) => seg.error = Some(e.to_string()),
+        Ok(stream) => {
+            for m in stream {
+                match m {
+                    Err(e) => {
+                        seg.error = Some(e.to_string());
+                        break;
+                    }
+                    Ok(m) => match serde_json::from_slice(&m.data) {
+                        Ok(v) => seg.messages.push((m.channel.topic.clone(), v)),
+                        Err(_) => bad_json += 1,
+                    },
+                }
+            }
+        }
+    }
+    if bad_json > 0 {
+        let e = format!("{bad_json} message(s) not JSON, ignored");
+        seg.error = Some(seg.error.map_or(e.clone(), |x| format!("{x}; {e}")));
+    }
+    Ok(seg)
+}
+
+/// `logs/seg-*.mcap`, by name; bad input when there is none.
+fn segment_paths(logs: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    if !logs.is_dir() {
+        return Err(bad_input(format!(
+            "{}: no logs directory (a run keeps its curves in logs/seg-NNNN.mcap)",
+            logs.display()
+        )));
+    }
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(logs)
+        .with_context(|| format!("listing {}", logs.display()))?
+        .filter_map(|e| Some(e.ok()?.path()))
+        .filter(|p| {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
+            name.is_some_and(|n| n.starts_with("seg-") && n.ends_with(".mcap"))
+        })
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        return Err(bad_input(format!(
+            "{}: no MCAP segments (seg-NNNN.mcap)",
+            logs.display()
+        )));
+    }
+    Ok(paths)
+}
+
+#[derive(Serialize)]
+struct ReportJson<'a> {
+    out: String,
+    summary_txt: String,
+    plots: Vec<String>,
+    warnings: &'a [String],
+    summary: &'a Summary,
+}
+
+pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
+    let logs = args.run_dir.join("logs");
+    let mut segments = Vec::new();
+    let mut warnings = Vec::new();
+    for path in segment_paths(&logs)? {
+        let name = path.display();
+        let warning = match read_segment(&path) {
+            Err(e) => Some(format!("{name}: skipped: {e:#}")),
+            Ok(seg) => {
+                let n = seg.messages.len();
+                let warning = match &seg.error {
+                    Some(e) if n == 0 => Some(format!("{name}: skipped, nothing readable: {e}")),
+                    Some(e) => Some(format!("{name}: read {n} messages, then: {e}")),
+                    None => None,
+                };
+                if n > 0 || seg.error.is_none() {
+                    segments.push(seg.messages);
+                }
+                warning
+            }
+        };
+        if let Some(w) = warning {
+            tracing::warn!("{w}");
+            warnings.push(w);
+        }
+    }
+    let curves = merge(segments);
+    if curves.epochs.is_empty() {
+        return Err(bad_input(format!(
+            "{}: no {EPOCH_TOPIC} messages in {} readable segment(s)",
+            logs.display(),
+            curves.segments
+        )));
+    }
+    let summary = summarise(&curves);
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.run_dir.join("report"));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let text = summary_text(&args.run_dir, &summary, &warnings);
+    let summary_path = out.join("summary.txt");
+    crate::fsio::write_atomic(&summary_path, text.as_bytes())?;
+    let mut written = Vec::new();
+    for (name, panels) in plots(&curves) {
+        let path = out.join(name);
+        write_plot(&path, &panels)?;
+        written.push(path.display().to_string());
+    }
+    print!("{text}");
+    eprintln!(
+        "wrote summary.txt and {} plots to {}",
+        written.len(),
+        out.display()
+    );
+    if args.json {
+        crate::output::print_json_line(&ReportJson {
+            out: out.display().to_string(),
+            summary_txt: summary_path.display().to_string(),
+            plots: written,
+            warnings: &warnings,
+            summary: &summary,
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcaplog::Logger;
+    use serde_json::json;
+
+    /// A `train/epoch` value (without `step`).
+    fn epoch(e: u64, landing: f64, inspection: f64, cost: f64) -> Value {
+        json!({
+            "epoch": e, "iteration": e * 100, "transitions": 1000,
+            "total_transitions": (e + 1) * 1000, "episodes": 10,
+            "landing_attempts": 10, "landing_successes": landing * 10.0,
+            "landing_success_rate": landing, "inspection_attempts": 10,
+            "inspection_successes": inspection * 10.0, "inspection_success_rate": inspection,
+            "episode_cost": cost, "cost_landing_success": cost / 2.0, "cost_red_light": 0.25,
+            "exploration_sigma": 0.2 - e as f64 * 0.01,
+            "collect_transitions_per_s": 1000.0 + e as f64 * 10.0, "collect_seconds": 1.0,
+            "some_future_field": "ignored",
+        })
+    }
+
+    /// A `train/update` value (without `step`), with decoder losses.
+    fn update(it: u64, critic: f64, ips: f64) -> Value {
+        json!({
+            "iteration": it, "epoch": it / 100, "iterations": 100, "critic_loss": critic,
+            "actor_loss": -critic * 10.0, "q1_mean": critic * 5.0, "iterations_per_s": ips,
+            "decoder_loss": 0.5, "decoder_oct": 0.25, "decoder_red": 0.125,
+        })
+    }
+
+    fn run_msg(segment: u64, resumed_from: Option<u64>) -> Value {
+        let mut v = json!({"segment": segment, "variant": "shared_td3_decoder", "seed": 7,
+            "mode": "train"});
+        if let Some(r) = resumed_from {
+            v["resumed_from"] = r.into();
+        }
+        v
+    }
+
+    /// `(topic, value + step)`, as `read_segment` returns it.
+    fn msg(topic: &str, step: u64, mut v: Value) -> (String, Value) {
+        v["step"] = step.into();
+        (topic.to_string(), v)
+    }
+
+    #[test]
+    fn later_segment_wins_and_series_are_by_step() {
+        let a = vec![
+            msg(RUN_TOPIC, 0, run_msg(0, None)),
+            msg(EPOCH_TOPIC, 0, epoch(0, 0.1, 0.0, 9.0)),
+            msg(EPOCH_TOPIC, 1, epoch(1, 0.2, 0.0, 8.0)),
+            msg(EPOCH_TOPIC, 2, epoch(2, 0.3, 0.0, 7.0)),
+            msg(UPDATE_TOPIC, 200, update(200, 1.0, 50.0)),
+            msg("train/other", 2, json!({"x": 1})),
+        ];
+        let b = vec![
+            msg(RUN_TOPIC, 100, run_msg(1, Some(100))),
+            msg(EPOCH_TOPIC, 3, epoch(3, 0.5, 0.0, 5.0)),
+            msg(EPOCH_TOPIC, 2, epoch(2, 0.9, 0.0, 6.0)),
+            msg(UPDATE_TOPIC, 200, update(200, 2.0, 60.0)),
+            (EPOCH_TOPIC.into(), json!({"no_step": 1})),
+            (EPOCH_TOPIC.into(), json!(3.0)),
+        ];
+        let c = merge(vec![a, b]);
+        assert_eq!(c.segments, 2);
+        assert_eq!(c.epochs.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(
+            series(&c.epochs, "landing_success_rate"),
+            [(0.0, 0.1), (1.0, 0.2), (2.0, 0.9), (3.0, 0.5)]
+        );
+        assert_eq!(series(&c.updates, "critic_loss"), [(200.0, 2.0)]);
+        assert_eq!(c.runs.len(), 2);
+        assert!(series(&c.epochs, "some_future_field").is_empty());
+    }
+
+    #[test]
+    fn summary_figures_on_a_tiny_fixture() {
+        let mut nan_epoch = epoch(3, 0.5, 0.5, 6.0);
+        nan_epoch["collect_transitions_per_s"] = Value::Null; // a NaN, as serde_json writes it
+        let seg = vec![
+            msg(RUN_TOPIC, 0, run_msg(0, None)),
+            msg(EPOCH_TOPIC, 0, epoch(0, 0.0, 0.0, 9.0)),
+            msg(EPOCH_TOPIC, 1, epoch(1, 0.75, 0.25, 5.0)),
+            msg(EPOCH_TOPIC, 2, epoch(2, 0.75, 0.5, 5.0)),
+            msg(EPOCH_TOPIC, 3, nan_epoch),
+            msg(UPDATE_TOPIC, 150, update(150, 4.0, 40.0)),
+            msg(UPDATE_TOPIC, 300, update(300, 2.0, 80.0)),
+            msg(UPDATE_TOPIC, 350, update(350, 1.0, 30.0)),
+            msg(UPDATE_TOPIC, 400, update(400, 0.5, 100.0)),
+            msg(UPDATE_TOPIC, 10, update(10, 9.0, 0.0)), // no time measured
+        ];
+        let seg1 = vec![msg(RUN_TOPIC, 300, run_msg(1, Some(300)))];
+        let s = summarise(&merge(vec![seg, seg1]));
+        let p = |epoch, value| Some(Point { epoch, value });
+        let losses = [
+            ("actor_loss", -5.0),
+            ("critic_loss", 0.5),
+            ("decoder_loss", 0.5),
+            ("decoder_oct", 0.25),
+            ("decoder_red", 0.125),
+        ];
+        let expected = Summary {
+            variant: Some("shared_td3_decoder".into()),
+            mode: Some("train".into()),
+            seed: Some(7),
+            resumed_from: vec![300],
+            segments: 2,
+            epochs: 4,
+            last_epoch: Some(3),
+            total_transitions: Some(4000.0),
+            iterations: Some(400),
+            landing_last: p(3, 0.5),
+            landing_best: p(1, 0.75),
+            inspection_last: p(3, 0.5),
+            inspection_best: p(2, 0.5),
+            episode_cost_last: p(3, 6.0),
+            episode_cost_best: p(1, 5.0),
+            losses_iteration: Some(400),
+            losses: losses.iter().map(|&(k, v)| (k.to_string(), v)).collect(),
+            q1_mean: Some(2.5),
+            median_collect_transitions_per_s: Some(1010.0),
+            median_iterations_per_s: Some(60.0),
+        };
+        assert_eq!(s, expected);
+        let t = summary_text(Path::new("runs/x"), &s, &["seg-0001.mcap: cut".into()]);
+        for want in [
+            "run dir:              runs/x\n",
+            "variant:              shared_td3_decoder\n",
+            "seed:                 7\n",
+            "segments read:        2 (resumed from iteration 300)\n",
+            "epochs:               4 (last epoch 3)\n",
+            "total transitions:    4000\n",
+            "learner iterations:   400\n",
+            "landing success:      last 0.500 (epoch 3), best 0.750 (epoch 1)\n",
+            "inspection success:   last 0.500 (epoch 3), best 0.500 (epoch 2)\n",
+            "episode cost:         last 6 (epoch 3), lowest 5 (epoch 1)\n",
+            "last losses:          at iteration 400\n",
+            "  critic_loss:        0.5\n  actor_loss:         -5\n  decoder_loss:       0.5\n",
+            "  q1_mean:            2.5\n",
+            "median collection:    1010 transitions/s\n",
+            "median update:        60 iterations/s\n",
+            "warnings:\n  - seg-0001.mcap: cut\n",
+        ] {
+            assert!(t.contains(want), "{want:?} missing from\n{t}");
+        }
+        assert!(t.lines().count() < 40, "one page");
+    }
+
+    #[test]
+    fn plots_name_their_lines() {
+        let seg = vec![
+            msg(EPOCH_TOPIC, 0, epoch(0, 0.0, 0.0, 9.0)),
+            msg(UPDATE_TOPIC, 100, update(100, 1.0, 10.0)),
+        ];
+        let plots = plots(&merge(vec![seg]));
+        let names = |file: &str| -> Vec<Vec<String>> {
+            let (_, panels) = plots.iter().find(|p| p.0 == file).expect("plot");
+            let line_names = |p: &Panel| p.lines.iter().map(|l| l.0.clone()).collect();
+            panels.iter().map(line_names).collect()
+        };
+        assert_eq!(names("cost.png")[1], ["landing_success", "red_light"]);
+        assert_eq!(names("losses.png")[2], ["total", "oct", "red"]);
+        assert_eq!(names("throughput.png").len(), 2);
+    }
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("wingman-report-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn writes_plots_and_summary_from_segments_one_cut_short() {
+        let run_dir = temp_dir("e2e");
+        let logs = run_dir.join("logs");
+        std::fs::create_dir_all(&logs).unwrap();
+        // Segment 0: complete; epochs 0..=3, updates every 100 iterations.
+        let mut log = Logger::new(&logs.join("seg-0000.mcap")).unwrap();
+        log.log(RUN_TOPIC, 0, &run_msg(0, None)).unwrap();
+        for e in 0..4 {
+            log.log(
+                EPOCH_TOPIC,
+                e,
+                &epoch(e, 0.1 * e as f64, 0.0, 9.0 - e as f64),
+            )
+            .unwrap();
+            log.log(
+                UPDATE_TOPIC,
+                (e + 1) * 100,
+                &update((e + 1) * 100, 1.0, 50.0),
+            )
+            .unwrap();
+        }
+        log.log("perf/other", 0, &json!({"x": 1})).unwrap();
+        log.finish().unwrap();
+        // Segment 1: created, then killed before anything reached the disk.
+        std::fs::write(logs.join("seg-0001.mcap"), b"").unwrap();
+        // Segment 2: resumed from the checkpoint after epoch 1, repeats epochs 2 and 3 and goes
+        // on; killed after the flush at epoch 4, mid-way through the next chunk.
+        let seg2 = logs.join("seg-0002.mcap");
+        let mut log = Logger::new(&seg2).unwrap();
+        log.log(RUN_TOPIC, 200, &run_msg(2, Some(200))).unwrap();
+        let mut flushed = 0;
+        for e in 2..8 {
+            log.log(
+                EPOCH_TOPIC,
+                e,
+                &epoch(e, 0.15 * e as f64, 0.1, 9.5 - e as f64),
+            )
+            .unwrap();
+            log.log(
+                UPDATE_TOPIC,
+                (e + 1) * 100,
+                &update((e + 1) * 100, 0.5, 70.0),
+            )
+            .unwrap();
+            if e == 4 {
+                log.flush().unwrap();
+                flushed = std::fs::metadata(&seg2).unwrap().len() as usize;
+            }
+        }
+        log.finish().unwrap();
+        let whole = std::fs::read(&seg2).unwrap();
+        assert_eq!(read_segment(&seg2).unwrap().messages.len(), 13);
+        std::fs::write(&seg2, &whole[..flushed + 5]).unwrap();
+        let cut_seg = read_segment(&seg2).unwrap();
+        assert_eq!(cut_seg.messages.len(), 7, "run + epochs and updates 2..=4");
+        assert!(cut_seg.error.is_some());
+
+        let args = ReportArgs {
+            run_dir: run_dir.clone(),
+            out: None,
+            json: true,
+        };
+        run(&args).unwrap();
+        let out = run_dir.join("report");
+        for (name, panels) in [
+            ("success.png", 1),
+            ("cost.png", 2),
+            ("losses.png", 3),
+            ("q.png", 1),
+            ("exploration.png", 1),
+            ("throughput.png", 2),
+        ] {
+            let img = renderer::image_io::read_png(&out.join(name)).unwrap();
+            assert_eq!(
+                (img.width, img.height, img.channels),
+                (PLOT_WIDTH as usize, (PANEL_HEIGHT * panels) as usize, 3),
+                "{name}"
+            );
+            let colours: BTreeSet<&[u16]> = img.samples.chunks(3).collect();
+            assert!(colours.len() > 10, "{name} has lines and text");
+        }
+        let t = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+        for want in [
+            "segments read:        2 (resumed from iteration 200)\n",
+            "epochs:               5 (last epoch 4)\n",
+            "total transitions:    5000\n",
+            "learner iterations:   500\n",
+            "landing success:      last 0.600 (epoch 4), best 0.600 (epoch 4)\n",
+            "inspection success:   last 0.100 (epoch 4), best 0.100 (epoch 2)\n",
+            "episode cost:         last 5.5 (epoch 4), lowest 5.5 (epoch 4)\n",
+            "  critic_loss:        0.5\n",
+            "median collection:    1020 transitions/s\n",
+            "median update:        70 iterations/s\n",
+            "seg-0001.mcap: skipped, nothing readable: empty file",
+            "seg-0002.mcap: read 7 messages, then",
+        ] {
+            assert!(t.contains(want), "{want:?} missing from\n{t}");
+        }
+        std::fs::remove_dir_all(&run_dir).unwrap();
+    }
+
+    #[test]
+    fn draws_empty_single_point_and_non_positive_log_panels() {
+        let dir = temp_dir("panels");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.png");
+        let line = |pts: &[(f64, f64)]| vec![("l".to_string(), pts.to_vec())];
+        let panels = [
+            Panel::new("empty", "x", "y", vec![]),
+            Panel::new("no points", "x", "y", line(&[])).logarithmic(),
+            Panel::new("one point", "x", "y", line(&[(3.0, 2.0)])).logarithmic(),
+            Panel::new("zero", "x", "y", line(&[(0.0, 0.0), (1.0, 1e-9)])).logarithmic(),
+        ];
+        write_plot(&path, &panels).unwrap();
+        let img = renderer::image_io::read_png(&path).unwrap();
+        assert_eq!((img.width, img.height), (1000, 1600));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn parses_the_command_line() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: ReportArgs,
+        }
+        let cli = <Cli as clap::Parser>::try_parse_from(["report", "runs/a"]).unwrap();
+        assert_eq!(
+            (cli.args.run_dir, cli.args.out, cli.args.json),
+            ("runs/a".into(), None, false)
+        );
+        let cli = <Cli as clap::Parser>::try_parse_from(["report", "r", "--out", "o", "--json"]);
+        let a = cli.unwrap().args;
+        assert_eq!((a.out, a.json), (Some("o".into()), true));
+    }
+
+    #[test]
+    fn missing_or_empty_logs_are_bad_input() {
+        let run_dir = temp_dir("bad");
+        let args = ReportArgs {
+            run_dir: run_dir.clone(),
+            out: None,
+            json: false,
+        };
+        let check = |what: &str| {
+            let err = run(&args).unwrap_err();
+            assert_eq!(crate::error::exit_code(&err), 2, "{what}: {err:#}");
+            assert!(
+                err.to_string().contains("logs"),
+                "{what}: names the path: {err}"
+            );
+        };
+        check("no run dir");
+        std::fs::create_dir_all(run_dir.join("logs")).unwrap();
+        check("empty logs dir");
+        let mut log = Logger::new(&run_dir.join("logs/seg-0000.mcap")).unwrap();
+        log.log(RUN_TOPIC, 0, &run_msg(0, None)).unwrap();
+        log.finish().unwrap();
+        check("no epochs");
+        std::fs::remove_dir_all(&run_dir).unwrap();
+    }
+}
