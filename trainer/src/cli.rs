@@ -41,6 +41,8 @@ pub enum Command {
     Train(crate::train::TrainArgs),
     /// Continue a run from its newest valid checkpoint.
     Resume(crate::train::ResumeArgs),
+    /// Plot a run's MCAP curves to PNGs and write a one-page summary.
+    Report(crate::report::ReportArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
     Baseline(crate::baseline::BaselineArgs),
     /// Benchmarks of the hot paths.
@@ -75,6 +77,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => crate::train::train(&args),
         Command::Resume(args) => crate::train::resume(&args),
+        Command::Report(args) => crate::report::run(&args),
         Command::Baseline(args) => crate::baseline::run(&args),
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
         Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),

@@ -19,5 +19,6 @@ pub mod perception_cmd;
 pub mod progress;
 pub mod records;
 pub mod render_cmd;
+pub mod report;
 pub mod rl;
 pub mod train;

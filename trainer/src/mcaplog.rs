@@ -125,15 +125,65 @@ impl Logger {
     }
 }
 
-/// Reads every message of an MCAP file back as `(topic, JSON value)` (tests and tools).
+/// Reads every message of an MCAP file back as `(topic, JSON value)` (tests and tools). A file
+/// cut short yields the messages before the damaged tail, with a warning naming the file; a
+/// file with nothing readable is an error.
 pub fn read_all(path: &Path) -> anyhow::Result<Vec<(String, serde_json::Value)>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut out = Vec::new();
-    for m in mcap::MessageStream::new(&bytes)? {
-        let m = m?;
-        out.push((m.channel.topic.clone(), serde_json::from_slice(&m.data)?));
+    let seg = read_segment(path)?;
+    match seg.error {
+        Some(e) if seg.messages.is_empty() => bail!("{}: {e}", path.display()),
+        Some(e) => {
+            tracing::warn!(
+                "{}: {e}; kept the {} messages before it",
+                path.display(),
+                seg.messages.len()
+            );
+            Ok(seg.messages)
+        }
+        None => Ok(seg.messages),
     }
-    Ok(out)
+}
+
+/// A segment's messages. A read cut short (a crash mid-chunk, a file that is not MCAP) keeps
+/// the messages before the cut and says why in `error`.
+#[derive(Debug, Default)]
+pub struct Segment {
+    pub messages: Vec<(String, serde_json::Value)>,
+    pub error: Option<String>,
+}
+
+/// Reads one MCAP segment, tolerating a truncated end (a killed run's last segment ends
+/// mid-chunk; everything up to the logger's last flush is there).
+pub fn read_segment(path: &Path) -> anyhow::Result<Segment> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut seg = Segment::default();
+    if bytes.is_empty() {
+        seg.error = Some("empty file".into());
+        return Ok(seg);
+    }
+    let mut bad_json = 0usize;
+    match mcap::MessageStream::new(&bytes) {
+        Err(e) => seg.error = Some(e.to_string()),
+        Ok(stream) => {
+            for m in stream {
+                match m {
+                    Err(e) => {
+                        seg.error = Some(e.to_string());
+                        break;
+                    }
+                    Ok(m) => match serde_json::from_slice(&m.data) {
+                        Ok(v) => seg.messages.push((m.channel.topic.clone(), v)),
+                        Err(_) => bad_json += 1,
+                    },
+                }
+            }
+        }
+    }
+    if bad_json > 0 {
+        let e = format!("{bad_json} message(s) not JSON, ignored");
+        seg.error = Some(seg.error.map_or(e.clone(), |x| format!("{x}; {e}")));
+    }
+    Ok(seg)
 }
 
 #[cfg(test)]
@@ -180,6 +230,17 @@ mod tests {
         assert_eq!(train[3].1["total"], 1.5);
         assert_eq!(train[4].1["parts"][1], 4.0);
         assert_eq!(msgs[5].0, "eval/cosine");
+        assert!(read_segment(&p0).unwrap().error.is_none(), "complete");
+        // Cut short (as by kill -9): the flushed messages survive, the tail is reported.
+        let bytes = std::fs::read(&p0).unwrap();
+        let cut = dir.join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+        let seg = read_segment(&cut).unwrap();
+        assert!(seg.error.is_some());
+        assert!(seg.messages.len() >= 3, "{} messages", seg.messages.len());
+        assert_eq!(read_all(&cut).unwrap().len(), seg.messages.len());
+        std::fs::write(&cut, b"not an mcap file").unwrap();
+        assert!(read_all(&cut).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -9,11 +9,12 @@
 //! and fields are ignored.
 //!
 //! Merging and summarising ([`merge`], [`summarise`], [`summary_text`], [`plots`]) are pure;
-//! only [`run`], [`read_segment`] and [`write_plot`] touch files. The plots need a TrueType font
+//! only [`run`], [`read_segment`](crate::mcaplog::read_segment) and [`write_plot`] touch files. The plots need a TrueType font
 //! at run time (plotters' `ab_glyph`): `$WINGMAN_REPORT_FONT`, else DejaVu Sans (Debian package
 //! `fonts-dejavu-core`) or one of a few other system fonts.
 
 use crate::error::bad_input;
+use crate::mcaplog::read_segment;
 use anyhow::Context;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -646,47 +647,6 @@ fn register_font() -> anyhow::Result<()> {
         ))
     });
     found.as_ref().map(|_| ()).map_err(anyhow::Error::msg)
-}
-
-/// A segment's messages. A read cut short (a crash mid-chunk, a file that is not MCAP) keeps
-/// the messages before the cut and says why in `error`.
-#[derive(Debug, Default)]
-pub struct Segment {
-    pub messages: Vec<(String, Value)>,
-    pub error: Option<String>,
-}
-
-/// Reads one MCAP segment, tolerating a truncated end (unlike [`crate::mcaplog::read_all`]).
-pub fn read_segment(path: &Path) -> anyhow::Result<Segment> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut seg = Segment::default();
-    if bytes.is_empty() {
-        seg.error = Some("empty file".into());
-        return Ok(seg);
-    }
-    let mut bad_json = 0usize;
-    match mcap::MessageStream::new(&bytes) {
-        Err(e) => seg.error = Some(e.to_string()),
-        Ok(stream) => {
-            for m in stream {
-                match m {
-                    Err(e) => {
-                        seg.error = Some(e.to_string());
-                        break;
-                    }
-                    Ok(m) => match serde_json::from_slice(&m.data) {
-                        Ok(v) => seg.messages.push((m.channel.topic.clone(), v)),
-                        Err(_) => bad_json += 1,
-                    },
-                }
-            }
-        }
-    }
-    if bad_json > 0 {
-        let e = format!("{bad_json} message(s) not JSON, ignored");
-        seg.error = Some(seg.error.map_or(e.clone(), |x| format!("{x}; {e}")));
-    }
-    Ok(seg)
 }
 
 /// `logs/seg-*.mcap`, by name; bad input when there is none.

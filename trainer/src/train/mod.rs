@@ -352,14 +352,15 @@ impl Run {
             cfg.run.seed,
             0,
         )?;
-        let log_path = crate::mcaplog::next_segment(&dir.join("logs"))?;
-        let log = Logger::new(&log_path)?;
+        // Signals are caught before the segment exists: once it does, a signal means a checkpoint.
         let stop = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             // A second signal while the first is being handled exits at once.
             signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
             signal_hook::flag::register(sig, stop.clone())?;
         }
+        let log_path = crate::mcaplog::next_segment(&dir.join("logs"))?;
+        let log = Logger::new(&log_path)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             store: Store::new(store_root(dir)),
@@ -847,7 +848,7 @@ impl Run {
         if self.learner.decoder.is_some() {
             msg["decoder_loss"] = (w.decoder / n).into();
             for (t, g) in self.learner.config().decoder_targets.iter().zip(&w.groups) {
-                msg[format!("decoder_{}", t.name)] = (g / n).into();
+                msg[format!("decoder_{}", t.name.replace('-', "_"))] = (g / n).into();
             }
         }
         self.log

@@ -1,0 +1,412 @@
+//! End-to-end tests of the training server on `configs/smoke.toml`: the real `trainer` binary,
+//! killed, signalled, fed corrupt checkpoints and bad configs, as a user would meet them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The workspace root: configs and the committed encoder are named relative to it.
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_trainer"));
+    c.args(args)
+        .current_dir(root())
+        .env("RUST_LOG", "info")
+        .arg("--threads")
+        .arg("2");
+    c
+}
+
+fn trainer(args: &[&str]) -> Output {
+    command(args).output().expect("trainer runs")
+}
+
+fn spawn(args: &[&str]) -> Child {
+    command(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("trainer starts")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The last stdout line, parsed as JSON.
+fn last_json(out: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .last()
+        .unwrap_or_else(|| panic!("no stdout; stderr: {}", stderr(out)));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {line}"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wingman-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn smoke(run_dir: &Path, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "train",
+        "--config",
+        "configs/smoke.toml",
+        "--json",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec();
+    for e in extra {
+        a.push("--set".into());
+        a.push(e.to_string());
+    }
+    a
+}
+
+fn run_ok(args: &[String]) -> serde_json::Value {
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = trainer(&args);
+    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+    last_json(&out)
+}
+
+/// The uninterrupted smoke run, computed once per test binary.
+fn reference() -> &'static (PathBuf, serde_json::Value) {
+    static REF: OnceLock<(PathBuf, serde_json::Value)> = OnceLock::new();
+    REF.get_or_init(|| {
+        let dir = scratch("reference");
+        let j = run_ok(&smoke(&dir, &[]));
+        assert_eq!(j["status"], "finished");
+        assert_eq!(j["epochs_collected"], 3);
+        assert!(j["iterations"].as_u64().unwrap() > 0);
+        (dir, j)
+    })
+}
+
+fn checkpoint_steps(run_dir: &Path) -> Vec<u64> {
+    let mut v: Vec<u64> = std::fs::read_dir(run_dir.join("checkpoints"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse().ok())
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+fn wait_until(what: &str, child: &mut Child, mut ready: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !ready() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "trainer exited before {what}"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "timeout: {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// CRC-32s of the checkpoint files whose bytes are deterministic: the replay, the collector and
+/// env state, the learner's counters and RNG, the schedule. (The `.bpk` records also carry
+/// burn's random parameter ids; the parameter values are compared through
+/// `parameters_crc32`.)
+fn deterministic_files(dir: &Path) -> Vec<(String, u32)> {
+    ["replay.bin", "collector.bin", "learner.bin", "state.json"]
+        .iter()
+        .map(|n| {
+            let b = std::fs::read(dir.join(n))
+                .unwrap_or_else(|e| panic!("{}: {e}", dir.join(n).display()));
+            (n.to_string(), crc32fast::hash(&b))
+        })
+        .collect()
+}
+
+fn assert_same_result(a: &serde_json::Value, b: &serde_json::Value) {
+    for key in [
+        "parameters_crc32",
+        "replay_crc32",
+        "iterations",
+        "transitions",
+    ] {
+        assert_eq!(a[key], b[key], "{key}: {a} vs {b}");
+    }
+}
+
+#[test]
+fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
+    let (ref_dir, ref_json) = reference();
+    let dir = scratch("kill9");
+    let args = smoke(&dir, &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut child = spawn(&args);
+    // Kill once the first checkpoint is complete, while the run is still going.
+    wait_until("the first checkpoint", &mut child, || {
+        !checkpoint_steps(&dir).is_empty()
+    });
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "killed, not finished");
+    let killed_at = *checkpoint_steps(&dir).last().unwrap();
+
+    let out = trainer(&["resume", dir.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("resuming from"), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["status"], "finished");
+    assert_same_result(&j, ref_json);
+    assert!(killed_at < j["iterations"].as_u64().unwrap() + j["transitions"].as_u64().unwrap());
+
+    // The final checkpoints hold the same replay, env and learner state, byte for byte.
+    let last = |d: &Path| {
+        d.join("checkpoints")
+            .join(checkpoint_steps(d).last().unwrap().to_string())
+    };
+    assert_eq!(
+        deterministic_files(&last(&dir)),
+        deterministic_files(&last(ref_dir))
+    );
+
+    // Two segments (the killed one and the resumed one), each readable.
+    let mut segs: Vec<PathBuf> = std::fs::read_dir(dir.join("logs"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    segs.sort();
+    assert_eq!(segs.len(), 2, "{segs:?}");
+    for s in &segs {
+        let msgs =
+            trainer::mcaplog::read_all(s).unwrap_or_else(|e| panic!("{}: {e:#}", s.display()));
+        assert!(
+            msgs.iter().any(|(t, _)| t == "train/run"),
+            "{}",
+            s.display()
+        );
+    }
+    let resumed = trainer::mcaplog::read_all(&segs[1]).unwrap();
+    for topic in ["train/epoch", "train/update"] {
+        assert!(
+            resumed.iter().any(|(t, _)| t == topic),
+            "{topic} in {}",
+            segs[1].display()
+        );
+    }
+    let epoch = resumed.iter().find(|(t, _)| t == "train/epoch").unwrap();
+    for field in [
+        "landing_success_rate",
+        "inspection_success_rate",
+        "episode_cost",
+        "cost_cooperation_xyz",
+        "exploration_sigma",
+        "collect_transitions_per_s",
+    ] {
+        assert!(
+            epoch.1[field].is_number(),
+            "train/epoch.{field}: {}",
+            epoch.1
+        );
+    }
+    let update = resumed.iter().find(|(t, _)| t == "train/update").unwrap();
+    for field in [
+        "critic_loss",
+        "actor_loss",
+        "q1_mean",
+        "decoder_loss",
+        "decoder_outstanding_capture_time",
+        "iterations_per_s",
+    ] {
+        assert!(
+            update.1[field].is_number(),
+            "train/update.{field}: {}",
+            update.1
+        );
+    }
+}
+
+#[test]
+fn sigterm_writes_a_checkpoint_and_exits_0() {
+    let (_, ref_json) = reference();
+    let dir = scratch("sigterm");
+    // No periodic checkpoints: whatever is on disk afterwards was written because of the signal.
+    let args = smoke(&dir, &["checkpoint.every_iterations=0"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut child = spawn(&args);
+    let seg = dir.join("logs").join("seg-0000.mcap");
+    wait_until("the log segment", &mut child, || seg.exists());
+    std::thread::sleep(Duration::from_millis(1500));
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status,
+        stderr(&out)
+    );
+    let j = last_json(&out);
+    assert_eq!(j["status"], "stopped", "{j}");
+    assert!(stderr(&out).contains("stop requested"));
+    assert_eq!(checkpoint_steps(&dir).len(), 1);
+    assert!(
+        Path::new(j["checkpoint"].as_str().unwrap())
+            .join("manifest.json")
+            .exists()
+    );
+
+    let j = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
+    assert_same_result(&j, ref_json);
+}
+
+#[test]
+fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
+    let dir = scratch("corrupt");
+    // Stop early (SIGTERM-free): a run of 1 epoch keeps its checkpoints for the test to damage.
+    run_ok(&smoke(&dir, &["run.epochs=1", "checkpoint.keep_last=5"]));
+    let steps = checkpoint_steps(&dir);
+    assert!(steps.len() >= 2, "{steps:?}");
+    let newest = dir
+        .join("checkpoints")
+        .join(steps.last().unwrap().to_string());
+    let replay = newest.join("replay.bin");
+    let mut bytes = std::fs::read(&replay).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&replay, &bytes).unwrap();
+    // A resume now continues from the older checkpoint (and runs on to the 1-epoch end).
+    let out = trainer(&["resume", dir.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("skipping checkpoint")
+            && err.contains("replay.bin")
+            && err.contains("corrupt"),
+        "{err}"
+    );
+    let older = steps[steps.len() - 2];
+    assert!(err.contains(&format!("checkpoints/{older}")), "{err}");
+
+    // Truncate every checkpoint: nothing valid is left, which is bad input (exit 2).
+    for s in checkpoint_steps(&dir) {
+        let f = dir
+            .join("checkpoints")
+            .join(s.to_string())
+            .join("collector.bin");
+        let b = std::fs::read(&f).unwrap();
+        std::fs::write(&f, &b[..b.len() / 3]).unwrap();
+    }
+    let out = trainer(&["resume", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no valid checkpoint"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
+}
+
+#[test]
+fn malformed_configs_are_rejected_naming_the_field() {
+    let dir = scratch("badcfg");
+    let cases: &[(&str, &[&str])] = &[
+        ("learner.lrr=0.1", &["learner", "lrr", "unknown field"]),
+        ("run.epochs=\"many\"", &["run.epochs"]),
+        ("learner.gamma=2.0", &["learner.gamma", "(0, 1]"]),
+        (
+            "learner.variant=\"td4\"",
+            &["learner.variant", "shared-td3"],
+        ),
+        ("run.mode=\"async\"", &["run.mode", "overlapped"]),
+        ("env.num_envs=0", &["env.num_envs"]),
+        (
+            "perception.encoder=\"/nonexistent/encoder\"",
+            &["perception.encoder", "/nonexistent/encoder"],
+        ),
+        (
+            "run.learning_starts=1",
+            &["run.learning_starts", "batch_size"],
+        ),
+    ];
+    for (set, needles) in cases {
+        let out = trainer(
+            &smoke(&dir, &[set])
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>(),
+        );
+        assert_eq!(out.status.code(), Some(2), "--set {set}: {}", stderr(&out));
+        let err = stderr(&out);
+        for n in *needles {
+            assert!(err.contains(n), "--set {set}: `{n}` not in: {err}");
+        }
+        assert!(
+            !dir.join("config.toml").exists(),
+            "--set {set} created a run"
+        );
+    }
+    // A config file with an unknown section names the file.
+    let bad = std::env::temp_dir().join(format!("wingman-bad-{}.toml", std::process::id()));
+    std::fs::write(&bad, "[learnr]\nlr = 0.1\n").unwrap();
+    let out = trainer(&[
+        "train",
+        "--config",
+        bad.to_str().unwrap(),
+        "--run-dir",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains(bad.to_str().unwrap()) && stderr(&out).contains("learnr"),
+        "{}",
+        stderr(&out)
+    );
+    // Resuming something that is not a run directory is bad input too.
+    let out = trainer(&["resume", "/nonexistent/run"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("not a run directory"));
+}
+
+#[test]
+fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
+    let dir = scratch("nan");
+    // An absurd learning rate overflows the networks in the first update phase; the timed
+    // checkpoints during the first epoch's collection are the good ones.
+    let args = smoke(&dir, &["learner.lr=1e30", "checkpoint.every_minutes=0.005"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = trainer(&args);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("training diverged"), "{err}");
+    let steps = checkpoint_steps(&dir);
+    assert!(!steps.is_empty(), "{err}");
+    let newest = dir
+        .join("checkpoints")
+        .join(steps.last().unwrap().to_string());
+    assert!(
+        err.contains(&format!("the last good checkpoint is {}", newest.display())),
+        "{err}"
+    );
+    // It is complete: its manifest verifies every file.
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(newest.join("manifest.json")).unwrap()).unwrap();
+    for (name, entry) in manifest["files"].as_object().unwrap() {
+        let len = std::fs::metadata(newest.join(name)).unwrap().len();
+        assert_eq!(Some(len), entry["len"].as_u64(), "{name}");
+    }
+}
