@@ -220,6 +220,13 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
             epoch.1
         );
     }
+    // The report reads both segments (the killed one is cut short) and draws every plot.
+    let out = trainer(&["report", dir.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let plots = last_json(&out)["plots"].as_array().unwrap().len();
+    assert_eq!(plots, 6);
+    assert!(dir.join("report").join("summary.txt").exists());
+
     let update = resumed.iter().find(|(t, _)| t == "train/update").unwrap();
     for field in [
         "critic_loss",
@@ -275,6 +282,36 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
 }
 
 #[test]
+fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
+    let overlapped = ["run.mode=\"overlapped\""];
+    let whole = run_ok(&smoke(&scratch("overlapped-whole"), &overlapped));
+    assert_eq!(whole["mode"], "overlapped");
+    assert_eq!(whole["epochs_collected"], 3);
+    let dir = scratch("overlapped-stopped");
+    let args = smoke(&dir, &overlapped);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut child = spawn(&args);
+    // Stop while the second epoch is collected beside the first epoch's updates.
+    wait_until("the first checkpoint", &mut child, || {
+        !checkpoint_steps(&dir).is_empty()
+    });
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        last_json(&out)["status"],
+        "stopped",
+        "the signal came too late"
+    );
+    let resumed = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
+    assert_same_result(&resumed, &whole);
+}
+
+#[test]
 fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
     let dir = scratch("corrupt");
     // Stop early (SIGTERM-free): a run of 1 epoch keeps its checkpoints for the test to damage.
@@ -319,6 +356,30 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
         stderr(&out)
     );
     assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
+    let (_, ref_json) = reference();
+    let dir = scratch("extend");
+    let j = run_ok(&smoke(&dir, &["run.epochs=2"]));
+    assert_eq!(j["epochs_collected"], 2);
+    let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "learner.lr=0.1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("may change only"), "{}", stderr(&out));
+    let j = run_ok(
+        &[
+            "resume",
+            dir.to_str().unwrap(),
+            "--json",
+            "--set",
+            "run.epochs=3",
+        ]
+        .map(String::from),
+    );
+    assert_same_result(&j, ref_json);
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("epochs = 3"), "{cfg}");
 }
 
 #[test]

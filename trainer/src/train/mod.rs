@@ -64,6 +64,11 @@ pub struct TrainArgs {
 pub struct ResumeArgs {
     /// The run directory of an earlier `trainer train`.
     pub run_dir: PathBuf,
+    /// Change how long the run goes on or how it checkpoints and logs, e.g.
+    /// `--set run.epochs=50` (only `run.epochs`, `run.max_iterations`, `checkpoint.*`, `log.*`:
+    /// anything else would change the experiment). Saved into the run's `config.toml`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
     /// Print one JSON object as the last stdout line.
     #[arg(long)]
     pub json: bool,
@@ -78,6 +83,9 @@ struct Invocation {
     config_file: Option<PathBuf>,
     overrides: Vec<String>,
     created_unix_s: u64,
+    /// `--set` overrides of later `trainer resume` calls, in order.
+    #[serde(default)]
+    resume_overrides: Vec<String>,
 }
 
 /// Counters of the schedule (a checkpoint's `state.json`).
@@ -169,6 +177,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         created_unix_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs()),
+        resume_overrides: Vec::new(),
     };
     crate::fsio::write_atomic(
         &run_dir.join(INVOCATION_FILE),
@@ -193,9 +202,36 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
             args.run_dir.display()
         )));
     }
-    let cfg: TrainConfig = crate::config::load(Some(&path), &[])?;
+    for o in &args.overrides {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        let allowed = ["run.epochs", "run.max_iterations"].contains(&key)
+            || key.starts_with("checkpoint.")
+            || key.starts_with("log.");
+        if !allowed {
+            return Err(bad_input(format!(
+                "--set {o}: a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*"
+            )));
+        }
+    }
+    let cfg: TrainConfig = crate::config::load(Some(&path), &args.overrides)?;
     cfg.validate()
         .map_err(|(f, why)| bad_input(format!("config {}: field `{f}`: {why}", path.display())))?;
+    if !args.overrides.is_empty() {
+        crate::fsio::write_atomic(&path, toml::to_string(&cfg)?.as_bytes())?;
+        let inv_path = args.run_dir.join(INVOCATION_FILE);
+        let mut inv: Invocation = std::fs::read(&inv_path)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or(Invocation {
+                config_file: None,
+                overrides: Vec::new(),
+                created_unix_s: 0,
+                resume_overrides: Vec::new(),
+            });
+        inv.resume_overrides.extend(args.overrides.iter().cloned());
+        crate::fsio::write_atomic(&inv_path, serde_json::to_string_pretty(&inv)?.as_bytes())?;
+        tracing::info!("{} updated: {}", path.display(), args.overrides.join(" "));
+    }
     let mut run = Run::open(&args.run_dir, cfg)?;
     let store = Store::new(args.run_dir.join("checkpoints"));
     let (loaded, skipped) = store.load_newest_valid();
