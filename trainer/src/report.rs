@@ -298,7 +298,7 @@ pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String 
     let n = |x: Option<f64>| opt_text(x, num_text);
     let mut t = String::new();
     let mut line = |label: &str, text: String| {
-        writeln!(t, "{:<22}{text}", format!("{label}:")).expect("writing to a String");
+        writeln!(t, "{:<21} {text}", format!("{label}:")).expect("writing to a String");
     };
     line("run dir", run_dir.display().to_string());
     line("variant", opt_text(s.variant.clone(), |v| v));
@@ -308,7 +308,7 @@ pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String 
         String::new()
     } else {
         let its: Vec<String> = s.resumed_from.iter().map(u64::to_string).collect();
-        format!(" (resumed from iteration {})", its.join(", "))
+        format!(" (resumed from checkpoint {})", its.join(", "))
     };
     line("segments read", format!("{}{resumed}", s.segments));
     line(
@@ -880,7 +880,7 @@ mod tests {
             "run dir:              runs/x\n",
             "variant:              shared_td3_decoder\n",
             "seed:                 7\n",
-            "segments read:        2 (resumed from iteration 300)\n",
+            "segments read:        2 (resumed from checkpoint 300)\n",
             "epochs:               4 (last epoch 3)\n",
             "total transitions:    4000\n",
             "learner iterations:   400\n",
@@ -1006,7 +1006,7 @@ mod tests {
         }
         let t = std::fs::read_to_string(out.join("summary.txt")).unwrap();
         for want in [
-            "segments read:        2 (resumed from iteration 200)\n",
+            "segments read:        2 (resumed from checkpoint 200)\n",
             "epochs:               5 (last epoch 4)\n",
             "total transitions:    5000\n",
             "learner iterations:   500\n",
