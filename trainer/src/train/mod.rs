@@ -605,6 +605,9 @@ impl Run {
             }),
         )?;
         let max = self.collector().max_transitions();
+        let epochs_done = self.counters.epoch + u64::from(self.counters.closed);
+        self.bars
+            .begin_run(&self.cfg.run, self.learner.iteration(), epochs_done);
         if !self.counters.closed {
             self.bars.begin_collection(max, self.counters.epoch);
         }
@@ -799,6 +802,7 @@ impl Run {
             self.counters.budget
         );
         self.last_epoch = Some(stats);
+        self.bars.run_at(self.learner.iteration(), epoch + 1);
         self.bars
             .begin_updates(self.counters.budget, self.counters.epoch);
         Ok(())
@@ -843,6 +847,8 @@ impl Run {
         self.counters.done += 1;
         self.window.add(&s);
         self.bars.updated();
+        let epochs_done = self.counters.epoch + u64::from(self.counters.closed);
+        self.bars.run_at(self.learner.iteration(), epochs_done);
         let it = self.learner.iteration();
         if it.is_multiple_of(self.cfg.log.health_every) {
             self.check_parameters()?;
@@ -975,9 +981,11 @@ impl std::fmt::Display for HealthError {
 
 impl std::error::Error for HealthError {}
 
-/// The collection and update bars (indicatif on a terminal, tracing lines otherwise).
+/// The run, collection and update bars (indicatif on a terminal, tracing lines otherwise).
 #[derive(Default)]
 struct Bars {
+    /// The whole run: learner iterations of `run.max_iterations`, else epochs of `run.epochs`.
+    run: Option<(crate::progress::Progress, bool)>,
     collect: Option<crate::progress::Progress>,
     collected: u64,
     update: Option<crate::progress::Progress>,
@@ -985,6 +993,27 @@ struct Bars {
 }
 
 impl Bars {
+    fn begin_run(&mut self, cfg: &config::RunConfig, iterations: u64, epochs: u64) {
+        self.run = if cfg.max_iterations > 0 {
+            let mut p = crate::progress::Progress::new("run (iterations)", cfg.max_iterations);
+            p.set(iterations);
+            Some((p, true))
+        } else if cfg.epochs > 0 {
+            let mut p = crate::progress::Progress::new("run (epochs)", cfg.epochs);
+            p.set(epochs);
+            Some((p, false))
+        } else {
+            None
+        };
+    }
+
+    /// The run bar's position: `iterations` or `epochs`, whichever it counts.
+    fn run_at(&mut self, iterations: u64, epochs: u64) {
+        if let Some((p, by_iterations)) = &mut self.run {
+            p.set(if *by_iterations { iterations } else { epochs });
+        }
+    }
+
     fn begin_collection(&mut self, max: u64, epoch: u64) {
         if let Some(b) = self.collect.take() {
             b.finish();
@@ -1024,7 +1053,8 @@ impl Bars {
     }
 
     fn clear(&mut self) {
-        for b in [self.collect.take(), self.update.take()]
+        let run = self.run.take().map(|(p, _)| p);
+        for b in [self.collect.take(), self.update.take(), run]
             .into_iter()
             .flatten()
         {
