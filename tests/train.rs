@@ -254,6 +254,14 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
     let mut child = spawn(&args);
     let seg = dir.join("logs").join("seg-0000.mcap");
     wait_until("the log segment", &mut child, || seg.exists());
+    // A second trainer on the same run directory is refused while this one runs.
+    let out = trainer(&["resume", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("another trainer process"),
+        "{}",
+        stderr(&out)
+    );
     std::thread::sleep(Duration::from_millis(1500));
     let kill = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
@@ -309,6 +317,56 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
     );
     let resumed = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
     assert_same_result(&resumed, &whole);
+
+    // A finished 2-epoch overlapped run given a third epoch equals the 3-epoch run too.
+    let dir = scratch("overlapped-extend");
+    run_ok(&smoke(&dir, &["run.mode=\"overlapped\"", "run.epochs=2"]));
+    let args = [
+        "resume",
+        dir.to_str().unwrap(),
+        "--json",
+        "--set",
+        "run.epochs=3",
+    ];
+    let extended = run_ok(&args.map(String::from));
+    assert_eq!(extended["epochs_collected"], 3);
+    assert_same_result(&extended, &whole);
+}
+
+#[test]
+fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
+    let (_, ref_json) = reference();
+    let dir = scratch("kill9-collecting");
+    // Timed checkpoints (every 0.12 s) also land while an epoch is being collected.
+    let args = smoke(&dir, &["checkpoint.every_minutes=0.002"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut child = spawn(&args);
+    let collecting = |d: &Path| {
+        checkpoint_steps(d).iter().any(|s| {
+            let f = d.join("checkpoints").join(s.to_string()).join("state.json");
+            std::fs::read(f)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+                .is_some_and(|v| v["epoch"].as_u64() >= Some(1) && v["closed"] == false)
+        })
+    };
+    wait_until("a checkpoint taken mid-collection", &mut child, || {
+        collecting(&dir)
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Keep only mid-collection checkpoints, so the resume starts from one of them.
+    for s in checkpoint_steps(&dir) {
+        let d = dir.join("checkpoints").join(s.to_string());
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("state.json")).unwrap()).unwrap();
+        if v["closed"] != false || v["epoch"].as_u64() < Some(1) {
+            std::fs::remove_dir_all(&d).unwrap();
+        }
+    }
+    assert!(collecting(&dir));
+    let j = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
+    assert_same_result(&j, ref_json);
 }
 
 #[test]

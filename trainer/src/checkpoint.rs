@@ -45,6 +45,17 @@ pub enum CheckpointError {
     },
 }
 
+impl CheckpointError {
+    /// The checkpoint directory the error is about.
+    pub fn dir(&self) -> &Path {
+        match self {
+            Self::Manifest { dir, .. } | Self::Missing { dir, .. } | Self::Corrupt { dir, .. } => {
+                dir
+            }
+        }
+    }
+}
+
 /// A verified checkpoint's files, by name.
 #[derive(Debug)]
 pub struct Loaded {
@@ -200,6 +211,50 @@ impl Store {
         (None, skipped)
     }
 
+    /// Cleans up after a crash in [`write`](Self::write): a `.old-<step>-*` directory whose
+    /// `<step>` is missing (the crash came between its two renames) is renamed back; other
+    /// `.tmp-*` and `.old-*` directories are deleted. Returns what was done, for the log.
+    pub fn recover(&self) -> anyhow::Result<Vec<String>> {
+        let mut notes = Vec::new();
+        let Ok(entries) = std::fs::read_dir(&self.root) else {
+            return Ok(notes); // nothing written yet
+        };
+        let mut names: Vec<String> = entries
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        for name in names {
+            let path = self.root.join(&name);
+            let old_step = name
+                .strip_prefix(".old-")
+                .and_then(|r| r.split('-').next())
+                .and_then(|s| s.parse::<u64>().ok());
+            if let Some(step) = old_step
+                && !self.dir(step).exists()
+            {
+                std::fs::rename(&path, self.dir(step))
+                    .with_context(|| format!("restoring {}", path.display()))?;
+                notes.push(format!("restored {} from {name}", self.dir(step).display()));
+            } else if name.starts_with(".tmp-") || name.starts_with(".old-") {
+                std::fs::remove_dir_all(&path)
+                    .with_context(|| format!("removing {}", path.display()))?;
+                notes.push(format!("removed the leftover {}", path.display()));
+            }
+        }
+        Ok(notes)
+    }
+
+    /// Moves checkpoint `step` aside to `.corrupt-<step>` (kept for inspection, no longer a
+    /// checkpoint, so retention and resume ignore it). Returns the new path.
+    pub fn quarantine(&self, step: u64) -> anyhow::Result<PathBuf> {
+        let to = self.root.join(format!(".corrupt-{step}"));
+        let _ = std::fs::remove_dir_all(&to);
+        std::fs::rename(self.dir(step), &to)
+            .with_context(|| format!("moving {} aside", self.dir(step).display()))?;
+        Ok(to)
+    }
+
     /// Deletes the checkpoints that [`retention`] says to drop; returns their steps.
     pub fn prune(&self, keep_last: usize) -> anyhow::Result<Vec<u64>> {
         let drop = retention(&self.steps(), keep_last);
@@ -316,6 +371,33 @@ mod tests {
         // Replacing a step with a complete new checkpoint works.
         store.write(5, &[("model.bin", b"v3")]).unwrap();
         assert_eq!(store.load(5).unwrap().files["model.bin"], b"v3");
+    }
+
+    #[test]
+    fn recover_cleans_up_after_a_crash_mid_write() {
+        let store = Store::new(scratch("recover"));
+        store.write(3, &[("m", b"three")]).unwrap();
+        store.write(4, &[("m", b"four")]).unwrap();
+        // A crash while writing step 5, and one between the renames that replace step 4.
+        std::fs::create_dir_all(store.root.join(".tmp-5-123")).unwrap();
+        std::fs::rename(store.dir(4), store.root.join(".old-4-123")).unwrap();
+        std::fs::create_dir_all(store.root.join(".old-3-99")).unwrap();
+        let notes = store.recover().unwrap();
+        assert_eq!(notes.len(), 3, "{notes:?}");
+        assert_eq!(store.steps(), vec![3, 4]);
+        assert_eq!(store.load(4).unwrap().files["m"], b"four");
+        assert_eq!(store.load(3).unwrap().files["m"], b"three");
+        let hidden = std::fs::read_dir(&store.root)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+            .count();
+        assert_eq!(hidden, 0);
+        // A quarantined checkpoint is kept on disk but is no longer one.
+        let to = store.quarantine(4).unwrap();
+        assert!(to.join("m").exists());
+        assert_eq!(store.steps(), vec![3]);
+        assert!(store.recover().unwrap().is_empty());
     }
 
     #[test]

@@ -17,6 +17,7 @@ use crate::records::{ACTOR_DIM, CRITIC_DIM, Scales, action_record, step_records}
 use crate::rl::replay::{SequenceReplay, Transition};
 use crate::rl::shared_td3::Policy;
 use anyhow::Context;
+use burn::module::Module;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use envsim::costs::CostTerms;
@@ -240,25 +241,29 @@ impl Collector {
         self.encoder.encode_into(&self.cams, &mut latents)?;
 
         // Records and the acting batch: windows front-padded exactly as the replay pads them.
+        // The state changes only once every fallible call has succeeded.
         let mut s_t = vec![0.0; a * n * LAG];
         let mut mask = vec![0.0; a * n];
         let mut s_a = vec![0.0; a * ACTOR_DIM];
         let mut records = Vec::with_capacity(a);
         for (row, &i) in active.iter().enumerate() {
             let r = step_records(&s.obs[i], &s.prev_latent[i], &latents[row], self.scales);
-            let w = &mut s.windows[i];
-            w.extend_from_slice(&r.lag);
-            if w.len() > n * LAG {
-                w.drain(..w.len() - n * LAG);
-            }
-            let lags = w.len() / LAG;
-            let at = (row * n + n - lags) * LAG;
-            s_t[at..at + w.len()].copy_from_slice(w);
-            mask[row * n + n - lags..(row + 1) * n].fill(1.0);
+            let w = &s.windows[i];
+            let old = (w.len() / LAG).min(n - 1); // lags kept from before, then this one
+            let at = (row * n + n - old - 1) * LAG;
+            s_t[at..at + old * LAG].copy_from_slice(&w[w.len() - old * LAG..]);
+            s_t[(row * n + n - 1) * LAG..(row * n + n) * LAG].copy_from_slice(&r.lag);
+            mask[row * n + n - old - 1..(row + 1) * n].fill(1.0);
             s_a[row * ACTOR_DIM..(row + 1) * ACTOR_DIM].copy_from_slice(&r.s_a);
             records.push(r);
         }
-        let dev = &self.device;
+        // The policy's own device (the learner's backend), not necessarily the encoder's.
+        let dev = &policy
+            .actor
+            .devices()
+            .first()
+            .cloned()
+            .unwrap_or_else(|| self.device.clone());
         let out = policy.act(
             Tensor::<3>::from_data(TensorData::new(s_t, [a, n, LAG]), dev),
             Tensor::<2>::from_data(TensorData::new(mask, [a, n]), dev),
@@ -291,6 +296,11 @@ impl Collector {
         for (row, &i) in active.iter().enumerate() {
             let res = &results[i];
             let r = &records[row];
+            let w = &mut s.windows[i];
+            w.extend_from_slice(&r.lag);
+            if w.len() > n * LAG {
+                w.drain(..w.len() - n * LAG);
+            }
             let mut data = Vec::with_capacity(RECORD);
             data.extend_from_slice(&r.lag);
             data.extend_from_slice(&r.s_a);

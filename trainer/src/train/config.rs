@@ -296,8 +296,24 @@ impl TrainConfig {
         if !(l.lr.is_finite() && l.lr > 0.0) {
             return err("learner.lr", "must be a positive number");
         }
-        if self.replay.capacity_per_stream < 2 {
-            return err("replay.capacity_per_stream", "must be at least 2");
+        let cap = self.replay.capacity_per_stream;
+        if cap < self.env.max_steps as usize || cap < l.seq_len {
+            return err(
+                "replay.capacity_per_stream",
+                "must hold at least one whole episode (env.max_steps) and one window (learner.seq_len)",
+            );
+        }
+        if self.env.max_steps < 2 {
+            return err(
+                "env.max_steps",
+                "must be at least 2 for training (a transition needs a next state)",
+            );
+        }
+        if r.learning_starts > cap * self.env.num_envs {
+            return err(
+                "run.learning_starts",
+                "must not exceed what the replay holds (replay.capacity_per_stream x env.num_envs)",
+            );
         }
         if r.learning_starts < l.batch_size {
             return err(
@@ -359,6 +375,12 @@ mod tests {
         assert_eq!(c.validate().unwrap_err().0, "learner.gamma");
         let mut c = TrainConfig::default();
         c.run.learning_starts = 3;
+        assert_eq!(c.validate().unwrap_err().0, "run.learning_starts");
+        let mut c = TrainConfig::default();
+        c.replay.capacity_per_stream = 100;
+        assert_eq!(c.validate().unwrap_err().0, "replay.capacity_per_stream");
+        let mut c = TrainConfig::default();
+        c.run.learning_starts = 24 * 50_000 + 1;
         assert_eq!(c.validate().unwrap_err().0, "run.learning_starts");
         let mut c = TrainConfig::default();
         c.env.num_envs = 0;

@@ -86,6 +86,10 @@ struct Invocation {
     /// `--set` overrides of later `trainer resume` calls, in order.
     #[serde(default)]
     resume_overrides: Vec<String>,
+    /// Worker threads of the first segment: burn's CPU kernels split work by thread, so a
+    /// resume with another count continues differently (validly, but not bit for bit).
+    #[serde(default)]
+    threads: usize,
 }
 
 /// Counters of the schedule (a checkpoint's `state.json`).
@@ -100,6 +104,9 @@ struct Counters {
     done: u64,
     /// Transitions moved into the replay.
     total_transitions: u64,
+    /// The fraction of an iteration owed after the last epoch (`update_to_data` not integral).
+    #[serde(default)]
+    budget_carry: f64,
 }
 
 /// Why the loop ended.
@@ -166,8 +173,10 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         ))
     })?;
     check_encoder(&cfg, &encoder, &origin)?;
+    let existed = run_dir.exists();
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("creating the run directory {}", run_dir.display()))?;
+    let lock = lock_run_dir(&run_dir)?;
     encoder
         .save(&run_dir.join("encoder"))
         .context("copying the encoder into the run directory")?;
@@ -178,6 +187,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs()),
         resume_overrides: Vec::new(),
+        threads: rayon::current_num_threads(),
     };
     crate::fsio::write_atomic(
         &run_dir.join(INVOCATION_FILE),
@@ -189,7 +199,18 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         toml::to_string(&cfg)?.as_bytes(),
     )?;
     tracing::info!("new run in {}", run_dir.display());
-    let run = Run::open(&run_dir, cfg)?;
+    let run = match Run::open(&run_dir, cfg, lock) {
+        Ok(run) => run,
+        Err(e) => {
+            // Nothing ran: leave no half-made run behind (a retry can use the same directory).
+            if !existed {
+                let _ = std::fs::remove_dir_all(&run_dir);
+            } else {
+                let _ = std::fs::remove_file(run_dir.join(CONFIG_FILE));
+            }
+            return Err(e);
+        }
+    };
     run.run_to_end(args.json)
 }
 
@@ -202,6 +223,7 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
             args.run_dir.display()
         )));
     }
+    let lock = lock_run_dir(&args.run_dir)?;
     for o in &args.overrides {
         let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
         let allowed = ["run.epochs", "run.max_iterations"].contains(&key)
@@ -219,20 +241,29 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
     if !args.overrides.is_empty() {
         crate::fsio::write_atomic(&path, toml::to_string(&cfg)?.as_bytes())?;
         let inv_path = args.run_dir.join(INVOCATION_FILE);
-        let mut inv: Invocation = std::fs::read(&inv_path)
-            .ok()
-            .and_then(|b| serde_json::from_slice(&b).ok())
-            .unwrap_or(Invocation {
-                config_file: None,
-                overrides: Vec::new(),
-                created_unix_s: 0,
-                resume_overrides: Vec::new(),
-            });
+        let mut inv = read_invocation(&args.run_dir).unwrap_or(Invocation {
+            config_file: None,
+            overrides: Vec::new(),
+            created_unix_s: 0,
+            resume_overrides: Vec::new(),
+            threads: 0,
+        });
         inv.resume_overrides.extend(args.overrides.iter().cloned());
         crate::fsio::write_atomic(&inv_path, serde_json::to_string_pretty(&inv)?.as_bytes())?;
         tracing::info!("{} updated: {}", path.display(), args.overrides.join(" "));
     }
-    let mut run = Run::open(&args.run_dir, cfg)?;
+    if let Some(inv) = read_invocation(&args.run_dir)
+        && inv.threads != 0
+        && inv.threads != rayon::current_num_threads()
+    {
+        tracing::warn!(
+            "this run was started with {} threads and resumes with {} (pass --threads {}): burn's CPU kernels split work by thread, so it will continue validly but not bit for bit as the uninterrupted run",
+            inv.threads,
+            rayon::current_num_threads(),
+            inv.threads
+        );
+    }
+    let mut run = Run::open(&args.run_dir, cfg, lock)?;
     let store = Store::new(args.run_dir.join("checkpoints"));
     let (loaded, skipped) = store.load_newest_valid();
     for e in &skipped {
@@ -245,7 +276,18 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
                 .map_err(|e| bad_input(format!("{e:#}")))?;
             run.resumed_from = Some(l.step);
             run.last_checkpoint = Some((l.step, l.dir.clone()));
+            run.last_checkpoint_iteration = run.learner.iteration();
             tracing::info!("resuming from {}", l.dir.display());
+            // The skipped ones are newer: move them aside so that retention, which keeps the
+            // newest steps, can never delete a good checkpoint in their favour.
+            for e in &skipped {
+                if let Some(step) = e.dir().file_name().and_then(|n| n.to_str()?.parse().ok()) {
+                    match store.quarantine(step) {
+                        Ok(to) => tracing::warn!("moved the bad checkpoint to {}", to.display()),
+                        Err(err) => tracing::warn!("{err:#}"),
+                    }
+                }
+            }
         }
         None if skipped.is_empty() => {
             tracing::info!("no checkpoint yet: starting the run from its beginning");
@@ -260,6 +302,32 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
         }
     }
     run.run_to_end(args.json)
+}
+
+fn read_invocation(run_dir: &Path) -> Option<Invocation> {
+    let path = run_dir.join(INVOCATION_FILE);
+    let bytes = std::fs::read(&path).ok()?;
+    serde_json::from_slice(&bytes)
+        .inspect_err(|e| tracing::warn!("{}: unreadable ({e}); rewriting it", path.display()))
+        .ok()
+}
+
+/// An exclusive lock on `RUN_DIR/.lock` for the life of the process: two trainers on one run
+/// directory would overwrite each other's checkpoints.
+fn lock_run_dir(dir: &Path) -> anyhow::Result<std::fs::File> {
+    let path = dir.join(".lock");
+    let file =
+        std::fs::File::create(&path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(bad_input(format!(
+            "{}: another trainer process is using this run directory",
+            dir.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+        }
+    }
 }
 
 fn store_root(run_dir: &Path) -> PathBuf {
@@ -338,6 +406,8 @@ impl UpdateWindow {
 /// One run segment: everything `train` and `resume` share.
 struct Run {
     dir: PathBuf,
+    /// Held until the process ends ([`lock_run_dir`]).
+    _lock: std::fs::File,
     cfg: TrainConfig,
     learner: SharedTd3,
     policy: Policy,
@@ -363,7 +433,7 @@ struct Run {
 
 impl Run {
     /// Builds every part from the run directory's config (a fresh state).
-    fn open(dir: &Path, cfg: TrainConfig) -> anyhow::Result<Self> {
+    fn open(dir: &Path, cfg: TrainConfig, lock: std::fs::File) -> anyhow::Result<Self> {
         let device =
             crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
         let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
@@ -395,11 +465,16 @@ impl Run {
             signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
             signal_hook::flag::register(sig, stop.clone())?;
         }
+        let store = Store::new(store_root(dir));
+        for note in store.recover()? {
+            tracing::warn!("checkpoints: {note}");
+        }
         let log_path = crate::mcaplog::next_segment(&dir.join("logs"))?;
         let log = Logger::new(&log_path)?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            store: Store::new(store_root(dir)),
+            store,
+            _lock: lock,
             learner,
             policy,
             replay,
@@ -496,8 +571,16 @@ impl Run {
         if let Some((s, dir)) = &self.last_checkpoint
             && *s == step
         {
-            return Ok(dir.clone());
+            let dir = dir.clone();
+            self.last_checkpoint_time = Instant::now();
+            self.last_checkpoint_iteration = self.learner.iteration();
+            return Ok(dir);
         }
+        if let Some(e) = self.collector_error.take() {
+            return Err(e.context("the collector failed; no checkpoint of its state is written"));
+        }
+        // The curves reach the disk first, so a log always covers its newest checkpoint.
+        self.log.flush()?;
         let t = Instant::now();
         let mut files = self.learner.state_files()?;
         files.extend(self.policy.state_files()?);
@@ -513,7 +596,6 @@ impl Run {
             .collect();
         let dir = self.store.write(step, &refs)?;
         let pruned = self.store.prune(self.cfg.checkpoint.keep_last)?;
-        self.log.flush()?;
         self.last_checkpoint = Some((step, dir.clone()));
         self.last_checkpoint_time = Instant::now();
         self.last_checkpoint_iteration = self.learner.iteration();
@@ -654,14 +736,21 @@ impl Run {
                     } else if !self.counters.closed {
                         self.close_epoch()?;
                         self.start_next_epoch();
-                    } else {
+                    } else if !self.start_next_epoch() {
+                        // Only reached at the end, or when a finished run is given more epochs.
                         break Ending::Finished;
                     }
                 }
             }
+            if let Some(e) = self.collector_error.take() {
+                return Err(e);
+            }
             self.checkpoint_if_due()?;
         };
         self.pause_collector();
+        if let Some(e) = self.collector_error.take() {
+            return Err(e);
+        }
         Ok(ending)
     }
 
@@ -754,12 +843,20 @@ impl Run {
         let moved = c.drain_into(&mut self.replay)?;
         self.counters.total_transitions += moved;
         self.counters.closed = true;
-        self.counters.budget = if self.replay.len() >= self.cfg.run.learning_starts {
-            (self.cfg.run.update_to_data * moved as f64).round() as u64
-        } else {
-            0
-        };
+        // `update_to_data` iterations per transition; the fraction carries over to the next
+        // epoch, so any ratio is kept on average.
+        (self.counters.budget, self.counters.budget_carry) =
+            if self.replay.len() >= self.cfg.run.learning_starts {
+                let owed = self.cfg.run.update_to_data * moved as f64 + self.counters.budget_carry;
+                (owed.floor() as u64, owed.fract())
+            } else {
+                (0, 0.0)
+            };
         self.counters.done = 0;
+        if self.cfg.run.mode == Mode::Overlapped {
+            // The next epoch is collected with the learner as it is now, beside the updates.
+            self.policy = self.learner.policy();
+        }
         let secs = self.collect_time.as_secs_f64();
         let rate = (secs > 0.0).then(|| stats.transitions as f64 / secs);
         if let Some(r) = rate {
@@ -815,7 +912,10 @@ impl Run {
         }
         self.counters.epoch += 1;
         self.counters.closed = false;
-        self.policy = self.learner.policy();
+        if self.cfg.run.mode == Mode::Synchronous {
+            // The paper's schedule: the epoch after the updates acts with their result.
+            self.policy = self.learner.policy();
+        }
         let epoch = self.counters.epoch;
         let c = self.collector();
         c.begin_epoch(epoch);
