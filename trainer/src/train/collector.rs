@@ -11,28 +11,24 @@
 //! Everything that the next step depends on is in [`CollectorState`] plus the vector env's
 //! snapshot, so a checkpoint taken between two steps resumes the epoch exactly.
 
+use super::acting::{ACT, Acted, Acting, EnvInput, LAG, push_lag};
 use super::config::OuConfig;
 use crate::perception::encoder::FrozenEncoder;
-use crate::records::{ACTOR_DIM, CRITIC_DIM, Scales, action_record, step_records};
+use crate::records::{ACTOR_DIM, CRITIC_DIM, Scales, action_record};
 use crate::rl::replay::{SequenceReplay, Transition};
 use crate::rl::shared_td3::Policy;
 use anyhow::Context;
-use burn::module::Module;
-use burn::prelude::*;
-use burn::tensor::TensorData;
 use envsim::costs::CostTerms;
 use envsim::env::EpisodeSummary;
-use envsim::obs::{AssistantAction, DecoderTargets, LATENT_DIM, Observation, TemporalRecord};
+use envsim::obs::{AssistantAction, DecoderTargets, LATENT_DIM, Observation};
 use envsim::vector::env_seed;
 use envsim::{AutoReset, VecEnv};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use renderer::{EnvView, Fidelity, ImageBatch, Renderer};
+use renderer::Renderer;
 use serde::{Deserialize, Serialize};
 
-const LAG: usize = TemporalRecord::DIM;
-const ACT: usize = AssistantAction::DIM;
 const Y: usize = DecoderTargets::DIM;
 /// Floats of one staged transition: lag, `s_A`, `s_C`, action, `y`.
 const RECORD: usize = LAG + ACTOR_DIM + CRITIC_DIM + ACT + Y;
@@ -112,14 +108,9 @@ pub struct CollectorState {
 /// The collection side of the loop: env, renderer, encoder and the state of the epoch.
 pub struct Collector {
     vec: VecEnv,
-    renderer: Renderer,
-    encoder: FrozenEncoder,
-    device: Device,
-    scales: Scales,
-    seq_len: usize,
+    acting: Acting,
     ou_cfg: OuConfig,
     seed: u64,
-    cams: ImageBatch,
     pub state: CollectorState,
     /// Wall time spent stepping on a background thread, not yet counted by the loop.
     pub busy: std::time::Duration,
@@ -149,14 +140,9 @@ impl Collector {
         let vec = VecEnv::new(env, AutoReset::Off).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut c = Self {
             vec,
-            renderer,
-            device: encoder.device().clone(),
-            encoder,
-            scales,
-            seq_len,
+            acting: Acting::new(renderer, encoder, scales, seq_len),
             ou_cfg,
             seed,
-            cams: ImageBatch::zeros(0, 0, 0),
             busy: std::time::Duration::ZERO,
             state: CollectorState {
                 epoch,
@@ -222,57 +208,25 @@ impl Collector {
             return Ok(0);
         }
         let a = active.len();
-        let n = self.seq_len;
+        let n = self.acting.seq_len();
         let s = &mut self.state;
 
-        // Perception: both cameras of every active env, one batched encoder pass.
-        let views: Vec<EnvView> = active
+        // Perception and the policy, one batch over the active envs.
+        let inputs: Vec<EnvInput> = active
             .iter()
-            .map(|&i| EnvView {
+            .map(|&i| EnvInput {
                 scene: &self.vec.env(i).scene,
-                pose: s.obs[i].pose,
+                obs: &s.obs[i],
+                window: &s.windows[i],
+                prev_latent: &s.prev_latent[i],
                 appearance_seed: i as u64,
             })
             .collect();
-        self.renderer
-            .render_cameras_into(&views, Fidelity::Low, &mut self.cams)
-            .context("rendering the policy loop's cameras")?;
-        let mut latents = vec![[0.0; LATENT_DIM]; a];
-        self.encoder.encode_into(&self.cams, &mut latents)?;
-
-        // Records and the acting batch: windows front-padded exactly as the replay pads them.
-        // The state changes only once every fallible call has succeeded.
-        let mut s_t = vec![0.0; a * n * LAG];
-        let mut mask = vec![0.0; a * n];
-        let mut s_a = vec![0.0; a * ACTOR_DIM];
-        let mut records = Vec::with_capacity(a);
-        for (row, &i) in active.iter().enumerate() {
-            let r = step_records(&s.obs[i], &s.prev_latent[i], &latents[row], self.scales);
-            let w = &s.windows[i];
-            let old = (w.len() / LAG).min(n - 1); // lags kept from before, then this one
-            let at = (row * n + n - old - 1) * LAG;
-            s_t[at..at + old * LAG].copy_from_slice(&w[w.len() - old * LAG..]);
-            s_t[(row * n + n - 1) * LAG..(row * n + n) * LAG].copy_from_slice(&r.lag);
-            mask[row * n + n - old - 1..(row + 1) * n].fill(1.0);
-            s_a[row * ACTOR_DIM..(row + 1) * ACTOR_DIM].copy_from_slice(&r.s_a);
-            records.push(r);
-        }
-        // The policy's own device (the learner's backend), not necessarily the encoder's.
-        let dev = &policy
-            .actor
-            .devices()
-            .first()
-            .cloned()
-            .unwrap_or_else(|| self.device.clone());
-        let out = policy.act(
-            Tensor::<3>::from_data(TensorData::new(s_t, [a, n, LAG]), dev),
-            Tensor::<2>::from_data(TensorData::new(mask, [a, n]), dev),
-            Tensor::<2>::from_data(TensorData::new(s_a, [a, ACTOR_DIM]), dev),
-        );
-        let out = out
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| anyhow::anyhow!("policy output: {e:?}"))?;
+        let Acted {
+            records,
+            latents,
+            actions: out,
+        } = self.acting.act(policy, &inputs)?;
 
         // Exploration: one OU process per env and action output, reset at episode start.
         let (theta, dt) = (self.ou_cfg.theta, self.ou_cfg.dt);
@@ -296,11 +250,7 @@ impl Collector {
         for (row, &i) in active.iter().enumerate() {
             let res = &results[i];
             let r = &records[row];
-            let w = &mut s.windows[i];
-            w.extend_from_slice(&r.lag);
-            if w.len() > n * LAG {
-                w.drain(..w.len() - n * LAG);
-            }
+            push_lag(&mut s.windows[i], &r.lag, n);
             let mut data = Vec::with_capacity(RECORD);
             data.extend_from_slice(&r.lag);
             data.extend_from_slice(&r.s_a);

@@ -28,6 +28,7 @@
 //! SIGINT exits at once). NaN or inf in a loss or a parameter stops training with a diagnostic
 //! and writes no checkpoint, so the last good one stays the newest.
 
+pub mod acting;
 pub mod collector;
 pub mod config;
 

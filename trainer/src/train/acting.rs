@@ -1,0 +1,128 @@
+//! Perception and acting of the policy loop, shared by the training collector and
+//! `trainer eval`: render both low-fidelity cameras of every env, encode them into mean latents
+//! in one batch, build each env's records and its window of `n` lags (front-padded with mask 0,
+//! exactly as the replay pads them), and run the deterministic policy on the batch.
+
+use crate::perception::encoder::FrozenEncoder;
+use crate::records::{ACTOR_DIM, Scales, StepRecords, step_records};
+use crate::rl::shared_td3::Policy;
+use anyhow::Context;
+use burn::module::Module;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use envsim::obs::{AssistantAction, LATENT_DIM, Observation, TemporalRecord};
+use envsim::scene::Scene;
+use renderer::{EnvView, Fidelity, ImageBatch, Renderer};
+
+pub const LAG: usize = TemporalRecord::DIM;
+pub const ACT: usize = AssistantAction::DIM;
+
+/// One env's inputs to a step.
+pub struct EnvInput<'a> {
+    pub scene: &'a Scene,
+    pub obs: &'a Observation,
+    /// The lag records of the episode so far, newest last (at most `n` are used).
+    pub window: &'a [f32],
+    /// The previous step's mean latent (zeros at the episode start).
+    pub prev_latent: &'a [f32; LATENT_DIM],
+    /// Seed of the scene's high-fidelity appearance (unused in low fidelity).
+    pub appearance_seed: u64,
+}
+
+/// What one step computed for each env, in input order.
+pub struct Acted {
+    pub records: Vec<StepRecords>,
+    pub latents: Vec<[f32; LATENT_DIM]>,
+    /// The policy's actions `[envs, 7]`, in [-1, 1], before exploration noise.
+    pub actions: Vec<f32>,
+}
+
+/// The renderer, the frozen encoder and the sizes the policy loop needs.
+pub struct Acting {
+    renderer: Renderer,
+    encoder: FrozenEncoder,
+    scales: Scales,
+    seq_len: usize,
+    cams: ImageBatch,
+}
+
+impl Acting {
+    pub fn new(renderer: Renderer, encoder: FrozenEncoder, scales: Scales, seq_len: usize) -> Self {
+        Self {
+            renderer,
+            encoder,
+            scales,
+            seq_len,
+            cams: ImageBatch::zeros(0, 0, 0),
+        }
+    }
+
+    pub fn seq_len(&self) -> usize {
+        self.seq_len
+    }
+
+    /// One step of perception and acting for `envs`. Changes nothing but scratch buffers: the
+    /// caller appends each record's lag to its window ([`push_lag`]) once the step is taken.
+    pub fn act(&mut self, policy: &Policy, envs: &[EnvInput<'_>]) -> anyhow::Result<Acted> {
+        let a = envs.len();
+        let n = self.seq_len;
+        let views: Vec<EnvView> = envs
+            .iter()
+            .map(|e| EnvView {
+                scene: e.scene,
+                pose: e.obs.pose,
+                appearance_seed: e.appearance_seed,
+            })
+            .collect();
+        self.renderer
+            .render_cameras_into(&views, Fidelity::Low, &mut self.cams)
+            .context("rendering the policy loop's cameras")?;
+        let mut latents = vec![[0.0; LATENT_DIM]; a];
+        self.encoder.encode_into(&self.cams, &mut latents)?;
+
+        let mut s_t = vec![0.0; a * n * LAG];
+        let mut mask = vec![0.0; a * n];
+        let mut s_a = vec![0.0; a * ACTOR_DIM];
+        let mut records = Vec::with_capacity(a);
+        for (row, e) in envs.iter().enumerate() {
+            let r = step_records(e.obs, e.prev_latent, &latents[row], self.scales);
+            let w = e.window;
+            let old = (w.len() / LAG).min(n - 1); // lags kept from before, then this one
+            let at = (row * n + n - old - 1) * LAG;
+            s_t[at..at + old * LAG].copy_from_slice(&w[w.len() - old * LAG..]);
+            s_t[(row * n + n - 1) * LAG..(row * n + n) * LAG].copy_from_slice(&r.lag);
+            mask[row * n + n - old - 1..(row + 1) * n].fill(1.0);
+            s_a[row * ACTOR_DIM..(row + 1) * ACTOR_DIM].copy_from_slice(&r.s_a);
+            records.push(r);
+        }
+        // The policy's own device (the learner's backend), not necessarily the encoder's.
+        let dev = policy
+            .actor
+            .devices()
+            .first()
+            .cloned()
+            .unwrap_or_else(|| self.encoder.device().clone());
+        let out = policy.act(
+            Tensor::<3>::from_data(TensorData::new(s_t, [a, n, LAG]), &dev),
+            Tensor::<2>::from_data(TensorData::new(mask, [a, n]), &dev),
+            Tensor::<2>::from_data(TensorData::new(s_a, [a, ACTOR_DIM]), &dev),
+        );
+        let actions = out
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("policy output: {e:?}"))?;
+        Ok(Acted {
+            records,
+            latents,
+            actions,
+        })
+    }
+}
+
+/// Appends one lag record to an episode's window, keeping the newest `n`.
+pub fn push_lag(window: &mut Vec<f32>, lag: &[f32], n: usize) {
+    window.extend_from_slice(lag);
+    if window.len() > n * LAG {
+        window.drain(..window.len() - n * LAG);
+    }
+}
