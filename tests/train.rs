@@ -441,6 +441,52 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
 }
 
 #[test]
+fn eval_flies_the_validation_protocol_with_a_checkpoint_deterministically() {
+    let (ref_dir, _) = reference();
+    let run = ref_dir.to_str().unwrap();
+    let csv = scratch("eval").with_extension("csv");
+    let args = [
+        "eval",
+        run,
+        "--beta-step",
+        "0.5",
+        "--json",
+        "--out",
+        csv.to_str().unwrap(),
+        "--set",
+        "env.max_steps=120",
+    ];
+    let a = run_ok(&args.map(String::from));
+    assert_eq!(a["episodes"], 18, "3 betas x 6 missions: {a}");
+    assert_eq!(a["betas"], 3);
+    assert!(a["env_steps"].as_u64().unwrap() > 0);
+    for k in ["landing_success", "inspection_success"] {
+        let v = a[k].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&v), "{k}: {v}");
+    }
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 4, "header + 3 betas:\n{text}");
+    assert!(a["checkpoint"].as_str().unwrap().contains("checkpoints/"));
+    // The same checkpoint flies the same episodes.
+    let b = run_ok(&args.map(String::from));
+    for k in [
+        "landing_success",
+        "inspection_success",
+        "env_steps",
+        "iteration",
+    ] {
+        assert_eq!(a[k], b[k], "{k}");
+    }
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), text);
+    // Only env fields may change, and a missing checkpoint is bad input.
+    let out = trainer(&["eval", run, "--set", "learner.lr=0.1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let out = trainer(&["eval", run, "--checkpoint", "999999"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("999999"), "{}", stderr(&out));
+}
+
+#[test]
 fn malformed_configs_are_rejected_naming_the_field() {
     let dir = scratch("badcfg");
     let cases: &[(&str, &[&str])] = &[

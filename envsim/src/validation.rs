@@ -105,6 +105,9 @@ pub struct ValidationReport {
 /// Something that flies with the pilot: given the observations of all envs, one action each.
 pub trait Assistant {
     fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction>;
+    /// Env `slot` starts the episode `spec` (its scene, mission and pilot); `act` sees its
+    /// first observation next. Assistants with per-episode memory reset it here.
+    fn begin_episode(&mut self, _slot: usize, _spec: &EpisodeSpec) {}
 }
 
 /// Runs the protocol for `betas` on `cfg.num_envs` parallel envs, with the given assistant or
@@ -135,19 +138,25 @@ pub fn run(
     let mut next = 0;
     let mut finished = 0;
     let mut steps = 0u64;
-    let start_work =
-        |env: &mut VecEnv, slot: usize, item: (usize, usize), per_beta: &mut [BetaResult]| {
-            let spec = EpisodeSpec::validation(&cfg, item.1, betas[item.0]);
-            for t in &spec.mission.tasks {
-                match t.kind {
-                    TaskKind::Land => per_beta[item.0].landings += 1,
-                    TaskKind::Inspect => per_beta[item.0].inspections += 1,
-                }
+    let start_work = |env: &mut VecEnv,
+                      slot: usize,
+                      item: (usize, usize),
+                      per_beta: &mut [BetaResult],
+                      assistant: &mut Option<&mut dyn Assistant>| {
+        let spec = EpisodeSpec::validation(&cfg, item.1, betas[item.0]);
+        for t in &spec.mission.tasks {
+            match t.kind {
+                TaskKind::Land => per_beta[item.0].landings += 1,
+                TaskKind::Inspect => per_beta[item.0].inspections += 1,
             }
-            env.reset_with(slot, &spec)
-        };
+        }
+        if let Some(a) = assistant.as_mut() {
+            a.begin_episode(slot, &spec);
+        }
+        env.reset_with(slot, &spec)
+    };
     for slot in 0..cfg.num_envs {
-        obs[slot] = start_work(&mut env, slot, work[next], &mut per_beta);
+        obs[slot] = start_work(&mut env, slot, work[next], &mut per_beta, &mut assistant);
         slot_work[slot] = Some(work[next]);
         next += 1;
     }
@@ -171,7 +180,8 @@ pub fn run(
                 progress(finished, work.len());
                 slot_work[slot] = None;
                 if next < work.len() {
-                    obs[slot] = start_work(&mut env, slot, work[next], &mut per_beta);
+                    obs[slot] =
+                        start_work(&mut env, slot, work[next], &mut per_beta, &mut assistant);
                     slot_work[slot] = Some(work[next]);
                     next += 1;
                 }

@@ -43,6 +43,8 @@ pub enum Command {
     Resume(crate::train::ResumeArgs),
     /// Plot a run's MCAP curves to PNGs and write a one-page summary.
     Report(crate::report::ReportArgs),
+    /// Fly the paper's validation protocol with a checkpoint's assistant beside the pilot.
+    Eval(crate::eval::EvalArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
     Baseline(crate::baseline::BaselineArgs),
     /// Benchmarks of the hot paths.
@@ -78,6 +80,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => crate::train::train(&args),
         Command::Resume(args) => crate::train::resume(&args),
         Command::Report(args) => crate::report::run(&args),
+        Command::Eval(args) => crate::eval::run(&args),
         Command::Baseline(args) => crate::baseline::run(&args),
         Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
         Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),

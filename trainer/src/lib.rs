@@ -10,6 +10,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod fsio;
 pub mod logging;
 pub mod mcaplog;
