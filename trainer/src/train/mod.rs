@@ -577,8 +577,9 @@ impl Run {
             self.last_checkpoint_iteration = self.learner.iteration();
             return Ok(dir);
         }
-        if let Some(e) = self.collector_error.take() {
-            return Err(e.context("the collector failed; no checkpoint of its state is written"));
+        if let Some(e) = &self.collector_error {
+            // Left in place: the loop raises it as the run's error after this attempt.
+            anyhow::bail!("the collector failed ({e:#}); no checkpoint of its state is written");
         }
         // The curves reach the disk first, so a log always covers its newest checkpoint.
         self.log.flush()?;
