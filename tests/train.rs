@@ -14,7 +14,7 @@ fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn command(args: &[&str]) -> Command {
+fn command<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_trainer"));
     c.args(args)
         .current_dir(root())
@@ -24,16 +24,25 @@ fn command(args: &[&str]) -> Command {
     c
 }
 
-fn trainer(args: &[&str]) -> Output {
+fn trainer<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
     command(args).output().expect("trainer runs")
 }
 
-fn spawn(args: &[&str]) -> Child {
+fn spawn<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Child {
     command(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("trainer starts")
+}
+
+/// Sends SIGTERM, as a service manager would.
+fn sigterm(child: &Child) {
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
 }
 
 fn stderr(out: &Output) -> String {
@@ -75,8 +84,7 @@ fn smoke(run_dir: &Path, extra: &[&str]) -> Vec<String> {
 }
 
 fn run_ok(args: &[String]) -> serde_json::Value {
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = trainer(&args);
+    let out = trainer(args);
     assert!(out.status.success(), "{args:?}: {}", stderr(&out));
     last_json(&out)
 }
@@ -151,7 +159,6 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
     let (ref_dir, ref_json) = reference();
     let dir = scratch("kill9");
     let args = smoke(&dir, &[]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut child = spawn(&args);
     // Kill once the first checkpoint is complete, while the run is still going.
     wait_until("the first checkpoint", &mut child, || {
@@ -250,7 +257,6 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
     let dir = scratch("sigterm");
     // No periodic checkpoints: whatever is on disk afterwards was written because of the signal.
     let args = smoke(&dir, &["checkpoint.every_iterations=0"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut child = spawn(&args);
     let seg = dir.join("logs").join("seg-0000.mcap");
     wait_until("the log segment", &mut child, || seg.exists());
@@ -263,11 +269,7 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
         stderr(&out)
     );
     std::thread::sleep(Duration::from_millis(1500));
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&child);
     let out = child.wait_with_output().unwrap();
     assert!(
         out.status.success(),
@@ -297,17 +299,12 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
     assert_eq!(whole["epochs_collected"], 3);
     let dir = scratch("overlapped-stopped");
     let args = smoke(&dir, &overlapped);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut child = spawn(&args);
     // Stop while the second epoch is collected beside the first epoch's updates.
     wait_until("the first checkpoint", &mut child, || {
         !checkpoint_steps(&dir).is_empty()
     });
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&child);
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(
@@ -339,7 +336,6 @@ fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
     let dir = scratch("kill9-collecting");
     // Timed checkpoints (every 0.12 s) also land while an epoch is being collected.
     let args = smoke(&dir, &["checkpoint.every_minutes=0.002"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut child = spawn(&args);
     let collecting = |d: &Path| {
         checkpoint_steps(d).iter().any(|s| {
@@ -509,12 +505,7 @@ fn malformed_configs_are_rejected_naming_the_field() {
         ),
     ];
     for (set, needles) in cases {
-        let out = trainer(
-            &smoke(&dir, &[set])
-                .iter()
-                .map(String::as_str)
-                .collect::<Vec<_>>(),
-        );
+        let out = trainer(&smoke(&dir, &[set]));
         assert_eq!(out.status.code(), Some(2), "--set {set}: {}", stderr(&out));
         let err = stderr(&out);
         for n in *needles {
@@ -553,7 +544,6 @@ fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
     // An absurd learning rate overflows the networks in the first update phase; the timed
     // checkpoints during the first epoch's collection are the good ones.
     let args = smoke(&dir, &["learner.lr=1e30", "checkpoint.every_minutes=0.005"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let out = trainer(&args);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);

@@ -44,16 +44,7 @@ struct Summary {
 
 pub fn run(args: &BaselineArgs) -> anyhow::Result<()> {
     let env = crate::config::load_env(args.config.config.as_deref(), &args.config.overrides)?;
-    if !(args.beta_step > 0.0 && args.beta_step <= 1.0) {
-        return Err(bad_input(format!(
-            "--beta-step must be in (0, 1], got {}",
-            args.beta_step
-        )));
-    }
-    let n = (1.0 / args.beta_step).round() as usize;
-    let betas: Vec<f32> = (0..=n)
-        .map(|i| (i as f32 * args.beta_step).min(1.0))
-        .collect();
+    let betas = betas(args.beta_step)?;
     let total = betas.len() * envsim::EpisodeSpec::validation_count();
     tracing::info!(
         "validation protocol: {} missions x {} betas on {} envs",
@@ -115,6 +106,18 @@ pub fn run(args: &BaselineArgs) -> anyhow::Result<()> {
         crate::output::print_json_line(&summary)?;
     }
     Ok(())
+}
+
+/// The validation sweep's betas from 0 to 1 in steps of `step` (`--beta-step`; the paper's
+/// 0.01 gives 101 values).
+pub fn betas(step: f32) -> anyhow::Result<Vec<f32>> {
+    if !(step > 0.0 && step <= 1.0) {
+        return Err(bad_input(format!(
+            "--beta-step must be in (0, 1], got {step}"
+        )));
+    }
+    let n = (1.0 / step).round() as usize;
+    Ok((0..=n).map(|i| (i as f32 * step).min(1.0)).collect())
 }
 
 /// One row per beta.

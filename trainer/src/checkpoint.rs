@@ -64,6 +64,16 @@ pub struct Loaded {
     pub files: BTreeMap<String, Vec<u8>>,
 }
 
+impl Loaded {
+    /// One file's bytes, or an error naming it.
+    pub fn file(&self, name: &str) -> anyhow::Result<&[u8]> {
+        self.files
+            .get(name)
+            .map(Vec::as_slice)
+            .with_context(|| format!("{}: file `{name}` missing", self.dir.display()))
+    }
+}
+
 /// The checkpoints of one run directory.
 #[derive(Clone, Debug)]
 pub struct Store {

@@ -44,19 +44,64 @@ pub fn load<T: DeserializeOwned>(file: Option<&Path>, overrides: &[String]) -> a
     })
 }
 
+/// The first offending field of a config (dotted path) and why.
+pub type Invalid = (String, String);
+
+/// [`load`], then `validate`; an invalid value is [`crate::error::BadInput`] naming the file
+/// (or `<defaults>`) and the field.
+pub fn load_valid<T: DeserializeOwned>(
+    file: Option<&Path>,
+    overrides: &[String],
+    validate: impl FnOnce(&T) -> Result<(), Invalid>,
+) -> anyhow::Result<T> {
+    let cfg: T = load(file, overrides)?;
+    validate(&cfg).map_err(|(field, why)| {
+        let origin = file.map_or("<defaults>".to_string(), |p| p.display().to_string());
+        bad_input(format!("config {origin}: field `{field}`: {why}"))
+    })?;
+    Ok(cfg)
+}
+
+/// The `[env]` section's check, with its dotted path.
+pub fn validate_env(env: &EnvConfig) -> Result<(), Invalid> {
+    env.validate()
+        .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))
+}
+
+/// The `[env]` and `[renderer]` checks of the configs that hold both.
+pub fn validate_env_and_renderer(
+    env: &EnvConfig,
+    renderer: &renderer::RendererConfig,
+) -> Result<(), Invalid> {
+    validate_env(env)?;
+    renderer
+        .validate()
+        .map_err(|(f, why)| (format!("renderer.{f}"), why))
+}
+
 /// Loads an [`EnvOnlyConfig`] and validates the environment.
 pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {
-    let cfg: EnvOnlyConfig = load(file, overrides)?;
-    let origin = file
-        .map(|p| p.display().to_string())
-        .unwrap_or_else(|| "<defaults>".into());
-    cfg.env.validate().map_err(|e| {
-        bad_input(format!(
-            "config {origin}: field `env.{}`: {}",
-            e.field, e.reason
-        ))
-    })?;
+    let cfg: EnvOnlyConfig = load_valid(file, overrides, |c: &EnvOnlyConfig| validate_env(&c.env))?;
     Ok(cfg.env)
+}
+
+/// Refuses any `--set` override whose key is not in `allowed` (an entry ending in `.` allows
+/// the whole section); `why` says what the command lets one change.
+pub fn only_keys(overrides: &[String], allowed: &[&str], why: &str) -> anyhow::Result<()> {
+    for o in overrides {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        let ok = allowed.iter().any(|a| {
+            if a.ends_with('.') {
+                key.starts_with(a)
+            } else {
+                key == *a
+            }
+        });
+        if !ok {
+            return Err(bad_input(format!("--set {o}: {why}")));
+        }
+    }
+    Ok(())
 }
 
 /// Sets `a.b.c = value` in a TOML table; `value` is read as a TOML value (number, bool,

@@ -114,12 +114,7 @@ impl Assistant for PolicyAssistant {
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    if !(args.beta_step > 0.0 && args.beta_step <= 1.0) {
-        return Err(bad_input(format!(
-            "--beta-step must be in (0, 1], got {}",
-            args.beta_step
-        )));
-    }
+    let betas = crate::baseline::betas(args.beta_step)?;
     let cfg_path = args.run_dir.join("config.toml");
     if !cfg_path.exists() {
         return Err(bad_input(format!(
@@ -127,19 +122,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             args.run_dir.display()
         )));
     }
-    if let Some(o) = args
-        .overrides
-        .iter()
-        .find(|o| !o.trim_start().starts_with("env."))
-    {
-        return Err(bad_input(format!(
-            "--set {o}: eval may change only env.* (the learner is the checkpoint's)"
-        )));
-    }
-    let cfg: TrainConfig = crate::config::load(Some(&cfg_path), &args.overrides)?;
-    cfg.validate().map_err(|(f, why)| {
-        bad_input(format!("config {}: field `{f}`: {why}", cfg_path.display()))
-    })?;
+    crate::config::only_keys(
+        &args.overrides,
+        &["env."],
+        "eval may change only env.* (the learner is the checkpoint's)",
+    )?;
+    let cfg: TrainConfig =
+        crate::config::load_valid(Some(&cfg_path), &args.overrides, TrainConfig::validate)?;
     let store = Store::new(args.run_dir.join("checkpoints"));
     let loaded = match args.checkpoint {
         Some(step) => store.load(step).map_err(|e| bad_input(e.to_string()))?,
@@ -160,29 +149,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
     let mut learner = SharedTd3::new(cfg.learner_config(), &device);
     learner
-        .load_state_files(|name| {
-            loaded
-                .files
-                .get(name)
-                .map(Vec::as_slice)
-                .with_context(|| format!("file `{name}` missing"))
-        })
+        .load_state_files(|name| loaded.file(name))
         .with_context(|| format!("loading the learner of {}", loaded.dir.display()))
         .map_err(|e| bad_input(format!("{e:#}")))?;
-    let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
-    let encoder_dir = args.run_dir.join("encoder");
-    let encoder = crate::perception::encoder::FrozenEncoder::load(&encoder_dir, &plain)
-        .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
-    let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
-    let renderer = renderer::Renderer::new(&cfg.renderer, &rig)?;
     let n = cfg.env.num_envs;
     let mut assistant = PolicyAssistant {
-        acting: Acting::new(
-            renderer,
-            encoder,
-            crate::records::Scales::from_env(&cfg.env),
-            cfg.learner.seq_len,
-        ),
+        acting: crate::train::open_acting(&args.run_dir, &cfg)?,
         policy: learner.policy(),
         scenes: vec![None; n],
         windows: vec![Vec::new(); n],
@@ -190,10 +162,6 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         error: None,
     };
 
-    let steps = (1.0 / args.beta_step).round() as usize;
-    let betas: Vec<f32> = (0..=steps)
-        .map(|i| (i as f32 * args.beta_step).min(1.0))
-        .collect();
     let total = betas.len() * EpisodeSpec::validation_count();
     tracing::info!(
         "validation protocol with the assistant of {}: {} missions x {} betas on {} envs",

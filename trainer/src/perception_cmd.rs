@@ -9,7 +9,6 @@
 //! (one per invocation; topics `perception/train` every `log_every` steps and
 //! `perception/eval` at checkpoints), `grid.png`, `encoder/` (`encoder.bpk`, `encoder.json`).
 
-use crate::config::load;
 use crate::error::bad_input;
 use crate::mcaplog::{Logger, next_segment};
 use crate::perception::PerceptionConfig;
@@ -89,14 +88,11 @@ fn mean_stats(w: &[StepStats]) -> Option<StepStats> {
 
 /// Loads and validates the config.
 pub fn load_config(args: &crate::cli::ConfigArgs) -> anyhow::Result<PerceptionConfig> {
-    let cfg: PerceptionConfig = load(args.config.as_deref(), &args.overrides)?;
-    let origin = args
-        .config
-        .as_ref()
-        .map_or("<defaults>".to_string(), |p| p.display().to_string());
-    cfg.validate()
-        .map_err(|(field, why)| bad_input(format!("config {origin}: field `{field}`: {why}")))?;
-    Ok(cfg)
+    crate::config::load_valid(
+        args.config.as_deref(),
+        &args.overrides,
+        PerceptionConfig::validate,
+    )
 }
 
 /// Reuses the dataset in `dir` if it is the one `cfg` describes (and passes its CRC checks),

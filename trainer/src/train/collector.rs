@@ -13,8 +13,7 @@
 
 use super::acting::{ACT, Acted, Acting, EnvInput, LAG, push_lag};
 use super::config::OuConfig;
-use crate::perception::encoder::FrozenEncoder;
-use crate::records::{ACTOR_DIM, CRITIC_DIM, Scales, action_record};
+use crate::records::{ACTOR_DIM, CRITIC_DIM, action_record};
 use crate::rl::replay::{SequenceReplay, Transition};
 use crate::rl::shared_td3::Policy;
 use anyhow::Context;
@@ -26,7 +25,6 @@ use envsim::{AutoReset, VecEnv};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use renderer::Renderer;
 use serde::{Deserialize, Serialize};
 
 const Y: usize = DecoderTargets::DIM;
@@ -126,21 +124,17 @@ fn epoch_seed(seed: u64, epoch: u64, stream: u64) -> u64 {
 
 impl Collector {
     /// A collector positioned at the start of epoch `epoch`.
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
         env: envsim::EnvConfig,
-        renderer: Renderer,
-        encoder: FrozenEncoder,
-        seq_len: usize,
+        acting: Acting,
         ou_cfg: OuConfig,
         seed: u64,
         epoch: u64,
     ) -> anyhow::Result<Self> {
-        let scales = Scales::from_env(&env);
         let vec = VecEnv::new(env, AutoReset::Off).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut c = Self {
             vec,
-            acting: Acting::new(renderer, encoder, scales, seq_len),
+            acting,
             ou_cfg,
             seed,
             busy: std::time::Duration::ZERO,

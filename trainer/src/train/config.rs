@@ -254,12 +254,7 @@ impl TrainConfig {
 
     /// The first offending field and why, if any.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.env
-            .validate()
-            .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
-        self.renderer
-            .validate()
-            .map_err(|(f, why)| (format!("renderer.{f}"), why))?;
+        crate::config::validate_env_and_renderer(&self.env, &self.renderer)?;
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
         let r = &self.run;
         if !(r.update_to_data.is_finite() && r.update_to_data > 0.0) {

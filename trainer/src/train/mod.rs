@@ -140,15 +140,10 @@ struct Summary {
 
 /// `trainer train`: a new run.
 pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
+    let file = args.config.config.as_deref();
     let cfg: TrainConfig =
-        crate::config::load(args.config.config.as_deref(), &args.config.overrides)?;
-    let origin = args
-        .config
-        .config
-        .as_ref()
-        .map_or("<defaults>".to_string(), |p| p.display().to_string());
-    cfg.validate()
-        .map_err(|(field, why)| bad_input(format!("config {origin}: field `{field}`: {why}")))?;
+        crate::config::load_valid(file, &args.config.overrides, TrainConfig::validate)?;
+    let origin = file.map_or("<defaults>".to_string(), |p| p.display().to_string());
     let run_dir = args.run_dir.clone().unwrap_or_else(|| {
         let stem = args
             .config
@@ -225,20 +220,13 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
         )));
     }
     let lock = lock_run_dir(&args.run_dir)?;
-    for o in &args.overrides {
-        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
-        let allowed = ["run.epochs", "run.max_iterations"].contains(&key)
-            || key.starts_with("checkpoint.")
-            || key.starts_with("log.");
-        if !allowed {
-            return Err(bad_input(format!(
-                "--set {o}: a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*"
-            )));
-        }
-    }
-    let cfg: TrainConfig = crate::config::load(Some(&path), &args.overrides)?;
-    cfg.validate()
-        .map_err(|(f, why)| bad_input(format!("config {}: field `{f}`: {why}", path.display())))?;
+    crate::config::only_keys(
+        &args.overrides,
+        &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
+        "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
+    )?;
+    let cfg: TrainConfig =
+        crate::config::load_valid(Some(&path), &args.overrides, TrainConfig::validate)?;
     if !args.overrides.is_empty() {
         crate::fsio::write_atomic(&path, toml::to_string(&cfg)?.as_bytes())?;
         let inv_path = args.run_dir.join(INVOCATION_FILE);
@@ -265,14 +253,14 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
         );
     }
     let mut run = Run::open(&args.run_dir, cfg, lock)?;
-    let store = Store::new(args.run_dir.join("checkpoints"));
+    let store = run.store.clone();
     let (loaded, skipped) = store.load_newest_valid();
     for e in &skipped {
         tracing::warn!("skipping checkpoint: {e}");
     }
     match loaded {
         Some(l) => {
-            run.restore(&l.files)
+            run.restore(&l)
                 .with_context(|| format!("restoring checkpoint {}", l.dir.display()))
                 .map_err(|e| bad_input(format!("{e:#}")))?;
             run.resumed_from = Some(l.step);
@@ -303,6 +291,25 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
         }
     }
     run.run_to_end(args.json)
+}
+
+/// The perception and acting of a run directory: its copy of the frozen encoder (checked
+/// against the config's cameras) and a renderer of the config's rig.
+pub(crate) fn open_acting(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<acting::Acting> {
+    let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
+    let encoder_dir = dir.join("encoder");
+    let encoder = FrozenEncoder::load(&encoder_dir, &plain)
+        .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
+    check_encoder(cfg, &encoder, &dir.join(CONFIG_FILE).display().to_string())?;
+    let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
+    let renderer = renderer::Renderer::new(&cfg.renderer, &rig)?;
+    tracing::info!("renderer: {}", renderer.adapter().name);
+    Ok(acting::Acting::new(
+        renderer,
+        encoder,
+        crate::records::Scales::from_env(&cfg.env),
+        cfg.learner.seq_len,
+    ))
 }
 
 fn read_invocation(run_dir: &Path) -> Option<Invocation> {
@@ -424,7 +431,6 @@ struct Run {
     last_checkpoint_iteration: u64,
     collector_error: Option<anyhow::Error>,
     window: UpdateWindow,
-    collect_start: Option<Instant>,
     collect_time: Duration,
     collect_rates: Vec<f64>,
     update_rates: Vec<f64>,
@@ -437,24 +443,15 @@ impl Run {
     fn open(dir: &Path, cfg: TrainConfig, lock: std::fs::File) -> anyhow::Result<Self> {
         let device =
             crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
-        let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
-        let encoder_dir = dir.join("encoder");
-        let encoder = FrozenEncoder::load(&encoder_dir, &plain)
-            .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
-        check_encoder(&cfg, &encoder, &dir.join(CONFIG_FILE).display().to_string())?;
+        let acting = open_acting(dir, &cfg)?;
         let lc = cfg.learner_config();
         let replay =
             SequenceReplay::new(lc.replay_config(cfg.env.num_envs, cfg.replay.capacity_per_stream));
         let learner = SharedTd3::new(lc, &device);
         let policy = learner.policy();
-        let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
-        let renderer = renderer::Renderer::new(&cfg.renderer, &rig)?;
-        tracing::info!("renderer: {}", renderer.adapter().name);
         let collector = Collector::new(
             cfg.env.clone(),
-            renderer,
-            encoder,
-            cfg.learner.seq_len,
+            acting,
             cfg.exploration.clone(),
             cfg.run.seed,
             0,
@@ -489,7 +486,6 @@ impl Run {
             last_checkpoint_iteration: 0,
             collector_error: None,
             window: UpdateWindow::default(),
-            collect_start: None,
             collect_time: Duration::ZERO,
             collect_rates: Vec::new(),
             update_rates: Vec::new(),
@@ -538,16 +534,8 @@ impl Run {
         self.counters.total_transitions + staged + self.learner.iteration()
     }
 
-    fn restore(
-        &mut self,
-        files: &std::collections::BTreeMap<String, Vec<u8>>,
-    ) -> anyhow::Result<()> {
-        let get = |name: &str| -> anyhow::Result<&[u8]> {
-            files
-                .get(name)
-                .map(Vec::as_slice)
-                .with_context(|| format!("file `{name}` missing"))
-        };
+    fn restore(&mut self, checkpoint: &crate::checkpoint::Loaded) -> anyhow::Result<()> {
+        let get = |name: &str| checkpoint.file(name);
         self.counters = serde_json::from_slice(get("state.json")?).context("state.json")?;
         self.learner.load_state_files(get)?;
         self.policy.load_state_files(get)?;
@@ -765,10 +753,12 @@ impl Run {
     }
 
     fn collect_inline(&mut self) -> anyhow::Result<()> {
-        self.collect_start.get_or_insert_with(Instant::now);
-        let policy = self.policy.clone();
+        self.pause_collector();
+        let Slot::Idle(c) = &mut self.slot else {
+            unreachable!("paused above")
+        };
         let t = Instant::now();
-        let k = self.collector().step(&policy)?;
+        let k = c.step(&self.policy)?;
         self.collect_time += t.elapsed();
         self.bars.collected(k as u64);
         Ok(())
@@ -785,7 +775,6 @@ impl Run {
         let policy = self.policy.clone();
         let (pause_tx, pause_rx) = unbounded::<()>();
         let (steps_tx, steps_rx) = unbounded::<usize>();
-        self.collect_start.get_or_insert_with(Instant::now);
         let handle = std::thread::Builder::new()
             .name("collector".into())
             .spawn(move || {
@@ -865,7 +854,6 @@ impl Run {
             self.collect_rates.push(r);
         }
         self.collect_time = Duration::ZERO;
-        self.collect_start = None;
         let (episode_cost, terms) = stats.mean_costs();
         let ratio = |s: u64, n: u64| if n == 0 { 0.0 } else { s as f64 / n as f64 };
         let mut msg = serde_json::json!({
@@ -977,7 +965,7 @@ impl Run {
         let actor = if w.actor_n > 0 {
             w.actor / w.actor_n as f64
         } else {
-            self.window.last_actor
+            w.last_actor
         };
         self.window.last_actor = actor;
         let mut msg = serde_json::json!({
