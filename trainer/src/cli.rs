@@ -1,7 +1,12 @@
-//! The command line (clap derive): a `Parser` root, one `Subcommand` enum, and the dispatch.
-//! Each subcommand's logic lives in its own library module; this file only parses and routes.
+//! The command line (clap derive): a `Parser` root, one `Subcommand` enum, every argument type,
+//! and the dispatch. This is the only module that knows clap: it resolves each command's config
+//! (file, `--set` overrides, validation) and calls the command with typed values.
 
+use crate::commands::{self, bench};
+use crate::config;
+use crate::error::bad_input;
 use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
 
 /// wingman: a headless, parallel RL training server for a shared-autonomy UAV assistant.
 #[derive(Debug, Parser)]
@@ -29,43 +34,253 @@ pub struct GlobalArgs {
 pub struct ConfigArgs {
     /// TOML config file (defaults apply to every field it leaves out).
     #[arg(long, value_name = "FILE")]
-    pub config: Option<std::path::PathBuf>,
+    pub config: Option<PathBuf>,
     /// Override one field, e.g. `--set env.num_envs=8` (repeatable; applied after the file).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
 }
 
+/// `--json`: one JSON object as the last stdout line.
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct JsonArg {
+    /// Print one JSON object as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Train the assistant (Shared-TD3 or an ablation) in a new run directory.
-    Train(crate::train::TrainArgs),
+    Train(TrainArgs),
     /// Continue a run from its newest valid checkpoint.
-    Resume(crate::train::ResumeArgs),
+    Resume(ResumeArgs),
     /// Plot a run's MCAP curves to PNGs and write a one-page summary.
-    Report(crate::report::ReportArgs),
+    Report(ReportArgs),
     /// Fly the paper's validation protocol with a checkpoint's assistant beside the pilot.
-    Eval(crate::eval::EvalArgs),
+    Eval(EvalArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
-    Baseline(crate::baseline::BaselineArgs),
+    Baseline(BaselineArgs),
     /// Benchmarks of the hot paths.
     #[command(subcommand)]
     Bench(BenchCommand),
     /// Render camera images of a scene in both fidelity modes to PNGs, for people to inspect.
-    Render(crate::render_cmd::RenderArgs),
+    Render(RenderArgs),
     /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
-    Perception(crate::perception_cmd::PerceptionArgs),
+    Perception(PerceptionArgs),
 }
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Env steps per second of the vector env (physics, pilots, costs; no rendering).
-    Env(crate::bench::env::EnvBenchArgs),
+    Env(EnvBenchArgs),
     /// Camera views per second of the renderer (48-view batches, readback included).
-    Render(crate::bench::render::RenderBenchArgs),
+    Render(RenderBenchArgs),
     /// Milliseconds per Shared-TD3 iteration for the three variants (batch 64, n = 50 and 10).
-    Update(crate::bench::update::UpdateBenchArgs),
+    Update(UpdateBenchArgs),
     /// Frozen-encoder inference per 48-view batch, and transitions per second with rendering.
-    Encode(crate::bench::encode::EncodeBenchArgs),
+    Encode(EncodeBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Run directory (default: `runs/<config file stem>`); must not hold a run already.
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct ResumeArgs {
+    /// The run directory of an earlier `trainer train`.
+    pub run_dir: PathBuf,
+    /// Change how long the run goes on or how it checkpoints and logs, e.g.
+    /// `--set run.epochs=50` (only `run.epochs`, `run.max_iterations`, `checkpoint.*`, `log.*`:
+    /// anything else would change the experiment). Saved into the run's `config.toml`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The run directory (its MCAP segments are in `logs/`).
+    pub run_dir: PathBuf,
+    /// Output directory (created if missing) [default: RUN_DIR/report].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The run directory of `trainer train`.
+    pub run_dir: PathBuf,
+    /// Checkpoint step to evaluate (default: the newest valid one).
+    #[arg(long, value_name = "STEP")]
+    pub checkpoint: Option<u64>,
+    /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
+    #[arg(long, default_value_t = 0.01)]
+    pub beta_step: f32,
+    /// One CSV row per beta (default: `RUN_DIR/eval/<step>.csv`).
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: Option<PathBuf>,
+    /// Change the env for the evaluation only, e.g. `--set env.max_steps=900` (only `env.*`;
+    /// the run directory is not modified).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct BaselineArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+    /// Write one CSV row per beta to this file.
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: Option<PathBuf>,
+    /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
+    #[arg(long, default_value_t = 0.01)]
+    pub beta_step: f32,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Seed of the scene, the poses and the high-fidelity appearance.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Number of poses to render.
+    #[arg(long, default_value_t = 3)]
+    pub poses: usize,
+    /// Render the paper's nine-platform validation arena instead of a random scene.
+    #[arg(long)]
+    pub validation: bool,
+    /// Depth that maps to black in the depth pictures, metres (0 m maps to white). Default:
+    /// each picture spans its own nearest (white) to farthest (black) depth.
+    #[arg(long, value_name = "METRES")]
+    pub depth_range: Option<f32>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct PerceptionArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Run directory (default `runs/perception-s<train.seed>`).
+    #[arg(long, value_name = "DIR")]
+    pub run: Option<PathBuf>,
+    /// Dataset directory (default `RUN/dataset`); generated there unless it already holds the
+    /// dataset this config describes.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// Also copy the exported encoder to this directory (e.g. `assets/perception/encoder`).
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct EnvBenchArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Vector steps per timed run.
+    #[arg(long, default_value_t = 1000)]
+    pub steps: u32,
+    /// Timed runs; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderBenchArgs {
+    /// Envs per batch (two camera views each).
+    #[arg(long, default_value_t = 24)]
+    pub envs: usize,
+    /// Batches per timed run.
+    #[arg(long, default_value_t = 100)]
+    pub batches: u32,
+    /// Timed runs per mode; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct UpdateBenchArgs {
+    /// Timed iterations per variant and sequence length (an even number covers actor steps
+    /// fairly: the actor runs every second iteration).
+    #[arg(long, default_value_t = 20)]
+    pub iters: usize,
+    /// Untimed iterations first.
+    #[arg(long, default_value_t = 4)]
+    pub warmup: usize,
+    /// Mini-batch size.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Sequence lengths (lags) to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "50,10")]
+    pub seq_lens: Vec<usize>,
+    /// LSTM implementation: `fused` (one op per sequence, hand-written backward) or `composed`
+    /// (burn tensor ops step by step).
+    #[arg(long, default_value = "fused")]
+    pub lstm: String,
+    /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct EncodeBenchArgs {
+    /// Envs per batch (two camera views each).
+    #[arg(long, default_value_t = 24)]
+    pub envs: usize,
+    /// Batches per timed run.
+    #[arg(long, default_value_t = 20)]
+    pub batches: u32,
+    /// Timed runs; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    /// Exported encoder directory; default: an untrained encoder of the perception config's
+    /// `[model]` and `[env.camera]` (the cost does not depend on the weights).
+    #[arg(long, value_name = "DIR")]
+    pub encoder: Option<PathBuf>,
+    /// Perception config for the untrained encoder (`trainer perception`'s TOML and `--set`).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+impl ConfigArgs {
+    /// The config these arguments resolve to: defaults, the file, the overrides, then
+    /// `validate`; errors name the file and the field.
+    fn resolve<T: serde::de::DeserializeOwned>(
+        &self,
+        validate: impl FnOnce(&T) -> Result<(), config::Invalid>,
+    ) -> anyhow::Result<T> {
+        config::load_valid(self.config.as_deref(), &self.overrides, validate)
+    }
+
+    fn env(&self) -> anyhow::Result<envsim::EnvConfig> {
+        config::load_env(self.config.as_deref(), &self.overrides)
+    }
 }
 
 /// Runs a parsed command line.
@@ -74,20 +289,88 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build_global()
-            .map_err(|e| crate::error::bad_input(format!("--threads {threads}: {e}")))?;
+            .map_err(|e| bad_input(format!("--threads {threads}: {e}")))?;
     }
     match cli.command {
-        Command::Train(args) => crate::train::train(&args),
-        Command::Resume(args) => crate::train::resume(&args),
-        Command::Report(args) => crate::report::run(&args),
-        Command::Eval(args) => crate::eval::run(&args),
-        Command::Baseline(args) => crate::baseline::run(&args),
-        Command::Bench(BenchCommand::Env(args)) => crate::bench::env::run(&args),
-        Command::Bench(BenchCommand::Render(args)) => crate::bench::render::run(&args),
-        Command::Bench(BenchCommand::Update(args)) => crate::bench::update::run(&args),
-        Command::Bench(BenchCommand::Encode(args)) => crate::bench::encode::run(&args),
-        Command::Perception(args) => crate::perception_cmd::run(&args),
-        Command::Render(args) => crate::render_cmd::run(&args),
+        Command::Train(a) => {
+            let cfg = a
+                .config
+                .resolve(crate::train::config::TrainConfig::validate)?;
+            let file = a.config.config.as_deref();
+            let (overrides, dir) = (&a.config.overrides, a.run_dir.as_deref());
+            crate::train::train(cfg, file, overrides, dir, a.json.json)
+        }
+        Command::Resume(a) => crate::train::resume(&a.run_dir, &a.overrides, a.json.json),
+        Command::Report(a) => commands::report::run(&a.run_dir, a.out.as_deref(), a.json.json),
+        Command::Eval(a) => commands::eval::run(&commands::eval::EvalRequest {
+            run_dir: a.run_dir,
+            checkpoint: a.checkpoint,
+            beta_step: a.beta_step,
+            out: a.out,
+            overrides: a.overrides,
+            json: a.json.json,
+        }),
+        Command::Baseline(a) => {
+            let env = a.config.env()?;
+            commands::baseline::run(&env, a.beta_step, a.out.as_deref(), a.json.json)
+        }
+        Command::Bench(BenchCommand::Env(a)) => {
+            let env = a.config.env()?;
+            bench::env::run(&env, a.steps, a.repeats, a.json.json)
+        }
+        Command::Bench(BenchCommand::Render(a)) => {
+            let (envs, batches, repeats) = (a.envs, a.batches, a.repeats);
+            bench::render::run(
+                bench::BatchRuns {
+                    envs,
+                    batches,
+                    repeats,
+                },
+                a.json.json,
+            )
+        }
+        Command::Bench(BenchCommand::Update(a)) => {
+            bench::update::run(&bench::update::UpdateBench {
+                iters: a.iters,
+                warmup: a.warmup,
+                batch: a.batch,
+                seq_lens: a.seq_lens,
+                lstm: a.lstm,
+                device: a.device,
+                json: a.json.json,
+            })
+        }
+        Command::Bench(BenchCommand::Encode(a)) => {
+            let encoder = match a.encoder {
+                Some(dir) => bench::encode::EncoderChoice::Exported(dir),
+                None => bench::encode::EncoderChoice::Untrained(Box::new(
+                    a.config
+                        .resolve(crate::perception::PerceptionConfig::validate)?,
+                )),
+            };
+            let (envs, batches, repeats) = (a.envs, a.batches, a.repeats);
+            let runs = bench::BatchRuns {
+                envs,
+                batches,
+                repeats,
+            };
+            bench::encode::run(runs, &encoder, a.json.json)
+        }
+        Command::Perception(a) => {
+            let cfg = a
+                .config
+                .resolve(crate::perception::PerceptionConfig::validate)?;
+            let (run, data, export) = (a.run.as_deref(), a.dataset.as_deref(), a.export.as_deref());
+            commands::perception::run(&cfg, run, data, export, a.json.json)
+        }
+        Command::Render(a) => commands::render::run(&commands::render::RenderRequest {
+            seed: a.seed,
+            out: a.out,
+            poses: a.poses,
+            validation: a.validation,
+            depth_range: a.depth_range,
+            json: a.json.json,
+        }),
     }
 }
 
@@ -99,5 +382,22 @@ mod tests {
     #[test]
     fn cli_is_well_formed() {
         Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn parses_a_report_command_line() {
+        let cli = Cli::try_parse_from(["trainer", "report", "runs/a"]).unwrap();
+        let Command::Report(a) = cli.command else {
+            panic!("not report")
+        };
+        assert_eq!(
+            (a.run_dir, a.out, a.json.json),
+            ("runs/a".into(), None, false)
+        );
+        let cli = Cli::try_parse_from(["trainer", "report", "r", "--out", "o", "--json"]).unwrap();
+        let Command::Report(a) = cli.command else {
+            panic!("not report")
+        };
+        assert_eq!((a.out, a.json.json), (Some("o".into()), true));
     }
 }

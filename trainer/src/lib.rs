@@ -1,25 +1,29 @@
 //! # trainer
 //!
-//! The wingman training server as a library: the CLI layer (`cli`), the validation protocol
-//! (`baseline`), benchmarks (`bench`) and, as issues land, the learners, perception and the
-//! training loop. Only this crate knows burn; only its CLI layer knows files and clap.
+//! The wingman training server as a library, in layers (ARCHITECTURE.md; `scripts/check-layers`
+//! enforces them):
+//! - the learning libraries: [`rl`] (Shared-TD3, the sequence replay) and [`perception`] (the
+//!   CM-SVAE, its dataset, the frozen encoder), with [`checkpoint`], [`fsio`], [`stats`]
+//!   and [`records`] below them;
+//! - the training server [`train`] and the evaluation [`protocol`], on top of them, with
+//!   [`config`], [`mcaplog`], [`progress`] and [`output`];
+//! - the commands ([`commands`]), and the CLI layer ([`cli`]) that alone knows clap.
+//!
+//! Only this crate knows burn.
 
-pub mod baseline;
-pub mod bench;
 pub mod checkpoint;
 pub mod cli;
+pub mod commands;
 pub mod config;
 pub mod error;
-pub mod eval;
 pub mod fsio;
 pub mod logging;
 pub mod mcaplog;
 pub mod output;
 pub mod perception;
-pub mod perception_cmd;
 pub mod progress;
+pub mod protocol;
 pub mod records;
-pub mod render_cmd;
-pub mod report;
 pub mod rl;
+pub mod stats;
 pub mod train;

@@ -5,6 +5,7 @@ use clap::Parser;
 use trainer::cli::Cli;
 
 fn main() {
+    runtime_dir();
     let cli = Cli::parse();
     trainer::logging::init(cli.global.verbose);
     // A panic is an internal failure like any other: its message is printed by the default
@@ -20,5 +21,25 @@ fn main() {
             eprintln!("error: internal failure (panic, see above)");
             std::process::exit(1);
         }
+    }
+}
+
+/// Mesa's Vulkan and EGL drivers look for a per-user runtime directory and print
+/// `error: XDG_RUNTIME_DIR is invalid or not set` on every start without one, although
+/// offscreen rendering never needs it. On headless machines (no login session) point it at a
+/// private directory of our own, before any thread starts.
+fn runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir()) {
+        return;
+    }
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    // The process's user owns /proc/self.
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    let dir = std::env::temp_dir().join(format!("wingman-runtime-{uid}"));
+    let made = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+    if made.is_ok() || dir.is_dir() {
+        // SAFETY: called first thing in `main`, while the process has a single thread, so no
+        // other thread can read the environment concurrently.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
     }
 }

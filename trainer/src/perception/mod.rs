@@ -19,4 +19,4 @@ pub use config::PerceptionConfig;
 pub use encoder::{EncoderMeta, FrozenEncoder};
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

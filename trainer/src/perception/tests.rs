@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
 /// The tiny config the tests share.
-pub fn tiny_config(scenes: usize) -> PerceptionConfig {
+pub(crate) fn tiny_config(scenes: usize) -> PerceptionConfig {
     let mut c = PerceptionConfig::default();
     c.env.camera.width = 84;
     c.env.camera.height = 48;
@@ -36,7 +36,7 @@ pub fn tiny_config(scenes: usize) -> PerceptionConfig {
     c
 }
 
-fn temp(name: &str) -> PathBuf {
+pub(crate) fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("wingman-perception-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
@@ -49,7 +49,7 @@ fn generate(cfg: &PerceptionConfig, dir: &Path) -> dataset::Manifest {
 }
 
 /// The 8-scene (80-pose) tiny dataset, generated once per test binary.
-fn shared_dataset() -> &'static Path {
+pub(crate) fn shared_dataset() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = temp("shared");
@@ -58,7 +58,7 @@ fn shared_dataset() -> &'static Path {
     })
 }
 
-fn dims(cfg: &PerceptionConfig) -> Dims {
+pub(crate) fn dims(cfg: &PerceptionConfig) -> Dims {
     Dims::of(&CameraRig::new(&cfg.env.camera))
 }
 
@@ -379,74 +379,4 @@ fn checkpoints_resume_exactly() {
     let b = resumed.model.valid().encoder.forward(low).0.into_data();
     assert_eq!(a, b);
     std::fs::remove_dir_all(dir).unwrap();
-}
-
-/// `trainer perception`'s whole path on the tiny config: dataset reuse, training, checkpoint,
-/// resume, MCAP log, grid PNG and the exported encoder, which reloads to the same latents.
-#[test]
-fn perception_command_trains_resumes_and_exports() {
-    let mut cfg = tiny_config(8);
-    cfg.train.steps = 4;
-    cfg.train.checkpoint_every = 2;
-    cfg.train.log_every = 1;
-    let run = temp("cmd");
-    let data = shared_dataset();
-    let s = crate::perception_cmd::train_run(&cfg, &run, Some(data), None).unwrap();
-    assert!(!s.dataset_generated);
-    assert_eq!((s.steps, s.resumed_from), (4, None));
-    cfg.train.steps = 6;
-    let s2 = crate::perception_cmd::train_run(&cfg, &run, Some(data), None).unwrap();
-    assert_eq!((s2.steps, s2.resumed_from), (6, Some(4)));
-    let png = renderer::image_io::read_png(&run.join("grid.png")).unwrap();
-    let d = dims(&cfg);
-    assert_eq!(
-        (png.width, png.height),
-        (super::grid::COLUMNS * d.cam_width, 4 * d.cam_height)
-    );
-    let msgs = crate::mcaplog::read_all(&run.join("logs/seg-0001.mcap")).unwrap();
-    let train: Vec<_> = msgs
-        .iter()
-        .filter(|(t, _)| t == "perception/train")
-        .collect();
-    assert_eq!(train.len(), 2, "steps 4 and 5 of the resumed segment");
-    assert_eq!(train[0].1["step"], 4);
-    assert!(train[1].1["total"].as_f64().unwrap().is_finite());
-    assert!(msgs.iter().any(|(t, _)| t == "perception/grid"));
-    let device = Device::flex();
-    let mut enc = FrozenEncoder::load(&run.join("encoder"), &device).unwrap();
-    assert_eq!(enc.meta.steps, 6);
-    let records = Records::open(data).unwrap();
-    let b = records
-        .batch(&[7, 8], &cfg.renderer.noise, 1, cfg.model.depth_max_m)
-        .unwrap();
-    let mut cams = ImageBatch::zeros(4, d.cam_height, d.cam_width);
-    let px = d.cam_width * d.cam_height;
-    for v in 0..4 {
-        let gray = &b.low[v * 2 * px..v * 2 * px + px];
-        let depth: Vec<f32> = b.low[v * 2 * px + px..(v + 1) * 2 * px]
-            .iter()
-            .map(|x| x * cfg.model.depth_max_m)
-            .collect();
-        cams.channel_mut(v, ImageBatch::GRAY).copy_from_slice(gray);
-        cams.channel_mut(v, ImageBatch::DEPTH)
-            .copy_from_slice(&depth);
-    }
-    let latents = enc.encode(&cams).unwrap();
-    let dev = Device::flex();
-    let mut trainer = Trainer::new(&cfg.model, &cfg.train, d, &dev.clone().autodiff());
-    trainer.load_latest(&run.join("checkpoints")).unwrap();
-    let (low, _, _) = batch_tensors(&b, &dev);
-    let want = trainer
-        .model
-        .valid()
-        .encoder
-        .forward(low)
-        .0
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap();
-    for (x, y) in latents.iter().zip(&want) {
-        assert!((x - y).abs() < 1e-4, "{x} vs {y}");
-    }
-    std::fs::remove_dir_all(run).unwrap();
 }

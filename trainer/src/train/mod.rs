@@ -49,32 +49,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-#[derive(Debug, clap::Args)]
-pub struct TrainArgs {
-    #[command(flatten)]
-    pub config: crate::cli::ConfigArgs,
-    /// Run directory (default: `runs/<config file stem>`); must not hold a run already.
-    #[arg(long, value_name = "DIR")]
-    pub run_dir: Option<PathBuf>,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
-#[derive(Debug, clap::Args)]
-pub struct ResumeArgs {
-    /// The run directory of an earlier `trainer train`.
-    pub run_dir: PathBuf,
-    /// Change how long the run goes on or how it checkpoints and logs, e.g.
-    /// `--set run.epochs=50` (only `run.epochs`, `run.max_iterations`, `checkpoint.*`, `log.*`:
-    /// anything else would change the experiment). Saved into the run's `config.toml`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 const CONFIG_FILE: &str = "config.toml";
 const INVOCATION_FILE: &str = "invocation.json";
 
@@ -139,16 +113,18 @@ struct Summary {
 }
 
 /// `trainer train`: a new run.
-pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
-    let file = args.config.config.as_deref();
-    let cfg: TrainConfig =
-        crate::config::load_valid(file, &args.config.overrides, TrainConfig::validate)?;
-    let origin = file.map_or("<defaults>".to_string(), |p| p.display().to_string());
-    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-        let stem = args
-            .config
-            .config
-            .as_ref()
+/// `cfg` was resolved from `config_file` (if any) and `overrides`, which the run directory
+/// records; `run_dir` defaults to `runs/<config file stem>`.
+pub fn train(
+    cfg: TrainConfig,
+    config_file: Option<&Path>,
+    overrides: &[String],
+    run_dir: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<()> {
+    let origin = config_file.map_or("<defaults>".to_string(), |p| p.display().to_string());
+    let run_dir = run_dir.map(Path::to_path_buf).unwrap_or_else(|| {
+        let stem = config_file
             .and_then(|p| p.file_stem())
             .map_or("default".into(), |s| s.to_string_lossy().into_owned());
         PathBuf::from("runs").join(stem)
@@ -177,8 +153,8 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         .save(&run_dir.join("encoder"))
         .context("copying the encoder into the run directory")?;
     let inv = Invocation {
-        config_file: args.config.config.clone(),
-        overrides: args.config.overrides.clone(),
+        config_file: config_file.map(Path::to_path_buf),
+        overrides: overrides.to_vec(),
         created_unix_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs()),
@@ -207,41 +183,42 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
             return Err(e);
         }
     };
-    run.run_to_end(args.json)
+    run.run_to_end(json)
 }
 
-/// `trainer resume`: continues a run from its newest valid checkpoint.
-pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
-    let path = args.run_dir.join(CONFIG_FILE);
+/// `trainer resume`: continues a run from its newest valid checkpoint; `overrides` may change
+/// only how long it goes on and how it checkpoints and logs.
+pub fn resume(run_dir: &Path, overrides: &[String], json: bool) -> anyhow::Result<()> {
+    let path = run_dir.join(CONFIG_FILE);
     if !path.exists() {
         return Err(bad_input(format!(
             "{}: not a run directory (no {CONFIG_FILE})",
-            args.run_dir.display()
+            run_dir.display()
         )));
     }
-    let lock = lock_run_dir(&args.run_dir)?;
+    let lock = lock_run_dir(run_dir)?;
     crate::config::only_keys(
-        &args.overrides,
+        overrides,
         &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
         "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
     )?;
     let cfg: TrainConfig =
-        crate::config::load_valid(Some(&path), &args.overrides, TrainConfig::validate)?;
-    if !args.overrides.is_empty() {
+        crate::config::load_valid(Some(&path), overrides, TrainConfig::validate)?;
+    if !overrides.is_empty() {
         crate::fsio::write_atomic(&path, toml::to_string(&cfg)?.as_bytes())?;
-        let inv_path = args.run_dir.join(INVOCATION_FILE);
-        let mut inv = read_invocation(&args.run_dir).unwrap_or(Invocation {
+        let inv_path = run_dir.join(INVOCATION_FILE);
+        let mut inv = read_invocation(run_dir).unwrap_or(Invocation {
             config_file: None,
             overrides: Vec::new(),
             created_unix_s: 0,
             resume_overrides: Vec::new(),
             threads: 0,
         });
-        inv.resume_overrides.extend(args.overrides.iter().cloned());
+        inv.resume_overrides.extend(overrides.iter().cloned());
         crate::fsio::write_atomic(&inv_path, serde_json::to_string_pretty(&inv)?.as_bytes())?;
-        tracing::info!("{} updated: {}", path.display(), args.overrides.join(" "));
+        tracing::info!("{} updated: {}", path.display(), overrides.join(" "));
     }
-    if let Some(inv) = read_invocation(&args.run_dir)
+    if let Some(inv) = read_invocation(run_dir)
         && inv.threads != 0
         && inv.threads != rayon::current_num_threads()
     {
@@ -252,7 +229,7 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
             inv.threads
         );
     }
-    let mut run = Run::open(&args.run_dir, cfg, lock)?;
+    let mut run = Run::open(run_dir, cfg, lock)?;
     let store = run.store.clone();
     let (loaded, skipped) = store.load_newest_valid();
     for e in &skipped {
@@ -284,13 +261,13 @@ pub fn resume(args: &ResumeArgs) -> anyhow::Result<()> {
         None => {
             return Err(bad_input(format!(
                 "{}: no valid checkpoint ({} skipped, newest: {})",
-                store_root(&args.run_dir).display(),
+                store_root(run_dir).display(),
                 skipped.len(),
                 skipped[0]
             )));
         }
     }
-    run.run_to_end(args.json)
+    run.run_to_end(json)
 }
 
 /// The perception and acting of a run directory: its copy of the frozen encoder (checked
@@ -1027,8 +1004,8 @@ impl Run {
                 .last_epoch
                 .as_ref()
                 .and_then(|e| rate(e.inspection_successes, e.inspections)),
-            collect_transitions_per_s: median(&self.collect_rates),
-            update_iterations_per_s: median(&self.update_rates),
+            collect_transitions_per_s: crate::stats::median(&self.collect_rates),
+            update_iterations_per_s: crate::stats::median(&self.update_rates),
             parameters_crc32: crc32fast::hash(&bytes),
             replay_crc32: crc32fast::hash(&self.replay.to_bytes()),
             segment: self.log.path().display().to_string(),
@@ -1053,10 +1030,6 @@ impl Run {
         }
         Ok(())
     }
-}
-
-fn median(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| crate::bench::median(v))
 }
 
 /// Training diverged (NaN or inf): exit code 1, no checkpoint written.

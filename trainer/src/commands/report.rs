@@ -24,18 +24,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-#[derive(Debug, Clone, clap::Args)]
-pub struct ReportArgs {
-    /// The run directory (its MCAP segments are in `logs/`).
-    pub run_dir: PathBuf,
-    /// Output directory (created if missing) [default: RUN_DIR/report].
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// Print one JSON object as the last stdout line: the files written and the summary.
-    #[arg(long)]
-    pub json: bool,
-}
-
 pub const EPOCH_TOPIC: &str = "train/epoch";
 pub const UPDATE_TOPIC: &str = "train/update";
 pub const RUN_TOPIC: &str = "train/run";
@@ -189,14 +177,8 @@ pub struct Summary {
     pub median_iterations_per_s: Option<f64>,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
-    }
+fn median(v: Vec<f64>) -> Option<f64> {
+    crate::stats::median(&v)
 }
 
 fn last_point(c: &Curves, key: &str) -> Option<Point> {
@@ -684,8 +666,9 @@ struct ReportJson<'a> {
     summary: &'a Summary,
 }
 
-pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
-    let logs = args.run_dir.join("logs");
+/// `trainer report RUN_DIR [--out DIR]`.
+pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
+    let logs = run_dir.join("logs");
     let mut segments = Vec::new();
     let mut warnings = Vec::new();
     for path in segment_paths(&logs)? {
@@ -719,12 +702,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         )));
     }
     let summary = summarise(&curves);
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.run_dir.join("report"));
+    let out = out.map_or_else(|| run_dir.join("report"), Path::to_path_buf);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let text = summary_text(&args.run_dir, &summary, &warnings);
+    let text = summary_text(run_dir, &summary, &warnings);
     let summary_path = out.join("summary.txt");
     crate::fsio::write_atomic(&summary_path, text.as_bytes())?;
     let mut written = Vec::new();
@@ -739,7 +719,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         written.len(),
         out.display()
     );
-    if args.json {
+    if json {
         crate::output::print_json_line(&ReportJson {
             out: out.display().to_string(),
             summary_txt: summary_path.display().to_string(),
@@ -980,12 +960,7 @@ mod tests {
         assert_eq!(cut_seg.messages.len(), 7, "run + epochs and updates 2..=4");
         assert!(cut_seg.error.is_some());
 
-        let args = ReportArgs {
-            run_dir: run_dir.clone(),
-            out: None,
-            json: true,
-        };
-        run(&args).unwrap();
+        run(&run_dir, None, true).unwrap();
         let out = run_dir.join("report");
         for (name, panels) in [
             ("success.png", 1),
@@ -1043,32 +1018,10 @@ mod tests {
     }
 
     #[test]
-    fn parses_the_command_line() {
-        #[derive(clap::Parser)]
-        struct Cli {
-            #[command(flatten)]
-            args: ReportArgs,
-        }
-        let cli = <Cli as clap::Parser>::try_parse_from(["report", "runs/a"]).unwrap();
-        assert_eq!(
-            (cli.args.run_dir, cli.args.out, cli.args.json),
-            ("runs/a".into(), None, false)
-        );
-        let cli = <Cli as clap::Parser>::try_parse_from(["report", "r", "--out", "o", "--json"]);
-        let a = cli.unwrap().args;
-        assert_eq!((a.out, a.json), (Some("o".into()), true));
-    }
-
-    #[test]
     fn missing_or_empty_logs_are_bad_input() {
         let run_dir = temp_dir("bad");
-        let args = ReportArgs {
-            run_dir: run_dir.clone(),
-            out: None,
-            json: false,
-        };
         let check = |what: &str| {
-            let err = run(&args).unwrap_err();
+            let err = run(&run_dir, None, false).unwrap_err();
             assert_eq!(crate::error::exit_code(&err), 2, "{what}: {err:#}");
             assert!(
                 err.to_string().contains("logs"),

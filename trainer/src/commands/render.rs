@@ -21,29 +21,6 @@ use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-#[derive(Debug, clap::Args)]
-pub struct RenderArgs {
-    /// Seed of the scene, the poses and the high-fidelity appearance.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Output directory (created if missing).
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
-    /// Number of poses to render.
-    #[arg(long, default_value_t = 3)]
-    pub poses: usize,
-    /// Render the paper's nine-platform validation arena instead of a random scene.
-    #[arg(long)]
-    pub validation: bool,
-    /// Depth that maps to black in the depth pictures, metres (0 m maps to white). Default:
-    /// each picture spans its own nearest (white) to farthest (black) depth.
-    #[arg(long, value_name = "METRES")]
-    pub depth_range: Option<f32>,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 #[derive(Serialize)]
 struct PoseRecord {
     index: usize,
@@ -128,7 +105,18 @@ impl Writer<'_> {
     }
 }
 
-pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
+/// What to render (`trainer render`'s options).
+#[derive(Debug, Clone)]
+pub struct RenderRequest {
+    pub seed: u64,
+    pub out: PathBuf,
+    pub poses: usize,
+    pub validation: bool,
+    pub depth_range: Option<f32>,
+    pub json: bool,
+}
+
+pub fn run(args: &RenderRequest) -> anyhow::Result<()> {
     if args.poses == 0 || args.poses > 64 {
         return Err(crate::error::bad_input("--poses must be in 1..=64"));
     }
@@ -255,7 +243,7 @@ mod tests {
     #[test]
     fn writes_every_picture_with_the_rig_sizes() {
         let out = std::env::temp_dir().join(format!("trainer-render-{}", std::process::id()));
-        let args = RenderArgs {
+        let args = RenderRequest {
             seed: 5,
             out: out.clone(),
             poses: 2,

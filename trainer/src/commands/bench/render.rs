@@ -4,6 +4,7 @@
 //! pose per batch, as in training. Reports the median of `--repeats` timed runs per mode, the
 //! time per stage, and the combined-view (CM-SVAE target) rate.
 
+use super::BatchRuns;
 use envsim::camera::{CameraRig, CameraRigConfig};
 use envsim::math::UavPose;
 use envsim::scene::{Scene, SceneConfig};
@@ -12,22 +13,6 @@ use rand_chacha::ChaCha8Rng;
 use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
 use std::time::Instant;
-
-#[derive(Debug, clap::Args)]
-pub struct RenderBenchArgs {
-    /// Envs per batch (two camera views each).
-    #[arg(long, default_value_t = 24)]
-    pub envs: usize,
-    /// Batches per timed run.
-    #[arg(long, default_value_t = 100)]
-    pub batches: u32,
-    /// Timed runs per mode; the median is reported.
-    #[arg(long, default_value_t = 3)]
-    pub repeats: u32,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
 
 /// Figures of one mode.
 #[derive(Serialize)]
@@ -97,7 +82,7 @@ fn bench_mode(
     r: &mut Renderer,
     scenes: &[Scene],
     rng: &mut ChaCha8Rng,
-    args: &RenderBenchArgs,
+    args: BatchRuns,
     fidelity: Fidelity,
 ) -> anyhow::Result<ModeReport> {
     let views_per_batch = 2 * scenes.len();
@@ -136,12 +121,9 @@ fn bench_mode(
     })
 }
 
-pub fn run(args: &RenderBenchArgs) -> anyhow::Result<()> {
-    if args.envs == 0 || args.batches == 0 || args.repeats == 0 {
-        return Err(crate::error::bad_input(
-            "--envs, --batches and --repeats must be positive",
-        ));
-    }
+/// `trainer bench render`.
+pub fn run(args: BatchRuns, json: bool) -> anyhow::Result<()> {
+    args.check()?;
     let rig = CameraRig::new(&CameraRigConfig::default());
     let mut r = Renderer::new(&RendererConfig::default(), &rig)?;
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -195,7 +177,7 @@ pub fn run(args: &RenderBenchArgs) -> anyhow::Result<()> {
         device_type: adapter.device_type,
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    if args.json {
+    if json {
         crate::output::print_json_line(&report)?;
     }
     Ok(())

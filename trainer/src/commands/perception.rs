@@ -25,25 +25,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-#[derive(Debug, clap::Args)]
-pub struct PerceptionArgs {
-    #[command(flatten)]
-    pub config: crate::cli::ConfigArgs,
-    /// Run directory (default `runs/perception-s<train.seed>`).
-    #[arg(long, value_name = "DIR")]
-    pub run: Option<PathBuf>,
-    /// Dataset directory (default `RUN/dataset`); generated there unless it already holds the
-    /// dataset this config describes.
-    #[arg(long, value_name = "DIR")]
-    pub dataset: Option<PathBuf>,
-    /// Also copy the exported encoder to this directory (e.g. `assets/perception/encoder`).
-    #[arg(long, value_name = "DIR")]
-    pub export: Option<PathBuf>,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 /// What `trainer perception` reports.
 #[derive(Debug, Serialize)]
 pub struct PerceptionSummary {
@@ -84,15 +65,6 @@ fn mean_stats(w: &[StepStats]) -> Option<StepStats> {
         cos_matched: m(|s| s.cos_matched),
         cos_mismatched: m(|s| s.cos_mismatched),
     })
-}
-
-/// Loads and validates the config.
-pub fn load_config(args: &crate::cli::ConfigArgs) -> anyhow::Result<PerceptionConfig> {
-    crate::config::load_valid(
-        args.config.as_deref(),
-        &args.overrides,
-        PerceptionConfig::validate,
-    )
 }
 
 /// Reuses the dataset in `dir` if it is the one `cfg` describes (and passes its CRC checks),
@@ -164,16 +136,22 @@ fn pin_config(run: &Path, cfg: &PerceptionConfig) -> anyhow::Result<()> {
     crate::fsio::write_atomic(&path, text.as_bytes())
 }
 
-pub fn run(args: &PerceptionArgs) -> anyhow::Result<()> {
-    let cfg = load_config(&args.config)?;
-    let run = args
-        .run
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/perception-s{}", cfg.train.seed)));
+/// `trainer perception`: `run` defaults to `runs/perception-s<train.seed>`.
+pub fn run(
+    cfg: &PerceptionConfig,
+    run: Option<&Path>,
+    dataset: Option<&Path>,
+    export: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<()> {
+    let run = run.map_or_else(
+        || PathBuf::from(format!("runs/perception-s{}", cfg.train.seed)),
+        Path::to_path_buf,
+    );
     std::fs::create_dir_all(&run)
         .map_err(|e| bad_input(format!("--run {}: {e}", run.display())))?;
-    pin_config(&run, &cfg)?;
-    let summary = train_run(&cfg, &run, args.dataset.as_deref(), args.export.as_deref())?;
+    pin_config(&run, cfg)?;
+    let summary = train_run(cfg, &run, dataset, export)?;
     eprintln!(
         "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}",
         summary.steps,
@@ -186,7 +164,7 @@ pub fn run(args: &PerceptionArgs) -> anyhow::Result<()> {
         summary.grid_png,
         summary.encoder
     );
-    if args.json {
+    if json {
         crate::output::print_json_line(&summary)?;
     }
     Ok(())
@@ -302,4 +280,88 @@ pub fn train_run(
         encoder: enc_dir.display().to_string(),
         log: log_path.display().to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::train_run;
+    use crate::perception::dataset::Records;
+    use crate::perception::encoder::FrozenEncoder;
+    use crate::perception::tests::{dims, shared_dataset, temp, tiny_config};
+    use crate::perception::train::{Trainer, batch_tensors};
+    use burn::prelude::*;
+    use renderer::ImageBatch;
+
+    /// `trainer perception`'s whole path on the tiny config: dataset reuse, training, checkpoint,
+    /// resume, MCAP log, grid PNG and the exported encoder, which reloads to the same latents.
+    #[test]
+    fn perception_command_trains_resumes_and_exports() {
+        let mut cfg = tiny_config(8);
+        cfg.train.steps = 4;
+        cfg.train.checkpoint_every = 2;
+        cfg.train.log_every = 1;
+        let run = temp("cmd");
+        let data = shared_dataset();
+        let s = train_run(&cfg, &run, Some(data), None).unwrap();
+        assert!(!s.dataset_generated);
+        assert_eq!((s.steps, s.resumed_from), (4, None));
+        cfg.train.steps = 6;
+        let s2 = train_run(&cfg, &run, Some(data), None).unwrap();
+        assert_eq!((s2.steps, s2.resumed_from), (6, Some(4)));
+        let png = renderer::image_io::read_png(&run.join("grid.png")).unwrap();
+        let d = dims(&cfg);
+        assert_eq!(
+            (png.width, png.height),
+            (
+                crate::perception::grid::COLUMNS * d.cam_width,
+                4 * d.cam_height
+            )
+        );
+        let msgs = crate::mcaplog::read_all(&run.join("logs/seg-0001.mcap")).unwrap();
+        let train: Vec<_> = msgs
+            .iter()
+            .filter(|(t, _)| t == "perception/train")
+            .collect();
+        assert_eq!(train.len(), 2, "steps 4 and 5 of the resumed segment");
+        assert_eq!(train[0].1["step"], 4);
+        assert!(train[1].1["total"].as_f64().unwrap().is_finite());
+        assert!(msgs.iter().any(|(t, _)| t == "perception/grid"));
+        let device = Device::flex();
+        let mut enc = FrozenEncoder::load(&run.join("encoder"), &device).unwrap();
+        assert_eq!(enc.meta.steps, 6);
+        let records = Records::open(data).unwrap();
+        let b = records
+            .batch(&[7, 8], &cfg.renderer.noise, 1, cfg.model.depth_max_m)
+            .unwrap();
+        let mut cams = ImageBatch::zeros(4, d.cam_height, d.cam_width);
+        let px = d.cam_width * d.cam_height;
+        for v in 0..4 {
+            let gray = &b.low[v * 2 * px..v * 2 * px + px];
+            let depth: Vec<f32> = b.low[v * 2 * px + px..(v + 1) * 2 * px]
+                .iter()
+                .map(|x| x * cfg.model.depth_max_m)
+                .collect();
+            cams.channel_mut(v, ImageBatch::GRAY).copy_from_slice(gray);
+            cams.channel_mut(v, ImageBatch::DEPTH)
+                .copy_from_slice(&depth);
+        }
+        let latents = enc.encode(&cams).unwrap();
+        let dev = Device::flex();
+        let mut trainer = Trainer::new(&cfg.model, &cfg.train, d, &dev.clone().autodiff());
+        trainer.load_latest(&run.join("checkpoints")).unwrap();
+        let (low, _, _) = batch_tensors(&b, &dev);
+        let want = trainer
+            .model
+            .valid()
+            .encoder
+            .forward(low)
+            .0
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for (x, y) in latents.iter().zip(&want) {
+            assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+        }
+        std::fs::remove_dir_all(run).unwrap();
+    }
 }

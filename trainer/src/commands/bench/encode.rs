@@ -6,6 +6,8 @@
 //! included (rendering and encoding run one after the other, as in the loop). Median of
 //! `--repeats` timed runs.
 
+use super::BatchRuns;
+use crate::perception::PerceptionConfig;
 use crate::perception::dataset::Dims;
 use crate::perception::encoder::FrozenEncoder;
 use envsim::camera::{CameraRig, CameraRigConfig};
@@ -16,29 +18,6 @@ use renderer::{EnvView, Fidelity, ImageBatch, Renderer, RendererConfig};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Debug, clap::Args)]
-pub struct EncodeBenchArgs {
-    /// Envs per batch (two camera views each).
-    #[arg(long, default_value_t = 24)]
-    pub envs: usize,
-    /// Batches per timed run.
-    #[arg(long, default_value_t = 20)]
-    pub batches: u32,
-    /// Timed runs; the median is reported.
-    #[arg(long, default_value_t = 3)]
-    pub repeats: u32,
-    /// Exported encoder directory; default: an untrained encoder of the perception config's
-    /// `[model]` and `[env.camera]` (the cost does not depend on the weights).
-    #[arg(long, value_name = "DIR")]
-    pub encoder: Option<PathBuf>,
-    /// Perception config for the untrained encoder (`trainer perception`'s TOML and `--set`).
-    #[command(flatten)]
-    pub config: crate::cli::ConfigArgs,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
 
 #[derive(Serialize)]
 struct Report {
@@ -62,18 +41,22 @@ struct Report {
     cpus: usize,
 }
 
-pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
-    if args.envs == 0 || args.batches == 0 || args.repeats == 0 {
-        return Err(crate::error::bad_input(
-            "--envs, --batches and --repeats must be positive",
-        ));
-    }
+/// The encoder to time: an exported one, or an untrained one of a perception config's
+/// `[model]` and `[env.camera]` (the cost does not depend on the weights).
+#[derive(Debug, Clone)]
+pub enum EncoderChoice {
+    Exported(PathBuf),
+    Untrained(Box<PerceptionConfig>),
+}
+
+/// `trainer bench encode`.
+pub fn run(args: BatchRuns, encoder: &EncoderChoice, json: bool) -> anyhow::Result<()> {
+    args.check()?;
     let device =
         crate::rl::device::plain_device(Default::default()).map_err(crate::error::bad_input)?;
-    let mut enc = match &args.encoder {
-        Some(dir) => FrozenEncoder::load(dir, &device)?,
-        None => {
-            let cfg = crate::perception_cmd::load_config(&args.config)?;
+    let mut enc = match encoder {
+        EncoderChoice::Exported(dir) => FrozenEncoder::load(dir, &device)?,
+        EncoderChoice::Untrained(cfg) => {
             let rig = CameraRig::new(&cfg.env.camera);
             FrozenEncoder::untrained(&cfg.model, Dims::of(&rig), &device)
         }
@@ -136,10 +119,10 @@ pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
         envs: args.envs,
         batches_per_run: args.batches,
         runs_transitions_per_s: rates,
-        encoder: args
-            .encoder
-            .as_ref()
-            .map_or("untrained".into(), |p| p.display().to_string()),
+        encoder: match encoder {
+            EncoderChoice::Exported(p) => p.display().to_string(),
+            EncoderChoice::Untrained(_) => "untrained".into(),
+        },
         stem_filters: enc.meta.model.stem_filters,
         block_filters: enc.meta.model.block_filters,
         adapter: r.adapter().name.clone(),
@@ -156,7 +139,7 @@ pub fn run(args: &EncodeBenchArgs) -> anyhow::Result<()> {
         report.transitions_per_s,
         args.repeats
     );
-    if args.json {
+    if json {
         crate::output::print_json_line(&report)?;
     }
     Ok(())

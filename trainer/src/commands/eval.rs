@@ -19,28 +19,6 @@ use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
 
-#[derive(Debug, clap::Args)]
-pub struct EvalArgs {
-    /// The run directory of `trainer train`.
-    pub run_dir: PathBuf,
-    /// Checkpoint step to evaluate (default: the newest valid one).
-    #[arg(long, value_name = "STEP")]
-    pub checkpoint: Option<u64>,
-    /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
-    #[arg(long, default_value_t = 0.01)]
-    pub beta_step: f32,
-    /// One CSV row per beta (default: `RUN_DIR/eval/<step>.csv`).
-    #[arg(long, value_name = "FILE.csv")]
-    pub out: Option<PathBuf>,
-    /// Change the env for the evaluation only, e.g. `--set env.max_steps=900` (only `env.*`;
-    /// the run directory is not modified).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 #[derive(Serialize)]
 struct Summary {
     run_dir: String,
@@ -113,8 +91,19 @@ impl Assistant for PolicyAssistant {
     }
 }
 
-pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    let betas = crate::baseline::betas(args.beta_step)?;
+/// What to evaluate (`trainer eval`'s options).
+#[derive(Debug, Clone)]
+pub struct EvalRequest {
+    pub run_dir: PathBuf,
+    pub checkpoint: Option<u64>,
+    pub beta_step: f32,
+    pub out: Option<PathBuf>,
+    pub overrides: Vec<String>,
+    pub json: bool,
+}
+
+pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
+    let betas = crate::protocol::betas(args.beta_step).map_err(bad_input)?;
     let cfg_path = args.run_dir.join("config.toml");
     if !cfg_path.exists() {
         return Err(bad_input(format!(
@@ -190,7 +179,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(parent)
             .map_err(|e| bad_input(format!("{}: {e}", parent.display())))?;
     }
-    crate::fsio::write_atomic(&csv_path, crate::baseline::csv(&report).as_bytes())
+    crate::fsio::write_atomic(&csv_path, crate::protocol::csv(&report).as_bytes())
         .map_err(|e| bad_input(format!("{}: {e:#}", csv_path.display())))?;
     let summary = Summary {
         run_dir: args.run_dir.display().to_string(),
@@ -199,8 +188,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         iteration: learner.iteration(),
         landing_success: report.landing_success,
         inspection_success: report.inspection_success,
-        unassisted_landing_success: crate::baseline::PAPER_LANDING_SUCCESS,
-        unassisted_inspection_success: crate::baseline::PAPER_INSPECTION_SUCCESS,
+        unassisted_landing_success: crate::protocol::PAPER_LANDING_SUCCESS,
+        unassisted_inspection_success: crate::protocol::PAPER_INSPECTION_SUCCESS,
         betas: betas.len(),
         episodes: report.episodes,
         env_steps: report.env_steps,

@@ -7,21 +7,6 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use std::time::Instant;
 
-#[derive(Debug, clap::Args)]
-pub struct EnvBenchArgs {
-    #[command(flatten)]
-    pub config: crate::cli::ConfigArgs,
-    /// Vector steps per timed run.
-    #[arg(long, default_value_t = 1000)]
-    pub steps: u32,
-    /// Timed runs; the median is reported.
-    #[arg(long, default_value_t = 3)]
-    pub repeats: u32,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 #[derive(Serialize)]
 struct Report {
     env_steps_per_s: f64,
@@ -35,9 +20,9 @@ struct Report {
     stage_us_per_env_step: std::collections::BTreeMap<&'static str, f64>,
 }
 
-pub fn run(args: &EnvBenchArgs) -> anyhow::Result<()> {
-    let cfg = crate::config::load_env(args.config.config.as_deref(), &args.config.overrides)?;
-    if args.steps == 0 || args.repeats == 0 {
+/// `trainer bench env`: `steps` vector steps per timed run, `repeats` runs.
+pub fn run(cfg: &envsim::EnvConfig, steps: u32, repeats: u32, json: bool) -> anyhow::Result<()> {
+    if steps == 0 || repeats == 0 {
         return Err(crate::error::bad_input(
             "--steps and --repeats must be positive",
         ));
@@ -64,15 +49,15 @@ pub fn run(args: &EnvBenchArgs) -> anyhow::Result<()> {
     env.take_stage_times();
     let mut rates = Vec::new();
     let mut total_steps = 0u64;
-    for _ in 0..args.repeats {
-        let actions: Vec<Vec<AssistantAction>> = (0..args.steps).map(|_| act(&mut rng)).collect();
+    for _ in 0..repeats {
+        let actions: Vec<Vec<AssistantAction>> = (0..steps).map(|_| act(&mut rng)).collect();
         let t = Instant::now();
         for a in &actions {
             std::hint::black_box(env.step(Some(a)));
         }
         let secs = t.elapsed().as_secs_f64();
-        rates.push(n as f64 * args.steps as f64 / secs);
-        total_steps += n as u64 * args.steps as u64;
+        rates.push(n as f64 * steps as f64 / secs);
+        total_steps += n as u64 * steps as u64;
     }
     let times = env.take_stage_times();
     let median = super::median(&rates);
@@ -88,12 +73,12 @@ pub fn run(args: &EnvBenchArgs) -> anyhow::Result<()> {
         physics_shards: cfg.physics_shards,
         physics_hz: cfg.physics_hz,
         threads: rayon::current_num_threads(),
-        steps_per_run: args.steps,
+        steps_per_run: steps,
         stage_us_per_env_step,
     };
     eprintln!(
         "vector env: {} envs, {} shards, {} Hz physics, {} threads: {:.0} env steps/s (median of {})",
-        n, report.physics_shards, report.physics_hz, report.threads, median, args.repeats
+        n, report.physics_shards, report.physics_hz, report.threads, median, repeats
     );
     for (k, _) in times.stages() {
         eprintln!(
@@ -101,7 +86,7 @@ pub fn run(args: &EnvBenchArgs) -> anyhow::Result<()> {
             report.stage_us_per_env_step[k]
         );
     }
-    if args.json {
+    if json {
         crate::output::print_json_line(&report)?;
     }
     Ok(())

@@ -9,33 +9,6 @@ use crate::rl::device::{DeviceKind, training_device};
 use crate::rl::replay::HostBatch;
 use crate::rl::shared_td3::{SharedTd3, SharedTd3Config, Variant};
 
-#[derive(Debug, clap::Args)]
-pub struct UpdateBenchArgs {
-    /// Timed iterations per variant and sequence length (an even number covers actor steps
-    /// fairly: the actor runs every second iteration).
-    #[arg(long, default_value_t = 20)]
-    pub iters: usize,
-    /// Untimed iterations first.
-    #[arg(long, default_value_t = 4)]
-    pub warmup: usize,
-    /// Mini-batch size.
-    #[arg(long, default_value_t = 64)]
-    pub batch: usize,
-    /// Sequence lengths (lags) to measure, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "50,10")]
-    pub seq_lens: Vec<usize>,
-    /// LSTM implementation: `fused` (one op per sequence, hand-written backward) or `composed`
-    /// (burn tensor ops step by step).
-    #[arg(long, default_value = "fused")]
-    pub lstm: String,
-    /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).
-    #[arg(long, default_value = "flex")]
-    pub device: String,
-    /// Print one JSON object as the last stdout line.
-    #[arg(long)]
-    pub json: bool,
-}
-
 #[derive(Debug, Serialize)]
 struct SeqResult {
     seq_len: usize,
@@ -81,7 +54,7 @@ fn process_cpu_ms() -> Option<f64> {
 fn time_variant(
     variant: Variant,
     seq_len: usize,
-    args: &UpdateBenchArgs,
+    args: &UpdateBench,
     fused: bool,
     device: &burn::prelude::Device,
 ) -> (f64, Option<f64>) {
@@ -108,7 +81,24 @@ fn time_variant(
     (wall, cpu)
 }
 
-pub fn run(args: &UpdateBenchArgs) -> anyhow::Result<()> {
+/// What `trainer bench update` times.
+#[derive(Debug, Clone)]
+pub struct UpdateBench {
+    /// Timed iterations per variant and sequence length.
+    pub iters: usize,
+    /// Untimed iterations first.
+    pub warmup: usize,
+    pub batch: usize,
+    pub seq_lens: Vec<usize>,
+    /// `fused` or `composed`.
+    pub lstm: String,
+    /// `flex`, `wgpu` or `cuda`.
+    pub device: String,
+    pub json: bool,
+}
+
+/// `trainer bench update`.
+pub fn run(args: &UpdateBench) -> anyhow::Result<()> {
     use crate::error::bad_input;
     let fused = match args.lstm.as_str() {
         "fused" => true,
