@@ -8,9 +8,10 @@
 //! What is rendered, for each env of a batch:
 //! - [`Renderer::render_cameras`]: the left and right cameras of envsim's
 //!   [`CameraRig`](envsim::camera::CameraRig), with exactly its intrinsics and mounting;
-//! - [`Renderer::render_combined`]: the combined view of SPEC section 7 (`W x (H + N_c)`, 210 x
-//!   140 by default), defined row by row in `envsim::camera`'s module doc: the left camera's upper
-//!   half, one row from each of the `N_c` intermediate cameras, the right camera's lower half;
+//! - [`Renderer::render_combined`]: the combined view of the paper, appendix A
+//!   (`W x (H + N_c)`, 210 x 140 by default), defined row by row in `envsim::camera`'s module
+//!   doc: the left camera's upper half, one row from each of the `N_c` intermediate cameras, the
+//!   right camera's lower half;
 //! - [`ImageBatch::downsample`]: its area-resampled CM-SVAE targets (96 x 64 by default).
 //!
 //! Every image has three f32 channels, grey in [0, 1], planar depth in metres and the
