@@ -54,12 +54,22 @@ impl EpisodeSpec {
         }
     }
 
+    /// The seed base of the paper's validation protocol ([`EpisodeSpec::validation`]).
+    pub const VALIDATION_SEEDS: u64 = 1000;
+
     /// Validation episode `mission` (0..6) for a pilot with the given beta and
     /// alpha = Psi = Phi = 0.5, in the nine-platform arena. The seeds are fixed per mission,
     /// so only beta differs between the runs of one mission.
     pub fn validation(cfg: &EnvConfig, mission: usize, beta: f32) -> Self {
+        Self::validation_seeded(cfg, mission, beta, Self::VALIDATION_SEEDS)
+    }
+
+    /// [`EpisodeSpec::validation`] with the pilot's and the env's seeds drawn from `seeds`
+    /// instead of the protocol's own: the same missions flown by other pilots of the same
+    /// traits (evaluation during training keeps its seeds apart from the final validation's).
+    pub fn validation_seeded(cfg: &EnvConfig, mission: usize, beta: f32, seeds: u64) -> Self {
         let missions = validation_missions();
-        let seed = 1000 + mission as u64;
+        let seed = seeds + mission as u64;
         let pilot_det_seed = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let pilot = PilotParams::with_traits(
             &cfg.pilot,

@@ -161,9 +161,12 @@ pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
     );
     let start = Instant::now();
     let mut progress = crate::progress::Progress::new("eval episodes", total as u64);
-    let report = validation::run(&cfg.env, &betas, Some(&mut assistant), |done, _| {
-        progress.set(done as u64)
-    })
+    let report = validation::run(
+        &cfg.env,
+        &validation::Protocol::paper(betas.clone()),
+        Some(&mut assistant),
+        |done, _| progress.set(done as u64),
+    )
     .map_err(|e| bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
     progress.finish();
     if let Some(e) = assistant.error.take() {
