@@ -7,14 +7,15 @@
 //! UAV's nose. Pixel `(u, v)` covers `[u, u+1) x [v, v+1)`; its centre is `(u + 0.5, v + 0.5)`.
 //! Depth is planar (along `z_cam`), in metres.
 //!
-//! **Combined view** (SPEC section 7, **[ours]** for the exact fusion): the two views fused
-//! through `N_c` intermediate cameras into `W x (H + N_c)` (210 x 140 by default). Rows
-//! `0..H/2` are the left camera's rows `0..H/2`; rows `H/2..H/2+N_c` come from `N_c`
-//! intermediate cameras spaced evenly on the baseline between the two cameras, each giving the
-//! row through its optical centre (`v = H/2`); rows `H/2+N_c..H+N_c` are the right camera's rows
-//! `H/2..H`. Continuous row `r` in the middle band belongs to the camera at fraction
-//! `t = (r - H/2) / N_c` along the baseline. The combined view is seamless at the height
-//! `baseline * f_y / N_c` below the cameras (1.05 m with the defaults).
+//! **Combined view** (the paper, appendix A, Perception Module Implementation; **[ours]** for
+//! the exact fusion): the two views fused through `N_c` intermediate cameras into
+//! `W x (H + N_c)` (210 x 140 by default). Rows `0..H/2` are the left camera's rows `0..H/2`;
+//! rows `H/2..H/2+N_c` come from `N_c` intermediate cameras spaced evenly on the baseline
+//! between the two cameras, each giving the row through its optical centre (`v = H/2`); rows
+//! `H/2+N_c..H+N_c` are the right camera's rows `H/2..H`. Continuous row `r` in the middle
+//! band belongs to the camera at fraction `t = (r - H/2) / N_c` along the baseline. The
+//! combined view is seamless at the height `baseline * f_y / N_c` below the cameras (1.05 m
+//! with the defaults).
 
 use crate::math::{UavPose, Vec3, rotate_z};
 use crate::scene::Platform;

@@ -1,10 +1,13 @@
 //! One environment's logic, apart from the physics world it shares with others: its mission
 //! progress, pilot, RNG and the stages of a step that are not physics. The vector layer
-//! ([`crate::vector`]) owns the physics worlds and runs these stages in order:
-//! `command -> physics -> sensors -> tasks -> costs -> pilot -> observe`.
+//! ([`crate::vector`]) owns the physics worlds, runs the stages in order (see
+//! [`crate::stage::Stage`]) and times them:
+//! `command -> physics -> sensors -> tasks -> costs -> mission -> pilot -> observe`.
+//! `command` and `tasks` to `observe` are methods here; each takes what the earlier ones
+//! returned.
 
 use crate::camera::CameraRig;
-use crate::config::EnvConfig;
+use crate::config::{ControllerConfig, EnvConfig};
 use crate::costs::{AssistantCommand, Capture, CostInputs, CostTerms, step_costs};
 use crate::episode::EpisodeSpec;
 use crate::math::{UavPose, Vec2, Vec3, wrap_angle};
@@ -21,27 +24,14 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 /// What the sensors read after the physics of a step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sensors {
-    pub pose: UavPoseOrDefault,
+    pub pose: UavPose,
     pub linear_velocity: Vec3,
     pub angular_velocity: Vec3,
     /// Feet touching the goal platform, and touching anything.
     pub feet_on_goal: u8,
     pub feet_touching: u8,
-}
-
-/// A `UavPose` with a `Default` (origin, yaw 0), for `Sensors::default()`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct UavPoseOrDefault(pub UavPose);
-
-impl Default for UavPoseOrDefault {
-    fn default() -> Self {
-        Self(UavPose {
-            position: Vec3::ZERO,
-            yaw: 0.0,
-        })
-    }
 }
 
 /// How a task ended, with the paper's validation metrics.
@@ -155,6 +145,32 @@ pub struct EnvState {
 pub struct Command {
     pub velocity: Vec3,
     pub yaw_rate: f32,
+}
+
+/// What stage `tasks` found: the input of the later stages.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskEvents {
+    /// The task the step was flown for (`None` once the mission is over).
+    pub task: Option<Task>,
+    /// The pilot's action applied this step.
+    pub pilot: PilotAction,
+    /// The task ended this step.
+    pub outcome: Option<TaskOutcome>,
+    /// A capture happened this step.
+    pub capture: Option<Capture>,
+    /// The UAV came to rest: a successful landing or not.
+    pub landing: Option<bool>,
+    /// Steps since the photo request still pending after this step.
+    pub pending_request_steps: Option<u32>,
+}
+
+/// Whether the episode is over after stage `mission`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Ending {
+    /// The mission is over (all tasks ended).
+    pub terminated: bool,
+    /// The episode hit the time limit.
+    pub truncated: bool,
 }
 
 impl EnvState {
@@ -292,18 +308,20 @@ impl EnvState {
         }
     }
 
-    /// Stages `tasks`, `costs`, `pilot` and `observe`, after the physics. Returns the result
-    /// (without autoreset handling).
-    pub fn after_physics(
+    /// Stage `tasks`: counts the step, tracks the distance flown, then judges the current
+    /// task: photo requests and captures (an inspection succeeds on a capture after a request,
+    /// within the yaw threshold, with the goal's four corners in view), touchdowns (a landing
+    /// succeeds at rest with four feet on the goal, within the yaw threshold, when the pilot
+    /// meant to land) and the pilot giving up on a pending request. A task that ended clears
+    /// the request.
+    pub fn tasks(
         &mut self,
         cfg: &EnvConfig,
         rig: &CameraRig,
         assistant: Option<&AssistantAction>,
         s: &Sensors,
-        times: &mut crate::vector::StageTimes,
-    ) -> StepResult {
-        let t0 = std::time::Instant::now();
-        let pose = s.pose.0;
+    ) -> TaskEvents {
+        let pose = s.pose;
         let applied_pilot = self.pilot_action;
         let task = self.task();
         let yaw_thr = cfg.yaw_threshold_deg.to_radians();
@@ -313,7 +331,6 @@ impl EnvState {
         self.step += 1;
         let step_now = self.step;
 
-        // --- tasks: photo requests and captures, touchdowns, timeouts.
         let mut outcome: Option<TaskOutcome> = None;
         let mut capture: Option<Capture> = None;
         let mut landing: Option<bool> = None;
@@ -380,43 +397,56 @@ impl EnvState {
                 (None, _) => {}
             }
         }
-        let pending_after = if outcome.is_some() {
-            None
-        } else {
-            self.pending_since
-        };
-        times.tasks += t0.elapsed();
-
-        // --- costs.
-        let t1 = std::time::Instant::now();
-        let c = &cfg.controller;
-        let assistant_cmd = assistant.map(|a| AssistantCommand {
-            velocity: a.velocity * c.assistant_speed_scale,
-            yaw_rate: a.yaw_rate * c.assistant_yaw_rate_scale,
-            red: a.red_on(),
-            green: a.green_on(),
-        });
-        let inputs = CostInputs {
-            task: task.map(|t| t.kind),
+        if outcome.is_some() {
+            self.pending_since = None;
+        }
+        TaskEvents {
+            task,
+            pilot: applied_pilot,
+            outcome,
+            capture,
             landing,
-            height_above_goal: self.height_above_goal(cfg, pose.position),
+            pending_request_steps: self.pending_since.map(|since| step_now - 1 - since),
+        }
+    }
+
+    /// Stage `costs`: the paper's cost terms of the step (appendix B, Policy Module
+    /// Training), added to the episode's totals.
+    pub fn costs(
+        &mut self,
+        cfg: &EnvConfig,
+        assistant: Option<&AssistantAction>,
+        s: &Sensors,
+        events: &TaskEvents,
+    ) -> CostTerms {
+        let inputs = CostInputs {
+            task: events.task.map(|t| t.kind),
+            landing: events.landing,
+            height_above_goal: self.height_above_goal(cfg, s.pose.position),
             linear_velocity: s.linear_velocity,
             yaw_rate: s.angular_velocity.z,
-            pending_request_steps: pending_after.map(|since| step_now - 1 - since),
-            capture,
-            pilot_velocity: applied_pilot.velocity,
-            pilot_yaw_rate: applied_pilot.yaw_rate,
-            assistant: assistant_cmd,
+            pending_request_steps: events.pending_request_steps,
+            capture: events.capture,
+            pilot_velocity: events.pilot.velocity,
+            pilot_yaw_rate: events.pilot.yaw_rate,
+            assistant: assistant.map(|a| assistant_command(&cfg.controller, a)),
         };
         let terms = step_costs(&cfg.costs, &inputs);
         self.summary.cost.accumulate(&terms);
         self.summary.steps = self.step;
-        times.costs += t1.elapsed();
+        terms
+    }
 
-        // --- advance the mission on an outcome.
-        self.pending_since = pending_after;
+    /// Stage `mission`: on an outcome, counts it and moves the pilot to the next task, or
+    /// ends the mission after the last; then whether the episode is over.
+    pub fn advance_mission(
+        &mut self,
+        cfg: &EnvConfig,
+        s: &Sensors,
+        outcome: Option<&TaskOutcome>,
+    ) -> Ending {
         let mut terminated = false;
-        if let Some(o) = &outcome {
+        if let Some(o) = outcome {
             self.summary.tasks_done += 1;
             match o.task.kind {
                 TaskKind::Land => {
@@ -434,7 +464,8 @@ impl EnvState {
                 Some(next) => {
                     let goal = self.scene.platforms[next.platform];
                     self.pilot.begin_task(&cfg.pilot, next.kind, goal);
-                    self.start_tracker(xy, step_now);
+                    let xy = Vec2::new(s.pose.position.x, s.pose.position.y);
+                    self.start_tracker(xy, self.step);
                 }
                 None => {
                     self.pilot.finish();
@@ -443,40 +474,57 @@ impl EnvState {
             }
         }
         let truncated = !terminated && self.step >= cfg.max_steps;
+        self.done = terminated || truncated;
+        Ending {
+            terminated,
+            truncated,
+        }
+    }
 
-        // --- pilot: the action for the next step.
-        let t2 = std::time::Instant::now();
+    /// Stage `pilot`: the simulated pilot's action for the next step, from what it sees
+    /// now (the assistant's command and lights of this step, `None` when unassisted).
+    pub fn pilot_act(&mut self, cfg: &EnvConfig, assistant: Option<&AssistantAction>, s: &Sensors) {
+        let assistant_cmd = assistant.map(|a| assistant_command(&cfg.controller, a));
         let view = PilotView {
-            position: pose.position,
-            yaw: pose.yaw,
+            position: s.pose.position,
+            yaw: s.pose.yaw,
             velocity: s.linear_velocity,
-            height_above_goal: self.height_above_goal(cfg, pose.position),
+            height_above_goal: self.height_above_goal(cfg, s.pose.position),
             assistant: assistant_cmd.map(|a| (a.velocity, a.yaw_rate)),
             red_shown: assistant_cmd.is_some_and(|a| a.red),
             green_shown: assistant_cmd.is_some_and(|a| a.green),
             request_pending: self.pending_since.is_some(),
         };
-        self.prev_pilot = applied_pilot;
+        self.prev_pilot = self.pilot_action;
         self.prev_assistant = assistant.copied().unwrap_or_default();
         self.pilot_action = self.pilot.act(&cfg.pilot, cfg.step_dt_s, &view);
-        times.pilot += t2.elapsed();
+    }
 
-        // --- observe.
-        let t3 = std::time::Instant::now();
-        let obs = self.observe(cfg, s);
+    /// Stage `observe`: the observation of the current state, kept as the last one.
+    pub fn observe(&mut self, cfg: &EnvConfig, s: &Sensors) -> Observation {
+        let obs = self.observation(cfg, s);
         self.last_obs = Some(obs);
-        times.observe += t3.elapsed();
-        self.done = terminated || truncated;
+        obs
+    }
+
+    /// The step's result from what its stages returned (without autoreset handling).
+    pub fn step_result(
+        &self,
+        obs: Observation,
+        terms: CostTerms,
+        events: TaskEvents,
+        ending: Ending,
+    ) -> StepResult {
         StepResult {
             obs,
             cost: terms.total(),
-            terminated,
-            truncated,
+            terminated: ending.terminated,
+            truncated: ending.truncated,
             info: StepInfo {
                 costs: terms,
-                outcome,
-                capture,
-                pilot_requested_photo: applied_pilot.photo,
+                outcome: events.outcome,
+                capture: events.capture,
+                pilot_requested_photo: events.pilot.photo,
                 inactive: false,
                 final_observation: None,
                 episode: self.done.then_some(self.summary),
@@ -511,9 +559,9 @@ impl EnvState {
         }
     }
 
-    /// The observation for the current state (stage `observe`).
-    pub fn observe(&self, cfg: &EnvConfig, s: &Sensors) -> Observation {
-        let pose = s.pose.0;
+    /// The observation of the current state.
+    pub fn observation(&self, cfg: &EnvConfig, s: &Sensors) -> Observation {
+        let pose = s.pose;
         let goal = self.goal().copied().unwrap_or(Platform {
             center: Vec2::ZERO,
             yaw: 0.0,
@@ -565,22 +613,21 @@ impl EnvState {
         }
     }
 
-    /// The pilot's first action of an episode, computed from the start state.
+    /// The pilot's first action of an episode, from the start state, and the first
+    /// observation.
     pub fn first_action(&mut self, cfg: &EnvConfig, s: &Sensors) -> Observation {
-        let pose = s.pose.0;
-        let view = PilotView {
-            position: pose.position,
-            yaw: pose.yaw,
-            velocity: s.linear_velocity,
-            height_above_goal: self.height_above_goal(cfg, pose.position),
-            assistant: None,
-            red_shown: false,
-            green_shown: false,
-            request_pending: false,
-        };
-        self.pilot_action = self.pilot.act(&cfg.pilot, cfg.step_dt_s, &view);
-        let obs = self.observe(cfg, s);
-        self.last_obs = Some(obs);
-        obs
+        self.pilot_act(cfg, None, s);
+        self.observe(cfg, s)
+    }
+}
+
+/// The assistant's action as a command: velocity and yaw rate scaled to physical units,
+/// lights on or off.
+fn assistant_command(c: &ControllerConfig, a: &AssistantAction) -> AssistantCommand {
+    AssistantCommand {
+        velocity: a.velocity * c.assistant_speed_scale,
+        yaw_rate: a.yaw_rate * c.assistant_yaw_rate_scale,
+        red: a.red_on(),
+        green: a.green_on(),
     }
 }

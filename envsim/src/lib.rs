@@ -1,7 +1,7 @@
 //! # envsim
 //!
 //! The UAV shared-autonomy multi-task environment of the paper "From Novice to Skilled"
-//! (see `SPEC.md`): scenes of platforms, missions of inspection and landing tasks, a flight
+//! (its Policy module section and appendix B, Policy Module Training): scenes of platforms, missions of inspection and landing tasks, a flight
 //! controller on rapier3d, the parametric simulated pilot, the paper's costs, and a vectorised
 //! environment with snapshot/restore. It knows nothing of burn, wgpu or MCAP.
 //!
@@ -22,6 +22,7 @@ pub mod mission;
 pub mod obs;
 pub mod pilot;
 pub mod scene;
+pub mod stage;
 pub mod validation;
 pub mod vector;
 

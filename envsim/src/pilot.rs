@@ -1,4 +1,4 @@
-//! The parametric simulated pilot (paper: "Simulating Users", SPEC section 3).
+//! The parametric simulated pilot (the paper's section "Simulating Users").
 //!
 //! Parameters `alpha` (conformance), `beta` (depth-perception proficiency), `Psi` (thumb
 //! aggressiveness: how fast the stick moves) and `Phi` (how far it is pushed: top speed). The

@@ -1,6 +1,6 @@
-//! The paper's simulated validation protocol (SPEC section 8): the six fixed missions, each
-//! flown once for every beta in 0.00, 0.01, ..., 1.00 with alpha = Psi = Phi = 0.5 and a fixed
-//! seed per mission. Tasks left unfinished at the time limit count as failures.
+//! The paper's simulated validation protocol (its section "Policy Module Ablation: Simulated
+//! Validation"): the six fixed missions, each flown once for every beta in 0.00, 0.01, ...,
+//! 1.00 with alpha = Psi = Phi = 0.5 and a fixed seed per mission. Tasks left unfinished at the time limit count as failures.
 
 use crate::config::{ConfigError, EnvConfig};
 use crate::env::TaskOutcome;

@@ -15,17 +15,17 @@
 
 use crate::camera::CameraRig;
 use crate::config::{ConfigError, EnvConfig};
-use crate::env::{Command, EnvState, Sensors, StepInfo, StepResult, UavPoseOrDefault};
+use crate::env::{Command, EnvState, Sensors, StepInfo, StepResult};
 use crate::episode::EpisodeSpec;
 use crate::math::{UavPose, Vec3};
 use crate::obs::{AssistantAction, Observation};
 use crate::scene::Scene;
-use rand::{Rng, SeedableRng};
+use crate::stage::{Stage, StageTimes};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
 
 /// What happens when an episode ends.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -33,46 +33,6 @@ use std::time::{Duration, Instant};
 pub enum AutoReset {
     SameStep,
     Off,
-}
-
-/// Time spent per stage, summed over all envs and steps (for `trainer bench env`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StageTimes {
-    pub command: Duration,
-    pub physics: Duration,
-    pub sensors: Duration,
-    pub tasks: Duration,
-    pub costs: Duration,
-    pub pilot: Duration,
-    pub observe: Duration,
-    pub reset: Duration,
-}
-
-impl StageTimes {
-    fn add(&mut self, o: &StageTimes) {
-        self.command += o.command;
-        self.physics += o.physics;
-        self.sensors += o.sensors;
-        self.tasks += o.tasks;
-        self.costs += o.costs;
-        self.pilot += o.pilot;
-        self.observe += o.observe;
-        self.reset += o.reset;
-    }
-
-    /// `(name, duration)` pairs in stage order.
-    pub fn stages(&self) -> [(&'static str, Duration); 8] {
-        [
-            ("command", self.command),
-            ("physics", self.physics),
-            ("sensors", self.sensors),
-            ("tasks", self.tasks),
-            ("costs", self.costs),
-            ("pilot", self.pilot),
-            ("observe", self.observe),
-            ("reset", self.reset),
-        ]
-    }
 }
 
 const UAV_GROUP: Group = Group::GROUP_1;
@@ -202,11 +162,21 @@ impl Shard {
         rb.reset_forces(true);
     }
 
-    fn sensors(&self, k: usize) -> Sensors {
+    /// Env `k`'s UAV pose in its arena.
+    fn pose(&self, k: usize) -> UavPose {
         let slot = &self.slots[k];
         let rb = &self.world.bodies[slot.body];
         let q = rb.rotation();
-        let yaw = crate::math::wrap_angle(2.0 * q.z.atan2(q.w));
+        UavPose {
+            position: rb.translation() - slot.offset,
+            yaw: crate::math::wrap_angle(2.0 * q.z.atan2(q.w)),
+        }
+    }
+
+    /// Stage `sensors` of env `k`.
+    fn sensors(&self, k: usize) -> Sensors {
+        let slot = &self.slots[k];
+        let rb = &self.world.bodies[slot.body];
         let env = &self.envs[k];
         let goal = env
             .task()
@@ -231,10 +201,7 @@ impl Shard {
             on_goal += goal_touch as u8;
         }
         Sensors {
-            pose: UavPoseOrDefault(UavPose {
-                position: rb.translation() - slot.offset,
-                yaw,
-            }),
+            pose: self.pose(k),
             linear_velocity: rb.linvel(),
             angular_velocity: rb.angvel(),
             feet_on_goal: on_goal,
@@ -263,7 +230,8 @@ impl Shard {
         self.envs[k].first_action(cfg, &s)
     }
 
-    /// One policy step of every env in the shard.
+    /// One policy step of every env in the shard: the stages in order (see
+    /// [`crate::stage::Stage`]), each timed.
     fn step(
         &mut self,
         cfg: &EnvConfig,
@@ -273,40 +241,18 @@ impl Shard {
     ) -> Vec<StepResult> {
         let n = self.envs.len();
         let mut times = StageTimes::default();
-
-        // --- command
-        let t = Instant::now();
-        let commands: Vec<Option<Command>> = (0..n)
-            .map(|k| {
-                if self.envs[k].done {
-                    return None;
-                }
-                let pose = self.sensors_pose(k);
-                Some(self.envs[k].command(cfg, actions.map(|a| &a[k]), &pose))
-            })
-            .collect();
-        times.command += t.elapsed();
-
-        // --- physics: the flight controller tracks the command at every substep.
-        let t = Instant::now();
-        let c = &cfg.controller;
-        let dt = self.world.integration_parameters.dt;
-        let m = cfg.uav.mass_kg;
-        for _ in 0..cfg.substeps() {
-            for (k, cmd) in commands.iter().enumerate() {
-                let cmd = cmd.unwrap_or_default();
-                let rb = &mut self.world.bodies[self.slots[k].body];
-                let f = crate::controller::force(c, m, cmd.velocity, rb.linvel());
-                rb.reset_forces(false);
-                rb.add_force(f, true);
-                let w = crate::controller::yaw_rate(c, dt, cmd.yaw_rate, rb.angvel().z);
-                rb.set_angvel(Vec3::new(0.0, 0.0, w), true);
-            }
-            self.world.step();
-        }
-        times.physics += t.elapsed();
-
-        // --- sensors, then the env's own stages.
+        let commands: Vec<Option<Command>> = times.time(Stage::Command, || {
+            (0..n)
+                .map(|k| {
+                    if self.envs[k].done {
+                        return None;
+                    }
+                    let pose = self.pose(k);
+                    Some(self.envs[k].command(cfg, actions.map(|a| &a[k]), &pose))
+                })
+                .collect()
+        });
+        times.time(Stage::Physics, || self.physics(cfg, &commands));
         let mut results = Vec::with_capacity(n);
         for k in 0..n {
             if self.envs[k].done {
@@ -323,18 +269,24 @@ impl Shard {
                 });
                 continue;
             }
-            let t = Instant::now();
-            let s = self.sensors(k);
-            times.sensors += t.elapsed();
-            let mut r =
-                self.envs[k].after_physics(cfg, rig, actions.map(|a| &a[k]), &s, &mut times);
-            if self.envs[k].done && autoreset == AutoReset::SameStep {
-                let t = Instant::now();
-                let mut rng = self.envs[k].episode_rng.clone();
-                let spec = EpisodeSpec::training(cfg, &mut rng);
-                let first = self.reset_env(cfg, k, &spec, rng);
-                r.info.final_observation = Some(Box::new(std::mem::replace(&mut r.obs, first)));
-                times.reset += t.elapsed();
+            let assistant = actions.map(|a| &a[k]);
+            let s = times.time(Stage::Sensors, || self.sensors(k));
+            let env = &mut self.envs[k];
+            let events = times.time(Stage::Tasks, || env.tasks(cfg, rig, assistant, &s));
+            let terms = times.time(Stage::Costs, || env.costs(cfg, assistant, &s, &events));
+            let ending = times.time(Stage::Mission, || {
+                env.advance_mission(cfg, &s, events.outcome.as_ref())
+            });
+            times.time(Stage::Pilot, || env.pilot_act(cfg, assistant, &s));
+            let obs = times.time(Stage::Observe, || env.observe(cfg, &s));
+            let mut r = env.step_result(obs, terms, events, ending);
+            if env.done && autoreset == AutoReset::SameStep {
+                times.time(Stage::Reset, || {
+                    let mut rng = self.envs[k].episode_rng.clone();
+                    let spec = EpisodeSpec::training(cfg, &mut rng);
+                    let first = self.reset_env(cfg, k, &spec, rng);
+                    r.info.final_observation = Some(Box::new(std::mem::replace(&mut r.obs, first)));
+                });
             }
             results.push(r);
         }
@@ -342,13 +294,23 @@ impl Shard {
         results
     }
 
-    fn sensors_pose(&self, k: usize) -> UavPose {
-        let slot = &self.slots[k];
-        let rb = &self.world.bodies[slot.body];
-        let q = rb.rotation();
-        UavPose {
-            position: rb.translation() - slot.offset,
-            yaw: crate::math::wrap_angle(2.0 * q.z.atan2(q.w)),
+    /// Stage `physics`: the flight controller tracks each env's command (a finished env's
+    /// is zero) at every substep of the policy step.
+    fn physics(&mut self, cfg: &EnvConfig, commands: &[Option<Command>]) {
+        let c = &cfg.controller;
+        let dt = self.world.integration_parameters.dt;
+        let m = cfg.uav.mass_kg;
+        for _ in 0..cfg.substeps() {
+            for (k, cmd) in commands.iter().enumerate() {
+                let cmd = cmd.unwrap_or_default();
+                let rb = &mut self.world.bodies[self.slots[k].body];
+                let f = crate::controller::force(c, m, cmd.velocity, rb.linvel());
+                rb.reset_forces(false);
+                rb.add_force(f, true);
+                let w = crate::controller::yaw_rate(c, dt, cmd.yaw_rate, rb.angvel().z);
+                rb.set_angvel(Vec3::new(0.0, 0.0, w), true);
+            }
+            self.world.step();
         }
     }
 }
@@ -556,9 +518,12 @@ pub fn env_seed(seed: u64, i: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-#[allow(dead_code)]
-fn _assert_send() {
-    fn is_send<T: Send>() {}
-    is_send::<Shard>();
-    let _ = ChaCha8Rng::seed_from_u64(0).random::<u8>();
+#[cfg(test)]
+mod tests {
+    /// A vector env can move to another thread (the trainer collects on its own thread).
+    #[test]
+    fn vec_env_is_send() {
+        fn is_send<T: Send>() {}
+        is_send::<super::VecEnv>();
+    }
 }
