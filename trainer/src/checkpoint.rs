@@ -66,11 +66,15 @@ pub struct Loaded {
 
 impl Loaded {
     /// One file's bytes, or an error naming it.
-    pub fn file(&self, name: &str) -> anyhow::Result<&[u8]> {
+    pub fn file(&self, name: &str) -> Result<&[u8], CheckpointError> {
         self.files
             .get(name)
             .map(Vec::as_slice)
-            .with_context(|| format!("{}: file `{name}` missing", self.dir.display()))
+            .ok_or_else(|| CheckpointError::Missing {
+                dir: self.dir.clone(),
+                file: name.to_string(),
+                why: "not in the manifest".into(),
+            })
     }
 }
 

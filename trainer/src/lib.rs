@@ -19,6 +19,7 @@ pub mod error;
 pub mod fsio;
 pub mod logging;
 pub mod mcaplog;
+pub mod modbytes;
 pub mod output;
 pub mod perception;
 pub mod progress;

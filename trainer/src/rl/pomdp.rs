@@ -23,7 +23,9 @@ use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
 use super::replay::{ReplayConfig, SequenceReplay, Transition};
-use super::shared_td3::{DecoderTarget, SharedTd3, SharedTd3Config, TargetLoss, Variant};
+use super::shared_td3::{
+    DecoderTarget, LearnerConfig, SharedTd3, SharedTd3Config, TargetLoss, Variant,
+};
 
 const DT: f32 = 0.1;
 const FORCE: f32 = 2.0;
@@ -115,21 +117,24 @@ pub struct CurvePoint {
 /// Learner config for the POMDP's dims.
 pub fn learner_config(c: &PomdpConfig) -> SharedTd3Config {
     SharedTd3Config::new()
-        .with_variant(c.variant)
+        .with_learner(LearnerConfig {
+            variant: c.variant,
+            d_hidden: c.d_hidden,
+            hidden: c.hidden,
+            seq_len: c.seq_len,
+            batch_size: c.batch_size,
+            ..LearnerConfig::default()
+        })
         .with_d_lag(2)
         .with_d_actor(1)
         .with_d_critic(2)
         .with_d_action(1)
-        .with_d_hidden(c.d_hidden)
-        .with_hidden(c.hidden)
         .with_decoder_targets(vec![DecoderTarget {
             name: "velocity".into(),
             width: 1,
             loss: TargetLoss::Mse,
             weight: 1.0,
         }])
-        .with_seq_len(c.seq_len)
-        .with_batch_size(c.batch_size)
         .with_seed(c.seed)
 }
 
@@ -327,7 +332,7 @@ pub fn train(c: &PomdpConfig, device: &Device) -> Vec<CurvePoint> {
         }
         if step >= c.warmup_steps {
             for _ in 0..c.num_envs {
-                let batch = replay.sample(lc.batch_size).expect("replay has data");
+                let batch = replay.sample(lc.learner.batch_size).expect("replay has data");
                 learner.update(&batch.to_device(&rcfg, device));
             }
         }

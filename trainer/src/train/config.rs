@@ -3,7 +3,7 @@
 //! [`TrainConfig::validate`] names the offending field and what is allowed.
 
 use crate::rl::device::DeviceKind;
-use crate::rl::shared_td3::{SharedTd3Config, Variant};
+use crate::rl::shared_td3::{LearnerConfig, SharedTd3Config};
 use envsim::EnvConfig;
 use renderer::RendererConfig;
 use serde::{Deserialize, Serialize};
@@ -19,6 +19,8 @@ pub struct TrainConfig {
     /// The low-fidelity renderer of the policy loop.
     pub renderer: RendererConfig,
     pub perception: PerceptionLink,
+    /// `[learner]`: Shared-TD3 and its ablations (the paper's values by default; see
+    /// `rl::shared_td3`).
     pub learner: LearnerConfig,
     pub replay: ReplaySettings,
     pub exploration: OuConfig,
@@ -94,48 +96,6 @@ impl Default for PerceptionLink {
     fn default() -> Self {
         Self {
             encoder: PathBuf::from("assets/perception/encoder"),
-        }
-    }
-}
-
-/// `[learner]`: Shared-TD3 and its ablations (paper values; see `rl::shared_td3`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LearnerConfig {
-    pub variant: Variant,
-    /// LSTM hidden size.
-    pub d_hidden: usize,
-    /// Hidden sizes of the decoder, actor and critic MLPs.
-    pub hidden: [usize; 2],
-    /// Lags per window `n` (paper: 50 = 10 s).
-    pub seq_len: usize,
-    /// Mini-batch size (paper: 64).
-    pub batch_size: usize,
-    pub gamma: f64,
-    pub tau: f64,
-    pub policy_noise: f64,
-    pub noise_clip: f64,
-    pub policy_delay: u64,
-    pub lr: f64,
-    pub fused_lstm: bool,
-}
-
-impl Default for LearnerConfig {
-    fn default() -> Self {
-        let c = SharedTd3Config::new();
-        Self {
-            variant: c.variant,
-            d_hidden: c.d_hidden,
-            hidden: c.hidden,
-            seq_len: c.seq_len,
-            batch_size: c.batch_size,
-            gamma: c.gamma,
-            tau: c.tau,
-            policy_noise: c.policy_noise,
-            noise_clip: c.noise_clip,
-            policy_delay: c.policy_delay,
-            lr: c.lr,
-            fused_lstm: c.fused_lstm,
         }
     }
 }
@@ -235,20 +195,8 @@ impl Default for LogConfig {
 impl TrainConfig {
     /// The learner's config for these settings.
     pub fn learner_config(&self) -> SharedTd3Config {
-        let l = &self.learner;
         SharedTd3Config::new()
-            .with_variant(l.variant)
-            .with_d_hidden(l.d_hidden)
-            .with_hidden(l.hidden)
-            .with_seq_len(l.seq_len)
-            .with_batch_size(l.batch_size)
-            .with_gamma(l.gamma)
-            .with_tau(l.tau)
-            .with_policy_noise(l.policy_noise)
-            .with_noise_clip(l.noise_clip)
-            .with_policy_delay(l.policy_delay)
-            .with_lr(l.lr)
-            .with_fused_lstm(l.fused_lstm)
+            .with_learner(self.learner.clone())
             .with_seed(self.run.seed)
     }
 
@@ -261,36 +209,8 @@ impl TrainConfig {
             return err("run.update_to_data", "must be a positive number");
         }
         let l = &self.learner;
-        if l.d_hidden == 0 || l.hidden.contains(&0) {
-            return err(
-                "learner.d_hidden",
-                "d_hidden and hidden sizes must be positive",
-            );
-        }
-        if l.seq_len == 0 {
-            return err("learner.seq_len", "must be at least 1");
-        }
-        if l.batch_size == 0 {
-            return err("learner.batch_size", "must be at least 1");
-        }
-        if !(l.gamma > 0.0 && l.gamma <= 1.0) {
-            return err("learner.gamma", "must be in (0, 1]");
-        }
-        if !(l.tau > 0.0 && l.tau <= 1.0) {
-            return err("learner.tau", "must be in (0, 1]");
-        }
-        if !(l.policy_noise.is_finite() && l.policy_noise >= 0.0) {
-            return err("learner.policy_noise", "must be a number >= 0");
-        }
-        if !(l.noise_clip.is_finite() && l.noise_clip >= 0.0) {
-            return err("learner.noise_clip", "must be a number >= 0");
-        }
-        if l.policy_delay == 0 {
-            return err("learner.policy_delay", "must be at least 1");
-        }
-        if !(l.lr.is_finite() && l.lr > 0.0) {
-            return err("learner.lr", "must be a positive number");
-        }
+        l.validate()
+            .map_err(|(field, why)| (format!("learner.{field}"), why))?;
         let cap = self.replay.capacity_per_stream;
         if cap < self.env.max_steps as usize || cap < l.seq_len {
             return err(

@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::rl::device::{DeviceKind, training_device};
 use crate::rl::replay::HostBatch;
-use crate::rl::shared_td3::{SharedTd3, SharedTd3Config, Variant};
+use crate::rl::shared_td3::{LearnerConfig, SharedTd3, SharedTd3Config, Variant};
 
 #[derive(Debug, Serialize)]
 struct SeqResult {
@@ -58,11 +58,13 @@ fn time_variant(
     fused: bool,
     device: &burn::prelude::Device,
 ) -> (f64, Option<f64>) {
-    let config = SharedTd3Config::new()
-        .with_variant(variant)
-        .with_seq_len(seq_len)
-        .with_batch_size(args.batch)
-        .with_fused_lstm(fused);
+    let config = SharedTd3Config::new().with_learner(LearnerConfig {
+        variant,
+        seq_len,
+        batch_size: args.batch,
+        fused_lstm: fused,
+        ..LearnerConfig::default()
+    });
     let rc = config.replay_config(1, 2);
     let batch = HostBatch::synthetic(&rc, args.batch, 1).to_device(&rc, device);
     let mut learner = SharedTd3::new(config, device);
