@@ -4,7 +4,6 @@
 //! half-written checkpoint under a step name and never touches the earlier ones. Loading
 //! verifies every checksum; a corrupt or truncated checkpoint is reported and skipped.
 
-use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -43,15 +42,40 @@ pub enum CheckpointError {
         file: String,
         why: String,
     },
+    /// A file name that cannot be a checkpoint file.
+    #[error("{dir}: invalid checkpoint file name `{file}`")]
+    InvalidName { dir: PathBuf, file: String },
+    /// Writing, renaming or removing on disk failed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// `result`'s I/O error as [`CheckpointError::Io`] about `path`.
+fn io<T>(
+    result: std::io::Result<T>,
+    action: &'static str,
+    path: &Path,
+) -> Result<T, CheckpointError> {
+    result.map_err(|source| CheckpointError::Io {
+        action,
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 impl CheckpointError {
     /// The checkpoint directory the error is about.
     pub fn dir(&self) -> &Path {
         match self {
-            Self::Manifest { dir, .. } | Self::Missing { dir, .. } | Self::Corrupt { dir, .. } => {
-                dir
-            }
+            Self::Manifest { dir, .. }
+            | Self::Missing { dir, .. }
+            | Self::Corrupt { dir, .. }
+            | Self::InvalidName { dir, .. } => dir,
+            Self::Io { path, .. } => path,
         }
     }
 }
@@ -96,9 +120,8 @@ impl Store {
 
     /// Writes checkpoint `step` atomically. An existing checkpoint of the same step is
     /// replaced only once the new one is complete on disk.
-    pub fn write(&self, step: u64, files: &[(&str, &[u8])]) -> anyhow::Result<PathBuf> {
-        std::fs::create_dir_all(&self.root)
-            .with_context(|| format!("creating {}", self.root.display()))?;
+    pub fn write(&self, step: u64, files: &[(&str, &[u8])]) -> Result<PathBuf, CheckpointError> {
+        io(std::fs::create_dir_all(&self.root), "creating", &self.root)?;
         let tmp = self
             .root
             .join(format!(".tmp-{step}-{}", std::process::id()));
@@ -113,34 +136,39 @@ impl Store {
             let old = self
                 .root
                 .join(format!(".old-{step}-{}", std::process::id()));
-            std::fs::rename(&target, &old)
-                .with_context(|| format!("moving aside {}", target.display()))?;
-            std::fs::rename(&tmp, &target)
-                .with_context(|| format!("renaming into {}", target.display()))?;
+            io(std::fs::rename(&target, &old), "moving aside", &target)?;
+            io(std::fs::rename(&tmp, &target), "renaming into", &target)?;
             let _ = std::fs::remove_dir_all(&old);
         } else {
-            std::fs::rename(&tmp, &target)
-                .with_context(|| format!("renaming into {}", target.display()))?;
+            io(std::fs::rename(&tmp, &target), "renaming into", &target)?;
         }
         sync_dir(&self.root);
         Ok(target)
     }
 
-    fn write_into(&self, tmp: &Path, step: u64, files: &[(&str, &[u8])]) -> anyhow::Result<()> {
+    fn write_into(
+        &self,
+        tmp: &Path,
+        step: u64,
+        files: &[(&str, &[u8])],
+    ) -> Result<(), CheckpointError> {
         let _ = std::fs::remove_dir_all(tmp);
-        std::fs::create_dir_all(tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        io(std::fs::create_dir_all(tmp), "creating", tmp)?;
         let mut manifest = Manifest {
             step,
             files: BTreeMap::new(),
         };
         for (name, bytes) in files {
-            anyhow::ensure!(
-                !name.is_empty()
-                    && *name != MANIFEST
-                    && !name.contains(['/', '\\'])
-                    && !name.starts_with('.'),
-                "invalid checkpoint file name `{name}`"
-            );
+            if name.is_empty()
+                || *name == MANIFEST
+                || name.contains(['/', '\\'])
+                || name.starts_with('.')
+            {
+                return Err(CheckpointError::InvalidName {
+                    dir: self.dir(step),
+                    file: name.to_string(),
+                });
+            }
             write_synced(&tmp.join(name), bytes)?;
             manifest.files.insert(
                 name.to_string(),
@@ -150,7 +178,8 @@ impl Store {
                 },
             );
         }
-        write_synced(&tmp.join(MANIFEST), &serde_json::to_vec_pretty(&manifest)?)?;
+        let text = serde_json::to_vec_pretty(&manifest).expect("a manifest serialises");
+        write_synced(&tmp.join(MANIFEST), &text)?;
         sync_dir(tmp);
         Ok(())
     }
@@ -225,10 +254,29 @@ impl Store {
         (None, skipped)
     }
 
+    /// [`load_newest_valid`](Self::load_newest_valid) for resuming a run: once a checkpoint
+    /// verifies, the newer ones that did not are moved aside ([`quarantine`](Self::quarantine)),
+    /// so that retention, which keeps the newest steps, can never delete a good checkpoint in
+    /// their favour. With none valid nothing is moved. Returns the checkpoint and the errors of
+    /// the skipped ones.
+    pub fn load_for_resume(
+        &self,
+    ) -> Result<(Option<Loaded>, Vec<CheckpointError>), CheckpointError> {
+        let (loaded, skipped) = self.load_newest_valid();
+        if loaded.is_some() {
+            for e in &skipped {
+                if let Some(step) = e.dir().file_name().and_then(|n| n.to_str()?.parse().ok()) {
+                    self.quarantine(step)?;
+                }
+            }
+        }
+        Ok((loaded, skipped))
+    }
+
     /// Cleans up after a crash in [`write`](Self::write): a `.old-<step>-*` directory whose
     /// `<step>` is missing (the crash came between its two renames) is renamed back; other
     /// `.tmp-*` and `.old-*` directories are deleted. Returns what was done, for the log.
-    pub fn recover(&self) -> anyhow::Result<Vec<String>> {
+    pub fn recover(&self) -> Result<Vec<String>, CheckpointError> {
         let mut notes = Vec::new();
         let Ok(entries) = std::fs::read_dir(&self.root) else {
             return Ok(notes); // nothing written yet
@@ -247,12 +295,10 @@ impl Store {
             if let Some(step) = old_step
                 && !self.dir(step).exists()
             {
-                std::fs::rename(&path, self.dir(step))
-                    .with_context(|| format!("restoring {}", path.display()))?;
+                io(std::fs::rename(&path, self.dir(step)), "restoring", &path)?;
                 notes.push(format!("restored {} from {name}", self.dir(step).display()));
             } else if name.starts_with(".tmp-") || name.starts_with(".old-") {
-                std::fs::remove_dir_all(&path)
-                    .with_context(|| format!("removing {}", path.display()))?;
+                io(std::fs::remove_dir_all(&path), "removing", &path)?;
                 notes.push(format!("removed the leftover {}", path.display()));
             }
         }
@@ -261,20 +307,27 @@ impl Store {
 
     /// Moves checkpoint `step` aside to `.corrupt-<step>` (kept for inspection, no longer a
     /// checkpoint, so retention and resume ignore it). Returns the new path.
-    pub fn quarantine(&self, step: u64) -> anyhow::Result<PathBuf> {
+    pub fn quarantine(&self, step: u64) -> Result<PathBuf, CheckpointError> {
         let to = self.root.join(format!(".corrupt-{step}"));
         let _ = std::fs::remove_dir_all(&to);
-        std::fs::rename(self.dir(step), &to)
-            .with_context(|| format!("moving {} aside", self.dir(step).display()))?;
+        io(
+            std::fs::rename(self.dir(step), &to),
+            "moving aside",
+            &self.dir(step),
+        )?;
         Ok(to)
     }
 
-    /// Deletes the checkpoints that [`retention`] says to drop; returns their steps.
-    pub fn prune(&self, keep_last: usize) -> anyhow::Result<Vec<u64>> {
+    /// Deletes the checkpoints that [`retention`] says to drop; returns their steps. The
+    /// newest is always kept, even for `keep_last = 0`.
+    pub fn prune(&self, keep_last: usize) -> Result<Vec<u64>, CheckpointError> {
         let drop = retention(&self.steps(), keep_last);
         for s in &drop {
-            std::fs::remove_dir_all(self.dir(*s))
-                .with_context(|| format!("removing {}", self.dir(*s).display()))?;
+            io(
+                std::fs::remove_dir_all(self.dir(*s)),
+                "removing",
+                &self.dir(*s),
+            )?;
         }
         Ok(drop)
     }
@@ -292,14 +345,10 @@ pub fn retention(steps: &[u64], keep_last: usize) -> Vec<u64> {
     sorted
 }
 
-fn write_synced(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let mut f =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    f.write_all(bytes)
-        .with_context(|| format!("writing {}", path.display()))?;
-    f.sync_all()
-        .with_context(|| format!("syncing {}", path.display()))?;
-    Ok(())
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let mut f = io(std::fs::File::create(path), "creating", path)?;
+    io(f.write_all(bytes), "writing", path)?;
+    io(f.sync_all(), "syncing", path)
 }
 
 fn sync_dir(dir: &Path) {
@@ -362,6 +411,13 @@ mod tests {
         let (l, skipped) = store.load_newest_valid();
         assert_eq!(l.unwrap().step, 1);
         assert!(skipped[0].to_string().contains("manifest"));
+        // Resuming moves the bad newer ones aside, so that retention keeps the good one.
+        let (l, skipped) = store.load_for_resume().unwrap();
+        assert_eq!((l.unwrap().step, skipped.len()), (1, 3));
+        assert_eq!(store.steps(), vec![1]);
+        store.write(4, &[("model.bin", b"good4")]).unwrap();
+        assert_eq!(store.prune(1).unwrap(), vec![1]);
+        assert_eq!(store.load(4).unwrap().files["model.bin"], b"good4");
     }
 
     #[test]
@@ -425,6 +481,11 @@ mod tests {
         }
         assert_eq!(store.prune(2).unwrap(), vec![1, 2]);
         assert_eq!(store.steps(), vec![3, 4]);
+        // Retention of none still keeps the newest checkpoint.
+        assert_eq!(store.prune(0).unwrap(), vec![3]);
+        assert_eq!(store.steps(), vec![4]);
+        assert_eq!(store.prune(0).unwrap(), Vec::<u64>::new());
+        assert_eq!(store.load(4).unwrap().files["m"], b"x");
     }
 
     proptest! {

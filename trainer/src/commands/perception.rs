@@ -5,7 +5,7 @@
 //!
 //! Run directory (`--run`, default `runs/perception-s<train.seed>`):
 //! `config.toml` (the resolved config; a rerun must resolve to the same one), `dataset/`
-//! (unless `--dataset` points elsewhere), `checkpoints/step-NNNNNNNN/`, `logs/seg-NNNN.mcap`
+//! (unless `--dataset` points elsewhere), `checkpoints/<step>/`, `logs/seg-NNNN.mcap`
 //! (one per invocation; topics `perception/train` every `log_every` steps and
 //! `perception/eval` at checkpoints), `grid.png`, `encoder/` (`encoder.bpk`, `encoder.json`).
 
@@ -109,12 +109,12 @@ fn eval_batch(
     let total = records.len();
     let n = n.min(total).max(2.min(total));
     let idx: Vec<usize> = (0..n).map(|i| i * total / n).collect();
-    records.batch(
+    Ok(records.batch(
         &idx,
         &cfg.renderer.noise,
         cfg.train.seed ^ 0xe7a1_0000,
         cfg.model.depth_max_m,
-    )
+    )?)
 }
 
 /// Writes (or checks) `run/config.toml`.

@@ -155,7 +155,12 @@ fn pos(x: f32) -> bool {
 impl PerceptionConfig {
     /// Checks ranges; returns the offending field (dotted path) and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        crate::config::validate_env_and_renderer(&self.env, &self.renderer)?;
+        self.env
+            .validate()
+            .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
+        self.renderer
+            .validate()
+            .map_err(|(f, why)| (format!("renderer.{f}"), why))?;
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
         let d = &self.dataset;
         if d.scenes == 0 || d.poses_per_scene == 0 {

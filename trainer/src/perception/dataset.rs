@@ -33,7 +33,7 @@
 //! a resumed run sees the same batches as an uninterrupted one.
 
 use super::config::{DatasetConfig, PerceptionConfig};
-use anyhow::{Context, bail, ensure};
+use super::error::{PerceptionError, Result};
 use envsim::camera::CameraRig;
 use envsim::math::{UavPose, Vec3};
 use envsim::scene::{Scene, SceneConfig};
@@ -105,20 +105,35 @@ pub struct Manifest {
     pub shards: Vec<ShardEntry>,
 }
 
+/// An error about the dataset file `path`.
+fn dataset_error(path: &Path, reason: impl ToString) -> PerceptionError {
+    PerceptionError::Dataset {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+/// Writes `bytes` to `path` atomically ([`crate::fsio::write_atomic`]).
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    crate::fsio::write_atomic(path, bytes).map_err(|e| PerceptionError::Write {
+        path: path.to_path_buf(),
+        reason: format!("{e:#}"),
+    })
+}
+
 impl Manifest {
-    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+    pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| crate::error::bad_input(format!("dataset {}: {e}", path.display())))?;
-        let m: Manifest = serde_json::from_str(&text)
-            .map_err(|e| crate::error::bad_input(format!("dataset {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| dataset_error(&path, e))?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| dataset_error(&path, e))?;
         if m.format_version != FORMAT_VERSION || m.record_bytes != m.dims.record_bytes() {
-            return Err(crate::error::bad_input(format!(
-                "dataset {}: format version {} / record size {} not supported",
-                path.display(),
-                m.format_version,
-                m.record_bytes
-            )));
+            return Err(dataset_error(
+                &path,
+                format!(
+                    "format version {} / record size {} not supported",
+                    m.format_version, m.record_bytes
+                ),
+            ));
         }
         Ok(m)
     }
@@ -133,22 +148,23 @@ impl Manifest {
     }
 
     /// Verifies every shard's size and CRC-32.
-    pub fn verify(&self, dir: &Path) -> anyhow::Result<()> {
+    pub fn verify(&self, dir: &Path) -> Result<()> {
         for s in &self.shards {
-            let bytes = std::fs::read(dir.join(&s.file))
-                .with_context(|| format!("reading shard {}", s.file))?;
-            ensure!(
-                bytes.len() == s.records * self.record_bytes,
-                "shard {} has {} bytes, expected {}",
-                s.file,
-                bytes.len(),
-                s.records * self.record_bytes
-            );
-            ensure!(
-                crc32fast::hash(&bytes) == s.crc32,
-                "shard {} fails its CRC-32 check",
-                s.file
-            );
+            let path = dir.join(&s.file);
+            let bytes = std::fs::read(&path).map_err(|e| dataset_error(&path, e))?;
+            if bytes.len() != s.records * self.record_bytes {
+                return Err(dataset_error(
+                    &path,
+                    format!(
+                        "{} bytes, expected {}",
+                        bytes.len(),
+                        s.records * self.record_bytes
+                    ),
+                ));
+            }
+            if crc32fast::hash(&bytes) != s.crc32 {
+                return Err(dataset_error(&path, "fails its CRC-32 check"));
+            }
         }
         Ok(())
     }
@@ -219,11 +235,14 @@ pub fn generate(
     renderer: &mut Renderer,
     dir: &Path,
     mut on_scene: impl FnMut(usize),
-) -> anyhow::Result<Manifest> {
+) -> Result<Manifest> {
     let rig = *renderer.rig();
     let dims = Dims::of(&rig);
     let d = &cfg.dataset;
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|e| PerceptionError::Write {
+        path: dir.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     let (mut cams_low, mut cams_high, mut combined) = (
         ImageBatch::zeros(0, 0, 0),
         ImageBatch::zeros(0, 0, 0),
@@ -274,7 +293,7 @@ pub fn generate(
             }
             if (s + 1) % d.scenes_per_shard == 0 || s + 1 == d.scenes {
                 let file = format!("shard-{:04}.bin", shards.len());
-                crate::fsio::write_atomic(&dir.join(&file), &shard_buf)?;
+                write_file(&dir.join(&file), &shard_buf)?;
                 shards.push(ShardEntry {
                     file,
                     records: shard_records,
@@ -297,10 +316,8 @@ pub fn generate(
         renderer: cfg.renderer.clone(),
         shards,
     };
-    crate::fsio::write_atomic(
-        &dir.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
-    )?;
+    let text = serde_json::to_string_pretty(&manifest).expect("a manifest serialises");
+    write_file(&dir.join("manifest.json"), text.as_bytes())?;
     Ok(manifest)
 }
 
@@ -316,7 +333,7 @@ fn encode_record(
     high: &ImageBatch,
     targets: &ImageBatch,
     v: usize,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let start = out.len();
     out.extend_from_slice(&(s as u32).to_le_bytes());
     out.extend_from_slice(&(p as u32).to_le_bytes());
@@ -340,11 +357,10 @@ fn encode_record(
             high.channel(2 * v + side, ImageBatch::DEPTH),
         );
         if let Some(k) = dl.iter().zip(dh).position(|(a, b)| (a - b).abs() > 1e-3) {
-            bail!(
-                "renderer: depth differs between the modes at scene {s} pose {p} pixel {k} ({} vs {} m)",
-                dl[k],
-                dh[k]
-            );
+            return Err(PerceptionError::Renderer(format!(
+                "depth differs between the modes at scene {s} pose {p} pixel {k} ({} vs {} m)",
+                dl[k], dh[k]
+            )));
         }
         for &x in dl {
             out.extend_from_slice(&quant_mm(x).to_le_bytes());
@@ -479,7 +495,7 @@ pub struct Records {
 }
 
 impl Records {
-    pub fn open(dir: &Path) -> anyhow::Result<Self> {
+    pub fn open(dir: &Path) -> Result<Self> {
         let manifest = Manifest::read(dir)?;
         let mut offsets = Vec::with_capacity(manifest.shards.len());
         let mut n = 0;
@@ -487,11 +503,12 @@ impl Records {
             offsets.push(n);
             n += s.records;
         }
-        ensure!(
-            n == manifest.records && n > 0,
-            "dataset {}: manifest counts disagree or it is empty",
-            dir.display()
-        );
+        if n != manifest.records || n == 0 {
+            return Err(dataset_error(
+                &dir.join("manifest.json"),
+                "the record counts disagree or the dataset is empty",
+            ));
+        }
         Ok(Self {
             dir: dir.to_path_buf(),
             manifest,
@@ -508,17 +525,16 @@ impl Records {
     }
 
     /// Reads record `i` (bytes).
-    fn read(&self, i: usize, buf: &mut Vec<u8>) -> anyhow::Result<()> {
+    fn read(&self, i: usize, buf: &mut Vec<u8>) -> Result<()> {
         let shard = self.offsets.partition_point(|&o| o <= i) - 1;
         let entry = &self.manifest.shards[shard];
         let size = self.manifest.record_bytes;
-        let mut f = std::fs::File::open(self.dir.join(&entry.file))
-            .with_context(|| format!("opening {}", entry.file))?;
-        f.seek(SeekFrom::Start(((i - self.offsets[shard]) * size) as u64))?;
+        let path = self.dir.join(&entry.file);
+        let mut f = std::fs::File::open(&path).map_err(|e| dataset_error(&path, e))?;
         buf.resize(size, 0);
-        f.read_exact(buf)
-            .with_context(|| format!("reading record {i} of {}", entry.file))?;
-        Ok(())
+        f.seek(SeekFrom::Start(((i - self.offsets[shard]) * size) as u64))
+            .and_then(|_| f.read_exact(buf))
+            .map_err(|e| dataset_error(&path, format!("record {i}: {e}")))
     }
 
     /// Builds the batch of records `indices`, with `G_n` (seeded by `noise_seed`) applied to
@@ -529,7 +545,7 @@ impl Records {
         noise: &SensorNoiseConfig,
         noise_seed: u64,
         depth_max_m: f32,
-    ) -> anyhow::Result<Batch> {
+    ) -> Result<Batch> {
         let dims = self.manifest.dims;
         let mut buf = Vec::new();
         let mut decoded = Vec::with_capacity(indices.len());
@@ -600,7 +616,7 @@ pub fn noise_seed(seed: u64, k: u64) -> u64 {
 /// Streams training batches `start, start + 1, ...` from a background thread (two batches
 /// ahead), each built by [`Records::batch`].
 pub struct Loader {
-    rx: Option<crossbeam::channel::Receiver<anyhow::Result<Batch>>>,
+    rx: Option<crossbeam::channel::Receiver<Result<Batch>>>,
     handle: Option<std::thread::JoinHandle<()>>,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
@@ -640,12 +656,12 @@ impl Loader {
     }
 
     /// The next batch.
-    pub fn next_batch(&self) -> anyhow::Result<Batch> {
+    pub fn next_batch(&self) -> Result<Batch> {
         self.rx
             .as_ref()
             .expect("receiver lives until drop")
             .recv()
-            .context("the loader thread stopped")?
+            .map_err(|_| PerceptionError::LoaderStopped)?
     }
 }
 

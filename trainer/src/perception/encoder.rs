@@ -7,18 +7,22 @@
 //! training steps and dataset seed).
 
 use super::config::CmSvaeConfig;
-use super::dataset::{Dims, push_inputs};
+use super::dataset::{Dims, push_inputs, write_file};
+use super::error::{PerceptionError, Result};
 use super::model::Encoder;
-use anyhow::{Context, ensure};
+use crate::modbytes;
 use burn::module::Module;
 use burn::prelude::*;
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, TensorData};
+use burn::tensor::TensorData;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use renderer::ImageBatch;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// The exported files: the weights and their metadata.
+const WEIGHTS: &str = "encoder.bpk";
+const META: &str = "encoder.json";
 
 /// `encoder.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,34 +76,40 @@ impl FrozenEncoder {
     }
 
     /// Writes `dir/encoder.bpk` and `dir/encoder.json` (atomically).
-    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        std::fs::create_dir_all(dir)?;
-        let bytes = self.encoder.clone().into_record().into_bytes()?;
-        crate::fsio::write_atomic(&dir.join("encoder.bpk"), &bytes)?;
-        crate::fsio::write_atomic(
-            &dir.join("encoder.json"),
-            serde_json::to_string_pretty(&self.meta)?.as_bytes(),
-        )
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| PerceptionError::Write {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let weights = dir.join(WEIGHTS);
+        let bytes =
+            modbytes::module_to_bytes(&self.encoder).map_err(|e| PerceptionError::Write {
+                path: weights.clone(),
+                reason: e.to_string(),
+            })?;
+        write_file(&weights, &bytes)?;
+        let meta = serde_json::to_string_pretty(&self.meta).expect("encoder metadata serialises");
+        write_file(&dir.join(META), meta.as_bytes())
     }
 
-    /// Loads an exported encoder onto `device` (plain or autodiff; it runs plain).
-    pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Self> {
-        let meta_path = dir.join("encoder.json");
+    /// Loads an exported encoder onto `device` (plain or autodiff; it runs plain). A missing,
+    /// unreadable or mismatched file is [`PerceptionError::Encoder`].
+    pub fn load(dir: &Path, device: &Device) -> Result<Self> {
+        let bad = |path: &Path, reason: String| PerceptionError::Encoder {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let meta_path = dir.join(META);
+        let text =
+            std::fs::read_to_string(&meta_path).map_err(|e| bad(&meta_path, e.to_string()))?;
         let meta: EncoderMeta =
-            serde_json::from_str(&std::fs::read_to_string(&meta_path).map_err(|e| {
-                crate::error::bad_input(format!("encoder {}: {e}", meta_path.display()))
-            })?)
-            .map_err(|e| {
-                crate::error::bad_input(format!("encoder {}: {e}", meta_path.display()))
-            })?;
+            serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(meta.model.seed);
         let encoder = Encoder::init(&meta.model, &meta.dims, &mut rng, device);
-        let bytes = std::fs::read(dir.join("encoder.bpk"))
-            .with_context(|| format!("reading {}", dir.join("encoder.bpk").display()))?;
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))?;
-        let encoder = encoder
-            .try_load_record(record)
-            .with_context(|| format!("loading the encoder weights of {}", dir.display()))?;
+        let weights = dir.join(WEIGHTS);
+        let bytes = std::fs::read(&weights).map_err(|e| bad(&weights, e.to_string()))?;
+        let encoder = modbytes::module_from_bytes(encoder, &bytes)
+            .map_err(|e| bad(&weights, format!("the weights do not fit {META}: {e}")))?;
         Ok(Self::new(encoder, meta))
     }
 
@@ -113,19 +123,17 @@ impl FrozenEncoder {
     }
 
     /// The input tensor `[2n, 2, H, W]` of `cams` (both cameras of `n` envs, image `2 env + side`).
-    fn input(&mut self, cams: &ImageBatch) -> anyhow::Result<Tensor<4>> {
+    fn input(&mut self, cams: &ImageBatch) -> Result<Tensor<4>> {
         let d = self.meta.dims;
-        ensure!(
-            cams.images.is_multiple_of(2)
-                && cams.width == d.cam_width
-                && cams.height == d.cam_height,
-            "encoder expects pairs of {} x {} camera images, got {} of {} x {}",
-            d.cam_width,
-            d.cam_height,
-            cams.images,
-            cams.width,
-            cams.height
-        );
+        if !(cams.images.is_multiple_of(2)
+            && cams.width == d.cam_width
+            && cams.height == d.cam_height)
+        {
+            return Err(PerceptionError::Input(format!(
+                "the encoder expects pairs of {} x {} camera images, got {} of {} x {}",
+                d.cam_width, d.cam_height, cams.images, cams.width, cams.height
+            )));
+        }
         self.scratch.clear();
         push_inputs(&mut self.scratch, cams, self.meta.model.depth_max_m);
         let shape = [cams.images, 2, d.cam_height, d.cam_width];
@@ -136,7 +144,7 @@ impl FrozenEncoder {
     }
 
     /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient.
-    pub fn encode(&mut self, cams: &ImageBatch) -> anyhow::Result<Vec<f32>> {
+    pub fn encode(&mut self, cams: &ImageBatch) -> Result<Vec<f32>> {
         let x = self.input(cams)?; // [2n, 2, H, W]
         let (mu, _) = self.encoder.forward(x); // [n, latent]
         Ok(mu.into_data().try_to_vec::<f32>().expect("f32 latents"))
@@ -147,19 +155,20 @@ impl FrozenEncoder {
         &mut self,
         cams: &ImageBatch,
         out: &mut [[f32; L]],
-    ) -> anyhow::Result<()> {
-        ensure!(
-            L == self.latent(),
-            "latent width {} != {}",
-            L,
-            self.latent()
-        );
-        ensure!(
-            out.len() * 2 == cams.images,
-            "{} rows for {} images",
-            out.len(),
-            cams.images
-        );
+    ) -> Result<()> {
+        if L != self.latent() {
+            return Err(PerceptionError::Input(format!(
+                "latent width {L} != {}",
+                self.latent()
+            )));
+        }
+        if out.len() * 2 != cams.images {
+            return Err(PerceptionError::Input(format!(
+                "{} rows for {} images",
+                out.len(),
+                cams.images
+            )));
+        }
         let mu = self.encode(cams)?;
         for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
             row.copy_from_slice(src);

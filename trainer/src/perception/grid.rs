@@ -7,6 +7,7 @@
 //! `z = mu`). Depth is shown as `1 - depth / depth_max` (near bright).
 
 use super::dataset::Batch;
+use super::error::{PerceptionError, Result};
 use super::model::{CmSvae, cosine};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
@@ -39,7 +40,7 @@ fn mse(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Writes the grid of `batch`'s poses through the plain (`valid()`) `model` to `path`.
-pub fn write_grid(model: &CmSvae, batch: &Batch, path: &Path) -> anyhow::Result<GridStats> {
+pub fn write_grid(model: &CmSvae, batch: &Batch, path: &Path) -> Result<GridStats> {
     let device = model
         .devices()
         .into_iter()
@@ -106,7 +107,12 @@ pub fn write_grid(model: &CmSvae, batch: &Batch, path: &Path) -> anyhow::Result<
         d_lo += mse(&lo(&depth), tgt(1));
         d_hi += mse(&hi(&depth), tgt(1));
     }
-    renderer::image_io::write_png8(path, img_w, img_h, 1, &img)?;
+    renderer::image_io::write_png8(path, img_w, img_h, 1, &img).map_err(|e| {
+        PerceptionError::Write {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        }
+    })?;
     let n = b as f32;
     Ok(GridStats {
         poses: b,

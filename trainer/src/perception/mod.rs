@@ -1,22 +1,25 @@
-//! Perception: the CM-SVAE (SPEC section 7; paper, "Perception module" and appendix A).
+//! Perception: the CM-SVAE (the paper's Perception module section and appendix A).
 //!
 //! - [`dataset`]: generation with the renderer (both modes per pose), the on-disk format and the
 //!   streaming loader that applies the sensor-noise function `G_n` on the fly;
 //! - [`model`]: the Siamese DroNet, the encoder `q_RGBD` to a 24-dim Gaussian latent, the decoders
 //!   `p_G`, `p_D`, `p_S` and the five-term loss;
-//! - [`train`]: optimisation steps and resumable checkpoints;
+//! - [`train`]: optimisation steps and resumable checkpoints (a [`crate::checkpoint::Store`]);
 //! - [`encoder`]: the frozen encoder of the policy loop (mean latent, batched, no autodiff);
-//! - [`grid`]: the PNG grid of inputs and reconstructions.
+//! - [`grid`]: the PNG grid of inputs and reconstructions;
+//! - [`error`]: [`PerceptionError`], which tells bad input from internal failures.
 
 pub mod config;
 pub mod dataset;
 pub mod encoder;
+pub mod error;
 pub mod grid;
 pub mod model;
 pub mod train;
 
 pub use config::PerceptionConfig;
 pub use encoder::{EncoderMeta, FrozenEncoder};
+pub use error::PerceptionError;
 
 #[cfg(test)]
 pub(crate) mod tests;

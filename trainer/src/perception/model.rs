@@ -1,4 +1,4 @@
-//! The CM-SVAE of SPEC section 7 (paper, appendix A) in burn.
+//! The CM-SVAE (the paper's Perception module section and appendix A) in burn.
 //!
 //! - `F_DN`: a Siamese DroNet (ResNet-8) feature extractor applied to every camera view: a 5 x 5
 //!   stride-2 convolution, a 3 x 3 stride-2 max pool, three residual blocks (3 x 3 stride-2 and

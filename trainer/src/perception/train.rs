@@ -1,13 +1,19 @@
 //! CM-SVAE training: one Adam step per mini-batch, checkpoints that resume exactly.
+//!
+//! Checkpoints go through [`crate::checkpoint::Store`]: `checkpoints/<step>/` with `model.bpk`,
+//! `optim.bpk` (burnpack records) and `state.json`, a manifest of CRC-32s, atomic writes,
+//! resumption from the newest one that verifies, and retention that never deletes the newest.
 
 use super::config::{CmSvaeConfig, TrainConfig};
 use super::dataset::{Batch, Dims};
+use super::error::{PerceptionError, Result};
 use super::model::{CmSvae, Losses, loss};
+use crate::checkpoint::{Loaded, Store};
+use crate::modbytes;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, TensorData};
+use burn::tensor::TensorData;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -87,34 +93,10 @@ fn scalar(t: Tensor<1>) -> f32 {
     t.into_data().try_to_vec::<f32>().expect("f32 scalar")[0]
 }
 
-/// Checkpoint directory of `step` under `dir`.
-pub fn checkpoint_dir(dir: &Path, step: u64) -> PathBuf {
-    dir.join(format!("step-{step:08}"))
-}
-
-/// Steps of the complete checkpoints under `dir` (those with `state.json`), ascending.
-pub fn checkpoint_steps(dir: &Path) -> Vec<u64> {
-    let mut steps: Vec<u64> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().to_string();
-            let step = name.strip_prefix("step-")?.parse().ok()?;
-            e.path().join("state.json").exists().then_some(step)
-        })
-        .collect();
-    steps.sort_unstable();
-    steps
-}
-
-/// Which of the checkpoint `steps` to delete to keep the newest `keep`.
-pub fn retention(steps: &[u64], keep: usize) -> Vec<u64> {
-    let mut s = steps.to_vec();
-    s.sort_unstable();
-    s.truncate(s.len().saturating_sub(keep));
-    s
-}
+/// The files of a checkpoint.
+const MODEL: &str = "model.bpk";
+const OPTIM: &str = "optim.bpk";
+const STATE: &str = "state.json";
 
 #[derive(Serialize, Deserialize)]
 struct State {
@@ -180,40 +162,71 @@ impl Trainer {
         StepStats::of(self.step, scalar(l.total.clone()), &l)
     }
 
-    /// Writes `dir/step-NNNNNNNN/{model,optim}.bpk` and, last, `state.json`, each atomically,
-    /// then deletes the oldest checkpoints beyond `keep_checkpoints`.
-    pub fn save_checkpoint(&self, dir: &Path) -> anyhow::Result<PathBuf> {
-        let d = checkpoint_dir(dir, self.step);
-        std::fs::create_dir_all(&d)?;
-        let model = self.model.clone().into_record().into_bytes()?;
-        crate::fsio::write_atomic(&d.join("model.bpk"), &model)?;
-        let optim = self.optim.into_bytes()?;
-        crate::fsio::write_atomic(&d.join("optim.bpk"), &optim)?;
-        crate::fsio::write_atomic(
-            &d.join("state.json"),
-            serde_json::to_string(&State { step: self.step })?.as_bytes(),
+    /// Writes checkpoint `step` into the store at `dir` (a run's `checkpoints/`), then deletes
+    /// the oldest beyond `keep_checkpoints`. Returns the checkpoint's directory.
+    pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf> {
+        let model = modbytes::module_to_bytes(&self.model).map_err(record_error(MODEL))?;
+        let optim = modbytes::optimizer_to_bytes(&self.optim).map_err(record_error(OPTIM))?;
+        let state = serde_json::to_vec(&State { step: self.step }).expect("a step serialises");
+        let store = Store::new(dir);
+        let written = store.write(
+            self.step,
+            &[(MODEL, &model), (OPTIM, &optim), (STATE, &state)],
         )?;
-        for old in retention(&checkpoint_steps(dir), self.train_cfg.keep_checkpoints) {
-            std::fs::remove_dir_all(checkpoint_dir(dir, old))?;
-        }
-        Ok(d)
+        store.prune(self.train_cfg.keep_checkpoints)?;
+        Ok(written)
     }
 
-    /// Restores the newest complete checkpoint under `dir`; returns its step (None: none there).
-    pub fn load_latest(&mut self, dir: &Path) -> anyhow::Result<Option<u64>> {
-        let Some(&step) = checkpoint_steps(dir).last() else {
-            return Ok(None);
+    /// Restores the newest checkpoint under `dir` that verifies; returns its step (None: no
+    /// checkpoint there). Leftovers of a crash mid-write are cleaned up first, and newer
+    /// checkpoints that fail their checks are moved aside (logged).
+    pub fn load_latest(&mut self, dir: &Path) -> Result<Option<u64>> {
+        let store = Store::new(dir);
+        for note in store.recover()? {
+            tracing::warn!("perception checkpoints: {note}");
+        }
+        let (loaded, mut skipped) = store.load_for_resume()?;
+        for e in &skipped {
+            tracing::warn!("skipping perception checkpoint: {e}");
+        }
+        let Some(loaded) = loaded else {
+            if skipped.is_empty() {
+                return Ok(None);
+            }
+            return Err(PerceptionError::NoValidCheckpoint {
+                dir: dir.to_path_buf(),
+                skipped: skipped.len(),
+                newest: skipped.remove(0),
+            });
         };
-        let d = checkpoint_dir(dir, step);
-        let state: State = serde_json::from_str(&std::fs::read_to_string(d.join("state.json"))?)?;
-        let record =
-            ModuleRecord::from_bytes(Bytes::from_bytes_vec(std::fs::read(d.join("model.bpk"))?))?;
-        self.model = self.model.clone().try_load_record(record)?;
-        let optim = std::mem::replace(&mut self.optim, AdamConfig::new().init());
-        self.optim =
-            optim.from_bytes(Bytes::from_bytes_vec(std::fs::read(d.join("optim.bpk"))?))?;
+        self.restore(&loaded)?;
+        Ok(Some(loaded.step))
+    }
+
+    fn restore(&mut self, loaded: &Loaded) -> Result<()> {
+        let path = |file: &str| loaded.dir.join(file).display().to_string();
+        let state: State = serde_json::from_slice(loaded.file(STATE)?).map_err(|e| {
+            PerceptionError::CheckpointFile {
+                file: path(STATE),
+                reason: e.to_string(),
+            }
+        })?;
+        self.model = modbytes::module_from_bytes(self.model.clone(), loaded.file(MODEL)?)
+            .map_err(record_error(&path(MODEL)))?;
+        let template = std::mem::replace(&mut self.optim, AdamConfig::new().init());
+        self.optim = modbytes::optimizer_from_bytes(template, loaded.file(OPTIM)?)
+            .map_err(record_error(&path(OPTIM)))?;
         self.step = state.step;
-        Ok(Some(step))
+        Ok(())
+    }
+}
+
+/// A record error about checkpoint file `file`.
+fn record_error(file: &str) -> impl FnOnce(burn::store::RecordError) -> PerceptionError {
+    let file = file.to_string();
+    move |e| PerceptionError::CheckpointFile {
+        file,
+        reason: e.to_string(),
     }
 }
 
@@ -221,10 +234,84 @@ impl Trainer {
 mod tests {
     use super::*;
 
+    /// A tiny model and a batch of constant images (no renderer needed).
+    fn tiny() -> (Trainer, Batch) {
+        let model = CmSvaeConfig {
+            stem_filters: 4,
+            block_filters: [4, 4, 4],
+            encoder_hidden: 8,
+            decoder_channels: 4,
+            decoder_stages: 2,
+            ..CmSvaeConfig::default()
+        };
+        let dims = Dims {
+            cam_width: 64,
+            cam_height: 32,
+            target_width: 16,
+            target_height: 8,
+        };
+        let train = TrainConfig {
+            keep_checkpoints: 2,
+            ..TrainConfig::default()
+        };
+        let device = Device::flex().autodiff();
+        let poses = 2;
+        let views = 2 * poses * 2 * dims.cam_width * dims.cam_height;
+        let batch = Batch {
+            poses,
+            dims,
+            low: vec![0.25; views],
+            high: vec![0.5; views],
+            targets: vec![0.75; poses * 3 * dims.target_width * dims.target_height],
+            ids: vec![(0, 0), (0, 1)],
+        };
+        (Trainer::new(&model, &train, dims, &device), batch)
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("wingman-cmsvae-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// Checkpoints are the store's: CRC-checked, a corrupt newest one is skipped (and moved
+    /// aside) in favour of the one before, retention keeps the newest, and the restored trainer
+    /// continues exactly.
     #[test]
-    fn retention_keeps_the_newest() {
-        assert_eq!(retention(&[30, 10, 20, 40], 2), vec![10, 20]);
-        assert_eq!(retention(&[10], 3), Vec::<u64>::new());
-        assert_eq!(retention(&[], 1), Vec::<u64>::new());
+    fn checkpoints_verify_fall_back_and_keep_the_newest() {
+        let dir = scratch("store");
+        let (mut a, batch) = tiny();
+        let mut saved = Vec::new();
+        for _ in 0..3 {
+            a.step(&batch);
+            saved.push(a.save_checkpoint(&dir).unwrap());
+        }
+        let store = Store::new(&dir);
+        assert_eq!(store.steps(), vec![2, 3], "keep_checkpoints = 2");
+        let next = a.step(&batch);
+        std::fs::write(saved[2].join(MODEL), b"damaged").unwrap();
+        let (mut b, _) = tiny();
+        assert_eq!(b.load_latest(&dir).unwrap(), Some(2));
+        assert_eq!(
+            store.steps(),
+            vec![2],
+            "the corrupt checkpoint is moved aside"
+        );
+        b.step(&batch);
+        assert_eq!(
+            b.step(&batch),
+            next,
+            "resumed from step 2, step 3 equals the original"
+        );
+        std::fs::write(saved[1].join(STATE), b"{}").unwrap();
+        let (mut c, _) = tiny();
+        let err = c.load_latest(&dir).unwrap_err();
+        assert!(
+            err.is_bad_input() && err.to_string().contains("no valid checkpoint"),
+            "{err}"
+        );
+        let (mut d, _) = tiny();
+        assert_eq!(d.load_latest(&scratch("empty")).unwrap(), None);
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }

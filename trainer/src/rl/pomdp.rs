@@ -332,7 +332,9 @@ pub fn train(c: &PomdpConfig, device: &Device) -> Vec<CurvePoint> {
         }
         if step >= c.warmup_steps {
             for _ in 0..c.num_envs {
-                let batch = replay.sample(lc.learner.batch_size).expect("replay has data");
+                let batch = replay
+                    .sample(lc.learner.batch_size)
+                    .expect("replay has data");
                 learner.update(&batch.to_device(&rcfg, device));
             }
         }

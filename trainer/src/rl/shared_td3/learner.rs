@@ -472,7 +472,6 @@ pub(crate) mod tests {
         HostBatch::synthetic(&rc, 6, seed).to_device(&rc, &device())
     }
 
-
     fn grad_values(enc: &TemporalEncoder, grads: &burn::tensor::Gradients) -> Vec<f32> {
         let mut out = enc
             .w_ih

@@ -138,10 +138,12 @@ impl SharedTd3 {
             iteration: self.iteration,
             noise_rng: self.noise_rng.clone(),
         };
-        let bytes = bincode::serde::encode_to_vec(&counters, bincode::config::standard())
-            .map_err(|e| StateError::Encode {
-                file: COUNTERS,
-                reason: e.to_string(),
+        let bytes =
+            bincode::serde::encode_to_vec(&counters, bincode::config::standard()).map_err(|e| {
+                StateError::Encode {
+                    file: COUNTERS,
+                    reason: e.to_string(),
+                }
             })?;
         out.push((COUNTERS.to_string(), bytes));
         Ok(out)
@@ -248,12 +250,22 @@ mod tests {
         let other = SharedTd3::new(c.clone().with_d_critic(9), &device());
         let mut files: std::collections::BTreeMap<_, _> =
             a.state_files().unwrap().into_iter().collect();
-        let critic = other.state_files().unwrap().into_iter().find(|(n, _)| n == "critic.bpk");
+        let critic = other
+            .state_files()
+            .unwrap()
+            .into_iter()
+            .find(|(n, _)| n == "critic.bpk");
         files.insert("critic.bpk".into(), critic.unwrap().1);
         let files = loaded(files.into_iter().collect());
         let err = b.load_state_files(|n| files.file(n)).unwrap_err();
         assert!(
-            matches!(err, super::StateError::Invalid { file: "critic.bpk", .. }),
+            matches!(
+                err,
+                super::StateError::Invalid {
+                    file: "critic.bpk",
+                    ..
+                }
+            ),
             "{err}"
         );
     }
