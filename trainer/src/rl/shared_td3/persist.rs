@@ -72,6 +72,7 @@ macro_rules! learner_parts {
             ("opt_decoder_step.bpk", Some($($b)+ $l.opt_decoder_step)),
             ("opt_critic_step.bpk", Some($($b)+ $l.opt_critic_step)),
             ("opt_actor_step.bpk", Some($($b)+ $l.opt_actor_step)),
+            // The matches borrow an optional network's content (as the table's trait object).
             ("actor_encoder.bpk", match $($b)+ $l.actor_encoder {
                 Some(m) => Some(m),
                 None => None,
@@ -89,7 +90,7 @@ macro_rules! learner_parts {
     }};
 }
 
-/// The policy's parts (see [`learner_parts`]).
+/// The policy's parts, as `learner_parts!` lists the learner's.
 macro_rules! policy_parts {
     ($p:expr, $($b:tt)+) => {{
         let parts: [(&'static str, $($b)+ dyn Part); 2] = [
