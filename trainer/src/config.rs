@@ -68,16 +68,7 @@ pub fn validate_env(env: &EnvConfig) -> Result<(), Invalid> {
         .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))
 }
 
-/// The `[env]` and `[renderer]` checks of the configs that hold both.
-pub fn validate_env_and_renderer(
-    env: &EnvConfig,
-    renderer: &renderer::RendererConfig,
-) -> Result<(), Invalid> {
-    validate_env(env)?;
-    renderer
-        .validate()
-        .map_err(|(f, why)| (format!("renderer.{f}"), why))
-}
+pub use crate::perception::config::validate_env_and_renderer;
 
 /// Loads an [`EnvOnlyConfig`] and validates the environment.
 pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {

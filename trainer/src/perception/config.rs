@@ -152,15 +152,23 @@ fn pos(x: f32) -> bool {
     x.is_finite() && x > 0.0
 }
 
+/// The `[env]` and `[renderer]` checks of the configs that hold both (perception's and
+/// training's): the offending field as a dotted path from the config's root, and why.
+pub fn validate_env_and_renderer(
+    env: &envsim::EnvConfig,
+    renderer: &renderer::RendererConfig,
+) -> Result<(), (String, String)> {
+    env.validate()
+        .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
+    renderer
+        .validate()
+        .map_err(|(f, why)| (format!("renderer.{f}"), why))
+}
+
 impl PerceptionConfig {
     /// Checks ranges; returns the offending field (dotted path) and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.env
-            .validate()
-            .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))?;
-        self.renderer
-            .validate()
-            .map_err(|(f, why)| (format!("renderer.{f}"), why))?;
+        validate_env_and_renderer(&self.env, &self.renderer)?;
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
         let d = &self.dataset;
         if d.scenes == 0 || d.poses_per_scene == 0 {
