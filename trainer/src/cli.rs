@@ -5,6 +5,7 @@
 use crate::commands::{self, bench};
 use crate::config;
 use crate::error::bad_input;
+use crate::train::run_dir::RunDir;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -298,9 +299,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .resolve(crate::train::config::TrainConfig::validate)?;
             let file = a.config.config.as_deref();
             let (overrides, dir) = (&a.config.overrides, a.run_dir.as_deref());
-            crate::train::train(cfg, file, overrides, dir, a.json.json)
+            commands::train::train(cfg, file, overrides, dir, a.json.json)
         }
-        Command::Resume(a) => crate::train::resume(&a.run_dir, &a.overrides, a.json.json),
+        Command::Resume(a) => {
+            let run = RunDir::existing(a.run_dir)?;
+            let cfg = run.resumed_config(&a.overrides)?;
+            commands::train::resume(&run, cfg, &a.overrides, a.json.json)
+        }
         Command::Report(a) => commands::report::run(&a.run_dir, a.out.as_deref(), a.json.json),
         Command::Eval(a) => commands::eval::run(&commands::eval::EvalRequest {
             run_dir: a.run_dir,

@@ -6,7 +6,7 @@
 //!   CM-SVAE, its dataset, the frozen encoder), with [`checkpoint`], [`fsio`], [`stats`]
 //!   and [`records`] below them;
 //! - the training server [`train`] and the evaluation [`protocol`], on top of them, with
-//!   [`config`], [`mcaplog`], [`progress`] and [`output`];
+//!   [`config`], [`mcaplog`], [`metrics`], [`progress`] and [`output`];
 //! - the commands ([`commands`]), and the CLI layer ([`cli`]) that alone knows clap.
 //!
 //! Only this crate knows burn.
@@ -19,6 +19,7 @@ pub mod error;
 pub mod fsio;
 pub mod logging;
 pub mod mcaplog;
+pub mod metrics;
 pub mod output;
 pub mod perception;
 pub mod progress;

@@ -28,6 +28,20 @@ pub fn next_segment(dir: &Path) -> anyhow::Result<PathBuf> {
     bail!("{}: no free segment name", dir.display())
 }
 
+/// The `dir/seg-NNNN.mcap` files, by name.
+pub fn segments(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| Some(e.ok()?.path()))
+        .filter(|p| {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
+            name.is_some_and(|n| n.starts_with("seg-") && n.ends_with(".mcap"))
+        })
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
 /// An MCAP file being written.
 pub struct Logger {
     writer: mcap::Writer<BufWriter<File>>,
@@ -222,6 +236,7 @@ mod tests {
         log.finish().unwrap();
         let p1 = next_segment(&dir).unwrap();
         assert!(p1.ends_with("seg-0001.mcap"));
+        assert_eq!(segments(&dir).unwrap(), [p0.clone()]);
         let msgs = read_all(&p0).unwrap();
         assert_eq!(msgs.len(), 6);
         let train: Vec<_> = msgs.iter().filter(|(t, _)| t == "losses/train").collect();

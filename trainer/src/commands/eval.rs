@@ -1,15 +1,16 @@
-//! `trainer eval RUN_DIR`: the paper's simulated validation protocol (SPEC section 8: six fixed
-//! missions, each flown for every beta in 0.00..=1.00 with alpha = Psi = Phi = 0.5) with the
-//! assistant of a training checkpoint flying beside the simulated pilot: the learner's current
+//! `trainer eval RUN_DIR`: the paper's simulated validation protocol (its Model Training
+//! Results: six fixed missions, each flown for every beta in 0.00..=1.00 with
+//! alpha = Psi = Phi = 0.5) with the assistant of a training checkpoint flying beside the
+//! simulated pilot: the learner's current
 //! actor, acting deterministically (no exploration noise) on the same perception as in training
 //! (low-fidelity cameras, the run's frozen encoder, `n`-lag windows). The run's env config is
 //! used as it is, episode limit included. Compare with `trainer baseline` (the unassisted pilot).
 
-use crate::checkpoint::Store;
 use crate::error::bad_input;
 use crate::rl::shared_td3::{Policy, SharedTd3};
 use crate::train::acting::{ACT, Acting, EnvInput, push_lag};
 use crate::train::config::TrainConfig;
+use crate::train::run_dir::RunDir;
 use anyhow::Context;
 use envsim::EpisodeSpec;
 use envsim::obs::{AssistantAction, LATENT_DIM, Observation};
@@ -104,21 +105,15 @@ pub struct EvalRequest {
 
 pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
     let betas = crate::protocol::betas(args.beta_step).map_err(bad_input)?;
-    let cfg_path = args.run_dir.join("config.toml");
-    if !cfg_path.exists() {
-        return Err(bad_input(format!(
-            "{}: not a run directory (no config.toml)",
-            args.run_dir.display()
-        )));
-    }
+    let run = RunDir::existing(&args.run_dir)?;
     crate::config::only_keys(
         &args.overrides,
         &["env."],
         "eval may change only env.* (the learner is the checkpoint's)",
     )?;
     let cfg: TrainConfig =
-        crate::config::load_valid(Some(&cfg_path), &args.overrides, TrainConfig::validate)?;
-    let store = Store::new(args.run_dir.join("checkpoints"));
+        crate::config::load_valid(Some(&run.config()), &args.overrides, TrainConfig::validate)?;
+    let store = run.store();
     let loaded = match args.checkpoint {
         Some(step) => store.load(step).map_err(|e| bad_input(e.to_string()))?,
         None => {
@@ -129,7 +124,7 @@ pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
             l.ok_or_else(|| {
                 bad_input(format!(
                     "{}: no valid checkpoint to evaluate",
-                    args.run_dir.join("checkpoints").display()
+                    run.checkpoints().display()
                 ))
             })?
         }
@@ -143,7 +138,7 @@ pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
         .map_err(|e| bad_input(format!("{e:#}")))?;
     let n = cfg.env.num_envs;
     let mut assistant = PolicyAssistant {
-        acting: crate::train::open_acting(&args.run_dir, &cfg)?,
+        acting: crate::train::open_acting(&run, &cfg)?,
         policy: learner.policy(),
         scenes: vec![None; n],
         windows: vec![Vec::new(); n],
@@ -170,11 +165,7 @@ pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
         return Err(e.context("the assistant failed during the validation protocol"));
     }
     let seconds = start.elapsed().as_secs_f64();
-    let csv_path = args.out.clone().unwrap_or_else(|| {
-        args.run_dir
-            .join("eval")
-            .join(format!("{}.csv", loaded.step))
-    });
+    let csv_path = args.out.clone().unwrap_or_else(|| run.eval_csv(loaded.step));
     if let Some(parent) = csv_path.parent() {
         std::fs::create_dir_all(parent)
             .map_err(|e| bad_input(format!("{}: {e}", parent.display())))?;

@@ -8,3 +8,4 @@ pub mod eval;
 pub mod perception;
 pub mod render;
 pub mod report;
+pub mod train;

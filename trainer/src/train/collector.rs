@@ -110,8 +110,6 @@ pub struct Collector {
     ou_cfg: OuConfig,
     seed: u64,
     pub state: CollectorState,
-    /// Wall time spent stepping on a background thread, not yet counted by the loop.
-    pub busy: std::time::Duration,
 }
 
 /// Seed of epoch `epoch`'s episodes and pilots, and of its exploration noise.
@@ -137,7 +135,6 @@ impl Collector {
             acting,
             ou_cfg,
             seed,
-            busy: std::time::Duration::ZERO,
             state: CollectorState {
                 epoch,
                 obs: Vec::new(),

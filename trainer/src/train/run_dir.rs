@@ -1,0 +1,233 @@
+//! The run directory: the one place that knows its layout.
+//!
+//! - `config.toml`: the resolved config; its presence marks a complete run directory;
+//! - `invocation.json`: the config file and `--set` overrides that produced it ([`Invocation`]);
+//! - `.lock`: held by the trainer process using the directory ([`RunDir::lock`]);
+//! - `encoder/`: a copy of the frozen encoder, so the run never depends on files outside it;
+//! - `checkpoints/<step>/`: [`crate::checkpoint`]'s store of the whole training state;
+//! - `logs/seg-NNNN.mcap`: the curves, one MCAP file per run segment ([`crate::metrics`]);
+//! - `eval/<step>.csv`: `trainer eval`'s per-beta results; `report/`: `trainer report`'s output.
+
+use super::config::TrainConfig;
+use crate::checkpoint::Store;
+use crate::error::bad_input;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+const CONFIG_FILE: &str = "config.toml";
+const INVOCATION_FILE: &str = "invocation.json";
+const LOCK_FILE: &str = ".lock";
+
+/// A run directory (it need not exist yet).
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+/// How a run was configured (`invocation.json`).
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Invocation {
+    pub config_file: Option<PathBuf>,
+    pub overrides: Vec<String>,
+    pub created_unix_s: u64,
+    /// `--set` overrides of later `trainer resume` calls, in order.
+    #[serde(default)]
+    pub resume_overrides: Vec<String>,
+    /// Worker threads of the first segment: burn's CPU kernels split work by thread, so a
+    /// resume with another count continues differently (validly, but not bit for bit).
+    #[serde(default)]
+    pub threads: usize,
+}
+
+impl Invocation {
+    /// A new run's record: now, on this process's worker threads.
+    pub fn new(config_file: Option<&Path>, overrides: &[String]) -> Self {
+        Self {
+            config_file: config_file.map(Path::to_path_buf),
+            overrides: overrides.to_vec(),
+            created_unix_s: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs()),
+            resume_overrides: Vec::new(),
+            threads: rayon::current_num_threads(),
+        }
+    }
+}
+
+/// The exclusive lock on a run directory, held until dropped (the process's end): two trainers
+/// on one run directory would overwrite each other's checkpoints.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunDir {
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// `runs/<config file stem>` (`runs/default` without a file).
+    pub fn default_for(config_file: Option<&Path>) -> Self {
+        let stem = config_file
+            .and_then(|p| p.file_stem())
+            .map_or("default".into(), |s| s.to_string_lossy().into_owned());
+        Self::new(PathBuf::from("runs").join(stem))
+    }
+
+    /// A directory that holds a run; bad input otherwise.
+    pub fn existing(root: impl Into<PathBuf>) -> anyhow::Result<Self> {
+        let dir = Self::new(root);
+        if !dir.holds_run() {
+            return Err(bad_input(format!(
+                "{}: not a run directory (no {CONFIG_FILE})",
+                dir.root.display()
+            )));
+        }
+        Ok(dir)
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn holds_run(&self) -> bool {
+        self.config().exists()
+    }
+
+    pub fn config(&self) -> PathBuf {
+        self.root.join(CONFIG_FILE)
+    }
+
+    pub fn invocation(&self) -> PathBuf {
+        self.root.join(INVOCATION_FILE)
+    }
+
+    pub fn encoder(&self) -> PathBuf {
+        self.root.join("encoder")
+    }
+
+    pub fn checkpoints(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+
+    /// The checkpoint store of `checkpoints/`.
+    pub fn store(&self) -> Store {
+        Store::new(self.checkpoints())
+    }
+
+    pub fn logs(&self) -> PathBuf {
+        self.root.join("logs")
+    }
+
+    /// `trainer eval`'s default CSV for checkpoint `step`.
+    pub fn eval_csv(&self, step: u64) -> PathBuf {
+        self.root.join("eval").join(format!("{step}.csv"))
+    }
+
+    /// `trainer report`'s default output directory.
+    pub fn report(&self) -> PathBuf {
+        self.root.join("report")
+    }
+
+    /// Takes the directory's lock (the directory must exist); bad input while another process
+    /// holds it.
+    pub fn lock(&self) -> anyhow::Result<RunLock> {
+        let path = self.root.join(LOCK_FILE);
+        let file = std::fs::File::create(&path)
+            .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        match file.try_lock() {
+            Ok(()) => Ok(RunLock { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(bad_input(format!(
+                "{}: another trainer process is using this run directory",
+                self.root.display()
+            ))),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+            }
+        }
+    }
+
+    /// The run's config as `trainer resume` continues it: `overrides` may change only how long
+    /// it goes on and how it checkpoints and logs.
+    pub fn resumed_config(&self, overrides: &[String]) -> anyhow::Result<TrainConfig> {
+        crate::config::only_keys(
+            overrides,
+            &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
+            "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
+        )?;
+        crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)
+    }
+
+    /// Writes `config.toml`.
+    pub fn write_config(&self, cfg: &TrainConfig) -> anyhow::Result<()> {
+        crate::fsio::write_atomic(&self.config(), toml::to_string(cfg)?.as_bytes())
+    }
+
+    pub fn write_invocation(&self, inv: &Invocation) -> anyhow::Result<()> {
+        crate::fsio::write_atomic(
+            &self.invocation(),
+            serde_json::to_string_pretty(inv)?.as_bytes(),
+        )
+    }
+
+    /// `invocation.json`, if readable (a damaged one is warned about).
+    pub fn read_invocation(&self) -> Option<Invocation> {
+        let path = self.invocation();
+        let bytes = std::fs::read(&path).ok()?;
+        serde_json::from_slice(&bytes)
+            .inspect_err(|e| tracing::warn!("{}: unreadable ({e}); rewriting it", path.display()))
+            .ok()
+    }
+
+    /// The first unused `logs/seg-NNNN.mcap` (`logs/` is created).
+    pub fn next_segment(&self) -> anyhow::Result<PathBuf> {
+        crate::mcaplog::next_segment(&self.logs())
+    }
+
+    /// The run's MCAP segments, by name; bad input when there is none.
+    pub fn segments(&self) -> anyhow::Result<Vec<PathBuf>> {
+        let logs = self.logs();
+        if !logs.is_dir() {
+            return Err(bad_input(format!(
+                "{}: no logs directory (a run keeps its curves in logs/seg-NNNN.mcap)",
+                logs.display()
+            )));
+        }
+        let paths = crate::mcaplog::segments(&logs)?;
+        if paths.is_empty() {
+            return Err(bad_input(format!(
+                "{}: no MCAP segments (seg-NNNN.mcap)",
+                logs.display()
+            )));
+        }
+        Ok(paths)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_are_numbered_and_listed_in_order() {
+        let root = std::env::temp_dir().join(format!("wingman-rundir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let run = RunDir::new(&root);
+        assert!(run.segments().is_err(), "no logs directory");
+        let first = run.next_segment().unwrap();
+        assert!(first.ends_with("logs/seg-0000.mcap"));
+        assert!(run.segments().is_err(), "no segment yet");
+        std::fs::write(&first, b"").unwrap();
+        let second = run.next_segment().unwrap();
+        assert!(second.ends_with("logs/seg-0001.mcap"));
+        std::fs::write(&second, b"").unwrap();
+        std::fs::write(run.logs().join("notes.txt"), b"").unwrap();
+        assert_eq!(run.segments().unwrap(), [first, second]);
+        assert!(RunDir::existing(&root).is_err(), "no config.toml");
+        let lock = run.lock().unwrap();
+        assert!(run.lock().is_err(), "locked");
+        drop(lock);
+        assert!(run.lock().is_ok());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
