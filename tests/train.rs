@@ -1,10 +1,30 @@
 //! End-to-end tests of the training server on `configs/smoke.toml`: the real `trainer` binary,
 //! killed, signalled, fed corrupt checkpoints and bad configs, as a user would meet them.
+//!
+//! The tests that take more than about 30 s on a 2-core machine (each runs the smoke training
+//! several times) run only with `WINGMAN_SLOW=1` (CI sets it); without it they say that they
+//! were skipped and pass.
 
+use std::io::{BufRead, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::OnceLock;
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
+use trainer::metrics::{EPOCH_TOPIC, EpochRecord, RUN_TOPIC, UPDATE_TOPIC, UpdateRecord};
+use trainer::train::state::Counters;
+
+/// Whether the slow tests run (`WINGMAN_SLOW=1`). Otherwise `test` says on the terminal that it
+/// was skipped (written past the test harness's output capture).
+fn slow(test: &str) -> bool {
+    let on = std::env::var("WINGMAN_SLOW").is_ok_and(|v| v == "1");
+    if !on {
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped {test}: a slow test, run with WINGMAN_SLOW=1"
+        );
+    }
+    on
+}
 
 /// The workspace root: configs and the committed encoder are named relative to it.
 fn root() -> PathBuf {
@@ -128,6 +148,63 @@ fn wait_until(what: &str, child: &mut Child, mut ready: impl FnMut() -> bool) {
     }
 }
 
+/// A trainer whose stderr is read as it runs, so a test can wait for a log line.
+struct Watched {
+    child: Child,
+    stderr: Arc<Mutex<String>>,
+    reader: std::thread::JoinHandle<()>,
+}
+
+impl Watched {
+    fn spawn(args: &[String]) -> Self {
+        let mut child = spawn(args);
+        let pipe = child.stderr.take().expect("piped stderr");
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let sink = stderr.clone();
+        let reader = std::thread::spawn(move || {
+            for line in std::io::BufReader::new(pipe).lines() {
+                let Ok(line) = line else { break };
+                let mut s = sink.lock().unwrap();
+                s.push_str(&line);
+                s.push('\n');
+            }
+        });
+        Self {
+            child,
+            stderr,
+            reader,
+        }
+    }
+
+    /// Waits until a stderr line contains `needle`.
+    fn wait_for_line(&mut self, needle: &str) {
+        let stderr = self.stderr.clone();
+        wait_until(
+            &format!("a log line with {needle:?}"),
+            &mut self.child,
+            || stderr.lock().unwrap().contains(needle),
+        );
+    }
+
+    /// Waits for the exit; the output with all of stderr.
+    fn finish(self) -> Output {
+        let mut out = self.child.wait_with_output().unwrap();
+        self.reader.join().unwrap();
+        out.stderr = Arc::try_unwrap(self.stderr)
+            .unwrap()
+            .into_inner()
+            .unwrap()
+            .into_bytes();
+        out
+    }
+}
+
+/// The schedule's counters of a checkpoint (its `state.json`), if readable.
+fn counters(checkpoint: &Path) -> Option<Counters> {
+    let bytes = std::fs::read(checkpoint.join("state.json")).ok()?;
+    serde_json::from_slice(&bytes).ok()
+}
+
 /// CRC-32s of the checkpoint files whose bytes are deterministic: the replay, the collector and
 /// env state, the learner's counters and RNG, the schedule. (The `.bpk` records also carry
 /// burn's random parameter ids; the parameter values are compared through
@@ -156,6 +233,9 @@ fn assert_same_result(a: &serde_json::Value, b: &serde_json::Value) {
 
 #[test]
 fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
+    if !slow("kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit") {
+        return;
+    }
     let (ref_dir, ref_json) = reference();
     let dir = scratch("kill9");
     let args = smoke(&dir, &[]);
@@ -198,35 +278,34 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
     for s in &segs {
         let msgs =
             trainer::mcaplog::read_all(s).unwrap_or_else(|e| panic!("{}: {e:#}", s.display()));
-        assert!(
-            msgs.iter().any(|(t, _)| t == "train/run"),
-            "{}",
-            s.display()
-        );
+        assert!(msgs.iter().any(|(t, _)| t == RUN_TOPIC), "{}", s.display());
     }
     let resumed = trainer::mcaplog::read_all(&segs[1]).unwrap();
-    for topic in ["train/epoch", "train/update"] {
-        assert!(
-            resumed.iter().any(|(t, _)| t == topic),
-            "{topic} in {}",
-            segs[1].display()
-        );
-    }
-    let epoch = resumed.iter().find(|(t, _)| t == "train/epoch").unwrap();
-    for field in [
-        "landing_success_rate",
-        "inspection_success_rate",
-        "episode_cost",
-        "cost_cooperation_xyz",
-        "exploration_sigma",
-        "collect_transitions_per_s",
+    let record = |topic: &str| {
+        let (_, v) = resumed
+            .iter()
+            .find(|(t, _)| t == topic)
+            .unwrap_or_else(|| panic!("{topic} in {}", segs[1].display()));
+        v.clone()
+    };
+    let epoch: EpochRecord = serde_json::from_value(record(EPOCH_TOPIC)).unwrap();
+    for (field, v) in [
+        ("landing_success_rate", epoch.landing_success_rate),
+        ("inspection_success_rate", epoch.inspection_success_rate),
+        ("episode_cost", epoch.episode_cost),
+        ("exploration_sigma", epoch.exploration_sigma),
+        ("collect_transitions_per_s", epoch.collect_transitions_per_s),
     ] {
-        assert!(
-            epoch.1[field].is_number(),
-            "train/epoch.{field}: {}",
-            epoch.1
-        );
+        assert!(v.is_finite(), "{EPOCH_TOPIC}.{field}: {epoch:?}");
     }
+    assert!(
+        epoch
+            .cost_terms
+            .values
+            .get("cooperation_xyz")
+            .is_some_and(|v| v.is_finite()),
+        "{EPOCH_TOPIC}.cost_cooperation_xyz: {epoch:?}"
+    );
     // The report reads both segments (the killed one is cut short) and draws every plot.
     let out = trainer(&["report", dir.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -234,32 +313,41 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
     assert_eq!(plots, 6);
     assert!(dir.join("report").join("summary.txt").exists());
 
-    let update = resumed.iter().find(|(t, _)| t == "train/update").unwrap();
-    for field in [
-        "critic_loss",
-        "actor_loss",
-        "q1_mean",
-        "decoder_loss",
-        "decoder_outstanding_capture_time",
-        "iterations_per_s",
+    let update: UpdateRecord = serde_json::from_value(record(UPDATE_TOPIC)).unwrap();
+    for (field, v) in [
+        ("critic_loss", Some(update.critic_loss)),
+        ("actor_loss", Some(update.actor_loss)),
+        ("q1_mean", Some(update.q1_mean)),
+        ("decoder_loss", update.decoder_loss),
+        (
+            "decoder_outstanding_capture_time",
+            update
+                .decoder_targets
+                .values
+                .get("outstanding_capture_time")
+                .copied(),
+        ),
+        ("iterations_per_s", Some(update.iterations_per_s)),
     ] {
         assert!(
-            update.1[field].is_number(),
-            "train/update.{field}: {}",
-            update.1
+            v.is_some_and(f64::is_finite),
+            "{UPDATE_TOPIC}.{field}: {update:?}"
         );
     }
 }
 
 #[test]
 fn sigterm_writes_a_checkpoint_and_exits_0() {
+    if !slow("sigterm_writes_a_checkpoint_and_exits_0") {
+        return;
+    }
     let (_, ref_json) = reference();
     let dir = scratch("sigterm");
     // No periodic checkpoints: whatever is on disk afterwards was written because of the signal.
     let args = smoke(&dir, &["checkpoint.every_iterations=0"]);
-    let mut child = spawn(&args);
+    let mut child = Watched::spawn(&args);
     let seg = dir.join("logs").join("seg-0000.mcap");
-    wait_until("the log segment", &mut child, || seg.exists());
+    wait_until("the log segment", &mut child.child, || seg.exists());
     // A second trainer on the same run directory is refused while this one runs.
     let out = trainer(&["resume", dir.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
@@ -268,9 +356,11 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
         "{}",
         stderr(&out)
     );
-    std::thread::sleep(Duration::from_millis(1500));
-    sigterm(&child);
-    let out = child.wait_with_output().unwrap();
+    // Signalled in the middle of the run: once the first epoch is in the replay (its log
+    // line), with its update phase and two more epochs to go.
+    child.wait_for_line("epoch 0: ");
+    sigterm(&child.child);
+    let out = child.finish();
     assert!(
         out.status.success(),
         "exit {:?}: {}",
@@ -293,6 +383,9 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
 
 #[test]
 fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
+    if !slow("overlapped_mode_is_deterministic_across_a_stop_and_resume") {
+        return;
+    }
     let overlapped = ["run.mode=\"overlapped\""];
     let whole = run_ok(&smoke(&scratch("overlapped-whole"), &overlapped));
     assert_eq!(whole["mode"], "overlapped");
@@ -300,7 +393,10 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
     let dir = scratch("overlapped-stopped");
     let args = smoke(&dir, &overlapped);
     let mut child = spawn(&args);
-    // Stop while the second epoch is collected beside the first epoch's updates.
+    // Stop while the second epoch is collected beside the first epoch's updates: the first
+    // checkpoint comes at iteration 100 (`checkpoint.every_iterations` of the smoke config),
+    // in the first update phase; the signal must arrive before the run's end, hundreds of
+    // iterations and two epochs later (the status check below says if it did not).
     wait_until("the first checkpoint", &mut child, || {
         !checkpoint_steps(&dir).is_empty()
     });
@@ -332,19 +428,22 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
 
 #[test]
 fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
+    if !slow("kill_9_mid_collection_then_resume_equals_the_uninterrupted_run") {
+        return;
+    }
     let (_, ref_json) = reference();
     let dir = scratch("kill9-collecting");
-    // Timed checkpoints (every 0.12 s) also land while an epoch is being collected.
+    // What is timed: checkpoints every 0.12 s of wall time, the only ones that can land while
+    // an epoch is collected (iteration checkpoints come in update phases). A smoke epoch's
+    // collection (60 steps of rendering, encoding and acting for 4 envs) takes well over a
+    // second, so several land in it; the test waits for one of epoch 1 or 2 (bounded wait).
     let args = smoke(&dir, &["checkpoint.every_minutes=0.002"]);
     let mut child = spawn(&args);
+    let mid_collection = |c: Option<Counters>| c.is_some_and(|c| c.epoch >= 1 && !c.closed);
     let collecting = |d: &Path| {
-        checkpoint_steps(d).iter().any(|s| {
-            let f = d.join("checkpoints").join(s.to_string()).join("state.json");
-            std::fs::read(f)
-                .ok()
-                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-                .is_some_and(|v| v["epoch"].as_u64() >= Some(1) && v["closed"] == false)
-        })
+        checkpoint_steps(d)
+            .iter()
+            .any(|s| mid_collection(counters(&d.join("checkpoints").join(s.to_string()))))
     };
     wait_until("a checkpoint taken mid-collection", &mut child, || {
         collecting(&dir)
@@ -354,9 +453,7 @@ fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
     // Keep only mid-collection checkpoints, so the resume starts from one of them.
     for s in checkpoint_steps(&dir) {
         let d = dir.join("checkpoints").join(s.to_string());
-        let v: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(d.join("state.json")).unwrap()).unwrap();
-        if v["closed"] != false || v["epoch"].as_u64() < Some(1) {
+        if !mid_collection(counters(&d)) {
             std::fs::remove_dir_all(&d).unwrap();
         }
     }
@@ -414,6 +511,9 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
 
 #[test]
 fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
+    if !slow("a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once") {
+        return;
+    }
     let (_, ref_json) = reference();
     let dir = scratch("extend");
     let j = run_ok(&smoke(&dir, &["run.epochs=2"]));
@@ -438,6 +538,9 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
 
 #[test]
 fn eval_flies_the_validation_protocol_with_a_checkpoint_deterministically() {
+    if !slow("eval_flies_the_validation_protocol_with_a_checkpoint_deterministically") {
+        return;
+    }
     let (ref_dir, _) = reference();
     let run = ref_dir.to_str().unwrap();
     let csv = scratch("eval").with_extension("csv");
@@ -541,8 +644,9 @@ fn malformed_configs_are_rejected_naming_the_field() {
 #[test]
 fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
     let dir = scratch("nan");
-    // An absurd learning rate overflows the networks in the first update phase; the timed
-    // checkpoints during the first epoch's collection are the good ones.
+    // An absurd learning rate overflows the networks in the first update phase; the good
+    // checkpoints are the timed ones (every 0.3 s of wall time) of the first epoch's
+    // collection, which takes well over a second, so at least one lands in it.
     let args = smoke(&dir, &["learner.lr=1e30", "checkpoint.every_minutes=0.005"]);
     let out = trainer(&args);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));

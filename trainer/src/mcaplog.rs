@@ -236,7 +236,7 @@ mod tests {
         log.finish().unwrap();
         let p1 = next_segment(&dir).unwrap();
         assert!(p1.ends_with("seg-0001.mcap"));
-        assert_eq!(segments(&dir).unwrap(), [p0.clone()]);
+        assert_eq!(segments(&dir).unwrap(), std::slice::from_ref(&p0));
         let msgs = read_all(&p0).unwrap();
         assert_eq!(msgs.len(), 6);
         let train: Vec<_> = msgs.iter().filter(|(t, _)| t == "losses/train").collect();

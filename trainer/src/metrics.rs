@@ -264,7 +264,10 @@ mod tests {
         assert_eq!(v["decoder_oct"], 0.125);
         let back: UpdateRecord = serde_json::from_value(v).unwrap();
         assert_eq!(back.decoder_loss, Some(0.5));
-        assert_eq!(back.decoder_targets, u.decoder_targets, "decoder_loss is no target");
+        assert_eq!(
+            back.decoder_targets, u.decoder_targets,
+            "decoder_loss is no target"
+        );
         let plain = serde_json::to_value(UpdateRecord::default()).unwrap();
         assert!(plain.get("decoder_loss").is_none(), "no decoder, no field");
     }

@@ -165,7 +165,10 @@ pub fn run(args: &EvalRequest) -> anyhow::Result<()> {
         return Err(e.context("the assistant failed during the validation protocol"));
     }
     let seconds = start.elapsed().as_secs_f64();
-    let csv_path = args.out.clone().unwrap_or_else(|| run.eval_csv(loaded.step));
+    let csv_path = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run.eval_csv(loaded.step));
     if let Some(parent) = csv_path.parent() {
         std::fs::create_dir_all(parent)
             .map_err(|e| bad_input(format!("{}: {e}", parent.display())))?;

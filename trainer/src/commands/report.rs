@@ -15,18 +15,17 @@
 
 use crate::error::bad_input;
 use crate::mcaplog::read_segment;
+use crate::metrics::{EPOCH_TOPIC, EpochRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord};
+use crate::train::run_dir::RunDir;
 use anyhow::Context;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-
-pub const EPOCH_TOPIC: &str = "train/epoch";
-pub const UPDATE_TOPIC: &str = "train/update";
-pub const RUN_TOPIC: &str = "train/run";
 
 /// Width of every plot and height of each of its panels, pixels.
 pub const PLOT_WIDTH: u32 = 1000;
@@ -45,97 +44,98 @@ const FONT_PATHS: [&str; 6] = [
     "/System/Library/Fonts/Supplemental/Arial.ttf", // macOS
 ];
 
-/// One message's JSON object (with its `step`).
-pub type Record = serde_json::Map<String, Value>;
-
 /// The merged curves of a run.
 #[derive(Debug, Default)]
 pub struct Curves {
     /// Segments merged.
     pub segments: usize,
     /// `train/epoch` by epoch.
-    pub epochs: BTreeMap<u64, Record>,
+    pub epochs: BTreeMap<u64, EpochRecord>,
     /// `train/update` by learner iteration.
-    pub updates: BTreeMap<u64, Record>,
+    pub updates: BTreeMap<u64, UpdateRecord>,
     /// `train/run`, in segment order.
-    pub runs: Vec<Record>,
+    pub runs: Vec<RunRecord>,
+}
+
+/// A message's step and record, if it is an object with an integer `step` that reads as `T`.
+fn record<T: DeserializeOwned>(value: Value) -> Option<(u64, T)> {
+    let step = value.get("step")?.as_u64()?;
+    Some((step, serde_json::from_value(value).ok()?))
 }
 
 /// Merges segments (in order; the later wins for a repeated topic and step). Messages that are
-/// not objects with an integer `step`, and unknown topics, are ignored.
+/// not records of their topic with an integer `step`, and unknown topics, are ignored.
 pub fn merge(segments: Vec<Vec<(String, Value)>>) -> Curves {
     let mut c = Curves {
         segments: segments.len(),
         ..Curves::default()
     };
     for (topic, value) in segments.into_iter().flatten() {
-        let Value::Object(rec) = value else { continue };
-        let Some(step) = rec.get("step").and_then(Value::as_u64) else {
-            continue;
-        };
         match topic.as_str() {
-            EPOCH_TOPIC => {
-                c.epochs.insert(step, rec);
-            }
-            UPDATE_TOPIC => {
-                c.updates.insert(step, rec);
-            }
-            RUN_TOPIC => c.runs.push(rec),
+            EPOCH_TOPIC => c.epochs.extend(record(value)),
+            UPDATE_TOPIC => c.updates.extend(record(value)),
+            RUN_TOPIC => c.runs.extend(record(value).map(|(_, r)| r)),
             _ => {}
         }
     }
     c
 }
 
-fn num(r: &Record, key: &str) -> Option<f64> {
-    r.get(key)?.as_f64().filter(|x| x.is_finite())
-}
-
-/// `(step, record[key])` for the records holding a finite number under `key`, by step.
-pub fn series(records: &BTreeMap<u64, Record>, key: &str) -> Vec<(f64, f64)> {
+/// `(step, figure)` for the records whose `figure` is finite, by step.
+pub fn series<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
     records
         .iter()
-        .filter_map(|(&s, r)| Some((s as f64, num(r, key)?)))
+        .map(|(&s, r)| (s as f64, figure(r)))
+        .filter(|p| p.1.is_finite())
         .collect()
 }
 
-/// The rate series `key`: the training loop logs 0 where it measured nothing.
-fn rates(records: &BTreeMap<u64, Record>, key: &str) -> Vec<(f64, f64)> {
-    let mut v = series(records, key);
+/// A rate series: the training loop logs 0 where it measured nothing.
+fn rates<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
+    let mut v = series(records, figure);
     v.retain(|p| p.1 > 0.0);
     v
 }
 
-/// The keys starting with `prefix` in any record, sorted by `rank` then name.
-fn keys_with(
-    records: &BTreeMap<u64, Record>,
-    prefix: &str,
-    rank: impl Fn(&str) -> usize,
-) -> Vec<String> {
-    let keys: BTreeSet<&String> = records
-        .values()
-        .flat_map(|r| r.keys())
-        .filter(|k| k.starts_with(prefix))
-        .collect();
-    let mut keys: Vec<String> = keys.into_iter().cloned().collect();
-    keys.sort_by_key(|k| rank(k));
-    keys
-}
-
-/// `cost_<term>` keys in `CostTerms::NAMES` order, unknown terms last.
-fn cost_keys(c: &Curves) -> Vec<String> {
+/// The cost terms of any epoch, in `CostTerms::NAMES` order, unknown terms last.
+fn cost_names(c: &Curves) -> Vec<String> {
     let names = envsim::costs::CostTerms::NAMES;
-    keys_with(&c.epochs, "cost_", |k| {
-        names
-            .iter()
-            .position(|n| k.strip_prefix("cost_") == Some(n))
-            .unwrap_or(names.len())
-    })
+    let found: BTreeSet<&String> = c
+        .epochs
+        .values()
+        .flat_map(|r| r.cost_terms.values.keys())
+        .collect();
+    let mut found: Vec<String> = found.into_iter().cloned().collect();
+    found.sort_by_key(|k| names.iter().position(|n| k == n).unwrap_or(names.len()));
+    found
 }
 
-/// `decoder_*` keys, `decoder_loss` first.
-fn decoder_keys(c: &Curves) -> Vec<String> {
-    keys_with(&c.updates, "decoder_", |k| usize::from(k != "decoder_loss"))
+/// The decoder's target groups of any update window, by name.
+fn decoder_names(c: &Curves) -> Vec<String> {
+    let found: BTreeSet<&String> = c
+        .updates
+        .values()
+        .flat_map(|r| r.decoder_targets.values.keys())
+        .collect();
+    found.into_iter().cloned().collect()
+}
+
+fn cost_term(name: &str) -> impl Fn(&EpochRecord) -> f64 + '_ {
+    move |r| r.cost_terms.values.get(name).copied().unwrap_or(f64::NAN)
+}
+
+fn decoder_target(name: &str) -> impl Fn(&UpdateRecord) -> f64 + '_ {
+    move |r| {
+        r.decoder_targets
+            .values
+            .get(name)
+            .copied()
+            .unwrap_or(f64::NAN)
+    }
+}
+
+fn decoder_total(r: &UpdateRecord) -> f64 {
+    r.decoder_loss.unwrap_or(f64::NAN)
 }
 
 /// A value at an epoch.
@@ -148,7 +148,7 @@ pub struct Point {
 /// The figures of `summary.txt` (and of `--json`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
-    /// From the last `train/run` message that has them.
+    /// From the last `train/run` record.
     pub variant: Option<String>,
     pub mode: Option<String>,
     pub seed: Option<u64>,
@@ -157,7 +157,7 @@ pub struct Summary {
     pub segments: usize,
     pub epochs: usize,
     pub last_epoch: Option<u64>,
-    pub total_transitions: Option<f64>,
+    pub total_transitions: Option<u64>,
     /// Learner iterations: the last `train/update` step or epoch `iteration`, whichever is later.
     pub iterations: Option<u64>,
     pub landing_last: Option<Point>,
@@ -172,26 +172,23 @@ pub struct Summary {
     pub losses_iteration: Option<u64>,
     pub losses: BTreeMap<String, f64>,
     pub q1_mean: Option<f64>,
-    /// Medians of the measured (positive) rates.
+    /// Medians ([`crate::stats::median`], as `trainer train --json` computes them) of the
+    /// measured (positive) rates.
     pub median_collect_transitions_per_s: Option<f64>,
     pub median_iterations_per_s: Option<f64>,
 }
 
-fn median(v: Vec<f64>) -> Option<f64> {
-    crate::stats::median(&v)
-}
-
-fn last_point(c: &Curves, key: &str) -> Option<Point> {
-    series(&c.epochs, key).last().map(|&(e, value)| Point {
+fn last_point(c: &Curves, figure: impl Fn(&EpochRecord) -> f64) -> Option<Point> {
+    series(&c.epochs, figure).last().map(|&(e, value)| Point {
         epoch: e as u64,
         value,
     })
 }
 
 /// The highest (`lowest` false) or lowest value of an epoch series; the earliest on ties.
-fn best_point(c: &Curves, key: &str, lowest: bool) -> Option<Point> {
+fn best_point(c: &Curves, figure: impl Fn(&EpochRecord) -> f64, lowest: bool) -> Option<Point> {
     let better = |a: f64, b: f64| if lowest { a < b } else { a > b };
-    series(&c.epochs, key)
+    series(&c.epochs, figure)
         .into_iter()
         .fold(None, |best: Option<Point>, (e, value)| match best {
             Some(b) if !better(value, b.value) => Some(b),
@@ -202,50 +199,61 @@ fn best_point(c: &Curves, key: &str, lowest: bool) -> Option<Point> {
         })
 }
 
+/// The finite value of a figure.
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
 pub fn summarise(c: &Curves) -> Summary {
-    let run_str = |k: &str| {
-        c.runs
-            .iter()
-            .rev()
-            .find_map(|r| Some(r.get(k)?.as_str()?.to_string()))
-    };
+    let last_run = c.runs.last();
     let last_update = c.updates.iter().next_back();
-    let epoch_iterations = series(&c.epochs, "iteration").last().map(|p| p.1 as u64);
+    let last_epoch = c.epochs.iter().next_back();
     let mut losses = BTreeMap::new();
     if let Some((_, r)) = last_update {
-        let keys = ["critic_loss", "actor_loss"].into_iter().map(String::from);
-        for k in keys.chain(decoder_keys(c)) {
-            if let Some(v) = num(r, &k) {
+        let named = [
+            ("critic_loss".to_string(), r.critic_loss),
+            ("actor_loss".into(), r.actor_loss),
+            ("decoder_loss".into(), decoder_total(r)),
+        ];
+        let targets = r
+            .decoder_targets
+            .values
+            .iter()
+            .map(|(name, &v)| (format!("decoder_{name}"), v));
+        for (k, v) in named.into_iter().chain(targets) {
+            if let Some(v) = finite(v) {
                 losses.insert(k, v);
             }
         }
     }
-    let values = |m: &BTreeMap<u64, Record>, k| rates(m, k).into_iter().map(|p| p.1).collect();
+    let values = |v: Vec<(f64, f64)>| -> Vec<f64> { v.into_iter().map(|p| p.1).collect() };
     Summary {
-        variant: run_str("variant"),
-        mode: run_str("mode"),
-        seed: c.runs.iter().rev().find_map(|r| r.get("seed")?.as_u64()),
-        resumed_from: c
-            .runs
-            .iter()
-            .filter_map(|r| r.get("resumed_from")?.as_u64())
-            .collect(),
+        variant: last_run.map(|r| r.variant.clone()),
+        mode: last_run.map(|r| r.mode.clone()),
+        seed: last_run.map(|r| r.seed),
+        resumed_from: c.runs.iter().filter_map(|r| r.resumed_from).collect(),
         segments: c.segments,
         epochs: c.epochs.len(),
-        last_epoch: c.epochs.keys().next_back().copied(),
-        total_transitions: series(&c.epochs, "total_transitions").last().map(|p| p.1),
-        iterations: last_update.map(|(&s, _)| s).max(epoch_iterations),
-        landing_last: last_point(c, "landing_success_rate"),
-        landing_best: best_point(c, "landing_success_rate", false),
-        inspection_last: last_point(c, "inspection_success_rate"),
-        inspection_best: best_point(c, "inspection_success_rate", false),
-        episode_cost_last: last_point(c, "episode_cost"),
-        episode_cost_best: best_point(c, "episode_cost", true),
+        last_epoch: last_epoch.map(|(&e, _)| e),
+        total_transitions: last_epoch.map(|(_, r)| r.total_transitions),
+        iterations: last_update
+            .map(|(&s, _)| s)
+            .max(last_epoch.map(|(_, r)| r.iteration)),
+        landing_last: last_point(c, |r| r.landing_success_rate),
+        landing_best: best_point(c, |r| r.landing_success_rate, false),
+        inspection_last: last_point(c, |r| r.inspection_success_rate),
+        inspection_best: best_point(c, |r| r.inspection_success_rate, false),
+        episode_cost_last: last_point(c, |r| r.episode_cost),
+        episode_cost_best: best_point(c, |r| r.episode_cost, true),
         losses_iteration: last_update.map(|(&s, _)| s),
         losses,
-        q1_mean: last_update.and_then(|(_, r)| num(r, "q1_mean")),
-        median_collect_transitions_per_s: median(values(&c.epochs, "collect_transitions_per_s")),
-        median_iterations_per_s: median(values(&c.updates, "iterations_per_s")),
+        q1_mean: last_update.and_then(|(_, r)| finite(r.q1_mean)),
+        median_collect_transitions_per_s: crate::stats::median(&values(rates(&c.epochs, |r| {
+            r.collect_transitions_per_s
+        }))),
+        median_iterations_per_s: crate::stats::median(&values(rates(&c.updates, |r| {
+            r.iterations_per_s
+        }))),
     }
 }
 
@@ -301,7 +309,10 @@ pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String 
             opt_text(s.last_epoch, |e| e.to_string())
         ),
     );
-    line("total transitions", n(s.total_transitions));
+    line(
+        "total transitions",
+        opt_text(s.total_transitions, |v| v.to_string()),
+    );
     line(
         "learner iterations",
         opt_text(s.iterations, |i| i.to_string()),
@@ -396,38 +407,44 @@ impl Panel {
 pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
     const EPOCH: &str = "epoch";
     const ITER: &str = "learner iteration";
-    let e = |k: &str| series(&c.epochs, k);
-    let u = |k: &str| series(&c.updates, k);
+    let e = |f: fn(&EpochRecord) -> f64| series(&c.epochs, f);
+    let u = |f: fn(&UpdateRecord) -> f64| series(&c.updates, f);
     let one = |name: &str, pts| vec![(name.to_string(), pts)];
-    // The `<prefix><name>` keys as lines called `name` (`decoder_loss`: `total`).
-    let named = |keys: Vec<String>, prefix: &str, f: &dyn Fn(&str) -> Vec<(f64, f64)>| {
-        let name = |k: &str| match k.strip_prefix(prefix).unwrap_or(k) {
-            "loss" => "total".to_string(),
-            n => n.to_string(),
-        };
-        keys.iter().map(|k| (name(k), f(k))).collect::<Vec<_>>()
-    };
     let success = vec![
-        ("landing".into(), e("landing_success_rate")),
-        ("inspection".into(), e("inspection_success_rate")),
+        ("landing".into(), e(|r| r.landing_success_rate)),
+        ("inspection".into(), e(|r| r.inspection_success_rate)),
     ];
-    let cost = one("episode cost", e("episode_cost"));
+    let cost = one("episode cost", e(|r| r.episode_cost));
+    let cost_terms: Vec<Line> = cost_names(c)
+        .into_iter()
+        .map(|name| {
+            let pts = series(&c.epochs, cost_term(&name));
+            (name, pts)
+        })
+        .collect();
     let mut losses = vec![
         Panel::new(
             "Critic loss",
             ITER,
             "critic loss",
-            one("critic", u("critic_loss")),
+            one("critic", u(|r| r.critic_loss)),
         )
         .logarithmic(),
         Panel::new(
             "Actor loss",
             ITER,
             "actor loss",
-            one("actor", u("actor_loss")),
+            one("actor", u(|r| r.actor_loss)),
         ),
     ];
-    let decoder = named(decoder_keys(c), "decoder_", &u);
+    let mut decoder: Vec<Line> = Vec::new();
+    if c.updates.values().any(|r| r.decoder_loss.is_some()) {
+        decoder.push(("total".into(), u(decoder_total)));
+    }
+    for name in decoder_names(c) {
+        let pts = series(&c.updates, decoder_target(&name));
+        decoder.push((name, pts));
+    }
     if !decoder.is_empty() {
         losses.push(Panel::new("Decoder loss", ITER, "decoder loss", decoder).logarithmic());
     }
@@ -444,12 +461,7 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
             "cost.png",
             vec![
                 Panel::new("Episode cost (lower is better)", EPOCH, per_episode, cost),
-                Panel::new(
-                    "Cost terms",
-                    EPOCH,
-                    per_episode,
-                    named(cost_keys(c), "cost_", &e),
-                ),
+                Panel::new("Cost terms", EPOCH, per_episode, cost_terms),
             ],
         ),
         ("losses.png", losses),
@@ -459,7 +471,7 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
                 "Q estimate",
                 ITER,
                 "mean Q1",
-                one("q1_mean", u("q1_mean")),
+                one("q1_mean", u(|r| r.q1_mean)),
             )],
         ),
         (
@@ -468,7 +480,7 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
                 "Exploration noise",
                 EPOCH,
                 "sigma",
-                one("sigma", e("exploration_sigma")),
+                one("sigma", e(|r| r.exploration_sigma)),
             )],
         ),
         (
@@ -478,13 +490,16 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
                     "Collection throughput",
                     EPOCH,
                     "transitions/s",
-                    one("collection", rates(&c.epochs, "collect_transitions_per_s")),
+                    one(
+                        "collection",
+                        rates(&c.epochs, |r| r.collect_transitions_per_s),
+                    ),
                 ),
                 Panel::new(
                     "Update throughput",
                     ITER,
                     "iterations/s",
-                    one("update", rates(&c.updates, "iterations_per_s")),
+                    one("update", rates(&c.updates, |r| r.iterations_per_s)),
                 ),
             ],
         ),
@@ -631,32 +646,6 @@ fn register_font() -> anyhow::Result<()> {
     found.as_ref().map(|_| ()).map_err(anyhow::Error::msg)
 }
 
-/// `logs/seg-*.mcap`, by name; bad input when there is none.
-fn segment_paths(logs: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    if !logs.is_dir() {
-        return Err(bad_input(format!(
-            "{}: no logs directory (a run keeps its curves in logs/seg-NNNN.mcap)",
-            logs.display()
-        )));
-    }
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(logs)
-        .with_context(|| format!("listing {}", logs.display()))?
-        .filter_map(|e| Some(e.ok()?.path()))
-        .filter(|p| {
-            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
-            name.is_some_and(|n| n.starts_with("seg-") && n.ends_with(".mcap"))
-        })
-        .collect();
-    paths.sort();
-    if paths.is_empty() {
-        return Err(bad_input(format!(
-            "{}: no MCAP segments (seg-NNNN.mcap)",
-            logs.display()
-        )));
-    }
-    Ok(paths)
-}
-
 #[derive(Serialize)]
 struct ReportJson<'a> {
     out: String,
@@ -668,10 +657,11 @@ struct ReportJson<'a> {
 
 /// `trainer report RUN_DIR [--out DIR]`.
 pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
-    let logs = run_dir.join("logs");
+    let run = RunDir::new(run_dir);
+    let logs = run.logs();
     let mut segments = Vec::new();
     let mut warnings = Vec::new();
-    for path in segment_paths(&logs)? {
+    for path in run.segments()? {
         let name = path.display();
         let warning = match read_segment(&path) {
             Err(e) => Some(format!("{name}: skipped: {e:#}")),
@@ -702,7 +692,7 @@ pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()>
         )));
     }
     let summary = summarise(&curves);
-    let out = out.map_or_else(|| run_dir.join("report"), Path::to_path_buf);
+    let out = out.map_or_else(|| run.report(), Path::to_path_buf);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let text = summary_text(run_dir, &summary, &warnings);
     let summary_path = out.join("summary.txt");
@@ -737,37 +727,63 @@ mod tests {
     use crate::mcaplog::Logger;
     use serde_json::json;
 
-    /// A `train/epoch` value (without `step`).
+    /// A `train/epoch` value (without `step`), with a field of a later version.
     fn epoch(e: u64, landing: f64, inspection: f64, cost: f64) -> Value {
-        json!({
-            "epoch": e, "iteration": e * 100, "transitions": 1000,
-            "total_transitions": (e + 1) * 1000, "episodes": 10,
-            "landing_attempts": 10, "landing_successes": landing * 10.0,
-            "landing_success_rate": landing, "inspection_attempts": 10,
-            "inspection_successes": inspection * 10.0, "inspection_success_rate": inspection,
-            "episode_cost": cost, "cost_landing_success": cost / 2.0, "cost_red_light": 0.25,
-            "exploration_sigma": 0.2 - e as f64 * 0.01,
-            "collect_transitions_per_s": 1000.0 + e as f64 * 10.0, "collect_seconds": 1.0,
-            "some_future_field": "ignored",
+        let mut v = serde_json::to_value(EpochRecord {
+            epoch: e,
+            iteration: e * 100,
+            transitions: 1000,
+            total_transitions: (e + 1) * 1000,
+            episodes: 10,
+            landing_attempts: 10,
+            landing_successes: (landing * 10.0) as u64,
+            landing_success_rate: landing,
+            inspection_attempts: 10,
+            inspection_successes: (inspection * 10.0) as u64,
+            inspection_success_rate: inspection,
+            episode_cost: cost,
+            cost_terms: [
+                ("landing_success".into(), cost / 2.0),
+                ("red_light".into(), 0.25),
+            ]
+            .into_iter()
+            .collect(),
+            exploration_sigma: 0.2 - e as f64 * 0.01,
+            collect_transitions_per_s: 1000.0 + e as f64 * 10.0,
+            collect_seconds: 1.0,
         })
+        .unwrap();
+        v["some_future_field"] = "ignored".into();
+        v
     }
 
     /// A `train/update` value (without `step`), with decoder losses.
     fn update(it: u64, critic: f64, ips: f64) -> Value {
-        json!({
-            "iteration": it, "epoch": it / 100, "iterations": 100, "critic_loss": critic,
-            "actor_loss": -critic * 10.0, "q1_mean": critic * 5.0, "iterations_per_s": ips,
-            "decoder_loss": 0.5, "decoder_oct": 0.25, "decoder_red": 0.125,
+        serde_json::to_value(UpdateRecord {
+            iteration: it,
+            epoch: it / 100,
+            iterations: 100,
+            critic_loss: critic,
+            actor_loss: -critic * 10.0,
+            q1_mean: critic * 5.0,
+            iterations_per_s: ips,
+            decoder_loss: Some(0.5),
+            decoder_targets: [("oct".into(), 0.25), ("red".into(), 0.125)]
+                .into_iter()
+                .collect(),
         })
+        .unwrap()
     }
 
     fn run_msg(segment: u64, resumed_from: Option<u64>) -> Value {
-        let mut v = json!({"segment": segment, "variant": "shared_td3_decoder", "seed": 7,
-            "mode": "train"});
-        if let Some(r) = resumed_from {
-            v["resumed_from"] = r.into();
-        }
-        v
+        serde_json::to_value(RunRecord {
+            segment: Some(format!("seg-{segment:04}.mcap")),
+            variant: "shared-td3".into(),
+            seed: 7,
+            mode: "synchronous".into(),
+            resumed_from,
+        })
+        .unwrap()
     }
 
     /// `(topic, value + step)`, as `read_segment` returns it.
@@ -798,12 +814,12 @@ mod tests {
         assert_eq!(c.segments, 2);
         assert_eq!(c.epochs.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3]);
         assert_eq!(
-            series(&c.epochs, "landing_success_rate"),
+            series(&c.epochs, |r| r.landing_success_rate),
             [(0.0, 0.1), (1.0, 0.2), (2.0, 0.9), (3.0, 0.5)]
         );
-        assert_eq!(series(&c.updates, "critic_loss"), [(200.0, 2.0)]);
+        assert_eq!(series(&c.updates, |r| r.critic_loss), [(200.0, 2.0)]);
         assert_eq!(c.runs.len(), 2);
-        assert!(series(&c.epochs, "some_future_field").is_empty());
+        assert_eq!(c.runs[1].resumed_from, Some(100));
     }
 
     #[test]
@@ -833,14 +849,14 @@ mod tests {
             ("decoder_red", 0.125),
         ];
         let expected = Summary {
-            variant: Some("shared_td3_decoder".into()),
-            mode: Some("train".into()),
+            variant: Some("shared-td3".into()),
+            mode: Some("synchronous".into()),
             seed: Some(7),
             resumed_from: vec![300],
             segments: 2,
             epochs: 4,
             last_epoch: Some(3),
-            total_transitions: Some(4000.0),
+            total_transitions: Some(4000),
             iterations: Some(400),
             landing_last: p(3, 0.5),
             landing_best: p(1, 0.75),
@@ -858,7 +874,7 @@ mod tests {
         let t = summary_text(Path::new("runs/x"), &s, &["seg-0001.mcap: cut".into()]);
         for want in [
             "run dir:              runs/x\n",
-            "variant:              shared_td3_decoder\n",
+            "variant:              shared-td3\n",
             "seed:                 7\n",
             "segments read:        2 (resumed from checkpoint 300)\n",
             "epochs:               4 (last epoch 3)\n",

@@ -22,7 +22,12 @@ pub fn train(
 
 /// `trainer resume`: continues `run` from its newest valid checkpoint with `cfg`, its config
 /// with `overrides` applied.
-pub fn resume(run: &RunDir, cfg: TrainConfig, overrides: &[String], json: bool) -> anyhow::Result<()> {
+pub fn resume(
+    run: &RunDir,
+    cfg: TrainConfig,
+    overrides: &[String],
+    json: bool,
+) -> anyhow::Result<()> {
     let summary = crate::train::resume(run, cfg, overrides)?;
     report(&summary, json)
 }

@@ -131,7 +131,10 @@ impl CollectorHandle {
     /// The collector at rest: a running thread is stopped first (its report is returned).
     pub fn at_rest(&mut self) -> (Polled, MutexGuard<'_, Collector>) {
         let polled = self.stop();
-        let c = self.collector.lock().unwrap_or_else(PoisonError::into_inner);
+        let c = self
+            .collector
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         (polled, c)
     }
 }

@@ -25,7 +25,10 @@ pub fn bad_loss(s: &UpdateStats) -> Option<String> {
         ("decoder loss", s.decoder_loss),
     ]
     .into_iter()
-    .find_map(|(name, v)| v.filter(|v| !v.is_finite()).map(|v| format!("{name} is {v}")))
+    .find_map(|(name, v)| {
+        v.filter(|v| !v.is_finite())
+            .map(|v| format!("{name} is {v}"))
+    })
 }
 
 /// The first parameter value that is not finite, as `"parameter value #<index> is not finite"`.
@@ -55,7 +58,12 @@ mod tests {
             bad_parameter(&[0.0, f32::INFINITY, f32::NAN]).as_deref(),
             Some("parameter value #1 is not finite")
         );
-        let e = diverged("critic loss is NaN", 7, 2, Some(Path::new("r/checkpoints/5")));
+        let e = diverged(
+            "critic loss is NaN",
+            7,
+            2,
+            Some(Path::new("r/checkpoints/5")),
+        );
         assert_eq!(
             e.to_string(),
             "training diverged at learner iteration 7 (epoch 2): critic loss is NaN; the last good checkpoint is r/checkpoints/5; try a lower learner.lr"

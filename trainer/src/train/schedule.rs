@@ -277,8 +277,8 @@ impl Segment {
         };
         self.log
             .log(RUN_TOPIC, self.state.learner.iteration(), &record)?;
-        let max = at_rest(&mut self.collection, &mut self.collecting, &mut self.bars)
-            .max_transitions();
+        let max =
+            at_rest(&mut self.collection, &mut self.collecting, &mut self.bars).max_transitions();
         let c = &self.state.counters;
         self.bars.begin_run(
             &self.cfg.run,
@@ -325,13 +325,13 @@ impl Segment {
         counters.closed = true;
         // `update_to_data` iterations per transition; the fraction carries over to the next
         // epoch, so any ratio is kept on average.
-        (counters.budget, counters.budget_carry) =
-            if self.state.replay.len() >= run.learning_starts {
-                let owed = run.update_to_data * moved as f64 + counters.budget_carry;
-                (owed.floor() as u64, owed.fract())
-            } else {
-                (0, 0.0)
-            };
+        (counters.budget, counters.budget_carry) = if self.state.replay.len() >= run.learning_starts
+        {
+            let owed = run.update_to_data * moved as f64 + counters.budget_carry;
+            (owed.floor() as u64, owed.fract())
+        } else {
+            (0, 0.0)
+        };
         counters.done = 0;
         let (budget, total_transitions) = (counters.budget, counters.total_transitions);
         if run.mode == Mode::Overlapped {
@@ -379,8 +379,7 @@ impl Segment {
             rate,
         );
         self.last_epoch = Some(stats);
-        self.bars
-            .run_at(self.state.learner.iteration(), epoch + 1);
+        self.bars.run_at(self.state.learner.iteration(), epoch + 1);
         self.bars.begin_updates(budget, epoch);
         Ok(())
     }

@@ -82,7 +82,10 @@ impl State {
     }
 
     /// A checkpoint's files: this state and the collector's, by file name.
-    pub fn checkpoint_files(&self, collector: &Collector) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+    pub fn checkpoint_files(
+        &self,
+        collector: &Collector,
+    ) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
         let mut files = self.learner.state_files()?;
         files.extend(self.policy.state_files()?);
         files.push((REPLAY_FILE.into(), self.replay.to_bytes()));
@@ -126,6 +129,9 @@ impl State {
             .iter()
             .flat_map(|v| v.to_le_bytes())
             .collect();
-        (crc32fast::hash(&bytes), crc32fast::hash(&self.replay.to_bytes()))
+        (
+            crc32fast::hash(&bytes),
+            crc32fast::hash(&self.replay.to_bytes()),
+        )
     }
 }
