@@ -5,13 +5,14 @@
 //! appears in several segments the later segment wins (a resumed run repeats the steps between
 //! its checkpoint and the crash), and each series is ordered by step. A segment cut short by a
 //! crash yields the messages before the cut (everything up to the logger's last flush); one that
-//! yields nothing is skipped. Both are warned about and listed in the summary. Unknown topics
-//! and fields are ignored.
+//! yields nothing is skipped. Both are warned about and listed in the summary. Messages are
+//! read as [`crate::metrics`]' records (older segments' missing figures read as absent);
+//! unknown topics and fields are ignored.
 //!
 //! Merging and summarising ([`merge`], [`summarise`], [`summary_text`], [`plots`]) are pure;
-//! only [`run`], [`read_segment`](crate::mcaplog::read_segment) and [`write_plot`] touch files. The plots need a TrueType font
-//! at run time (plotters' `ab_glyph`): `$WINGMAN_REPORT_FONT`, else DejaVu Sans (Debian package
-//! `fonts-dejavu-core`) or one of a few other system fonts.
+//! only [`run`], [`read_segment`](crate::mcaplog::read_segment) and [`write_plot`] touch files.
+//! The plots need a TrueType font at run time (plotters' `ab_glyph`): `$WINGMAN_REPORT_FONT`,
+//! else DejaVu Sans (Debian package `fonts-dejavu-core`) or one of a few other system fonts.
 
 use crate::error::bad_input;
 use crate::mcaplog::read_segment;
@@ -921,7 +922,7 @@ mod tests {
     #[test]
     fn writes_plots_and_summary_from_segments_one_cut_short() {
         let run_dir = temp_dir("e2e");
-        let logs = run_dir.join("logs");
+        let logs = RunDir::new(&run_dir).logs();
         std::fs::create_dir_all(&logs).unwrap();
         // Segment 0: complete; epochs 0..=3, updates every 100 iterations.
         let mut log = Logger::new(&logs.join("seg-0000.mcap")).unwrap();
@@ -977,7 +978,7 @@ mod tests {
         assert!(cut_seg.error.is_some());
 
         run(&run_dir, None, true).unwrap();
-        let out = run_dir.join("report");
+        let out = RunDir::new(&run_dir).report();
         for (name, panels) in [
             ("success.png", 1),
             ("cost.png", 2),
@@ -1045,9 +1046,10 @@ mod tests {
             );
         };
         check("no run dir");
-        std::fs::create_dir_all(run_dir.join("logs")).unwrap();
+        let logs = RunDir::new(&run_dir).logs();
+        std::fs::create_dir_all(&logs).unwrap();
         check("empty logs dir");
-        let mut log = Logger::new(&run_dir.join("logs/seg-0000.mcap")).unwrap();
+        let mut log = Logger::new(&logs.join("seg-0000.mcap")).unwrap();
         log.log(RUN_TOPIC, 0, &run_msg(0, None)).unwrap();
         log.finish().unwrap();
         check("no epochs");
