@@ -6,7 +6,7 @@
 //! default scheme: uniform in +-1/sqrt(fan_in)), not from burn's global RNG, so that the same
 //! config gives the same weights bit for bit, whatever else runs in the process.
 //!
-//! Default dims (envsim's observations, see `docs/notes/issue-4.md`):
+//! Default dims (envsim's observations, see `docs/learner.md`):
 //! `s_T` record 36 = previous mean latent 24 + user's previous action 5 + assistant's previous
 //! action 7; `s_A` 29 = latent 24 + user's action 5; `s_C` 63 = 39 privileged values + latent 24;
 //! action 7; decoder targets `y` 9.

@@ -351,7 +351,7 @@ mod tests {
     /// (1 000 env steps x 4 envs, 4 000 iterations). Measured on the evaluation episodes: zero
     /// force 128.4, the best memoryless law `u = -k x` 17.3, a full-state PD law 2.8; the
     /// untrained actor ~135, the trained one 3.0-4.3 over seeds 1-5 (curve in
-    /// `docs/notes/issue-4.md`).
+    /// `docs/learner.md`).
     const RETURN_THRESHOLD: f32 = 8.0;
 
     #[test]
