@@ -3,8 +3,9 @@
 //! From the bottom up:
 //! 1. foundation: `fsio`, `stats`, `checkpoint`, `modbytes`: no other module of the crate;
 //! 2. learning libraries: `rl`, `perception`: the foundation only, typed errors (no `anyhow`);
-//! 3. application: the training server `train`, `protocol`, `config`, `records`, `mcaplog`,
-//!    `metrics`, `error`, `output`, `progress`, `logging`: anything below, no command;
+//! 3. application: the training server `train`, `protocol`, `evaluation`, `config`, `records`,
+//!    `mcaplog`, `metrics`, `plot`, `error`, `output`, `progress`, `logging`: anything below, no
+//!    command;
 //! 4. commands (`commands::*`): anything below; no command imports another command;
 //! 5. the CLI layer (`cli`, `main`): everything, and the only place that knows clap.
 
@@ -13,8 +14,18 @@ use std::path::{Path, PathBuf};
 const FOUNDATION: &[&str] = &["fsio", "stats", "checkpoint", "modbytes"];
 const LEARNING: &[&str] = &["rl", "perception"];
 const APPLICATION: &[&str] = &[
-    "train", "protocol", "config", "records", "mcaplog", "metrics", "error", "output", "progress",
+    "train",
+    "protocol",
+    "config",
+    "records",
+    "mcaplog",
+    "metrics",
+    "error",
+    "output",
+    "progress",
     "logging",
+    "plot",
+    "evaluation",
 ];
 
 /// Every `.rs` file under `dir`.
