@@ -57,8 +57,10 @@ pub enum Command {
     Resume(ResumeArgs),
     /// Plot a run's MCAP curves to PNGs and write a one-page summary.
     Report(ReportArgs),
-    /// Fly the paper's validation protocol with a checkpoint's assistant beside the pilot.
+    /// Fly the paper's validation protocol with an assistant beside the pilot, and alone.
     Eval(EvalArgs),
+    /// Write a checkpoint's assistant (policy, frozen encoder, config) to its own directory.
+    Export(ExportArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
     Baseline(BaselineArgs),
     /// Benchmarks of the hot paths.
@@ -117,23 +119,65 @@ pub struct ReportArgs {
     pub json: JsonArg,
 }
 
+/// `trainer eval`'s assistants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AssistantArg {
+    /// The target's trained policy (a run directory's checkpoint, or an exported assistant).
+    Policy,
+    /// No assistant: the pilot alone in both flights (`trainer baseline`'s figures).
+    None,
+    /// Repeats the pilot's own action, photo request included: checks the assisted path.
+    Mirror,
+    /// No motion, no lights, no photo: what blending alone costs the pilot.
+    Zero,
+}
+
+/// The protocol is flown twice, with the assistant and by the pilot alone, on the same env
+/// config and seeds. Figures per beta and task kind (defined in the docs, docs/evaluation.md):
+/// success rate = successes / tasks flown, where a task still open at the time limit (or never
+/// reached) and an inspection given up for want of a capture are failures; position and yaw
+/// error, time and distance per initial distance over the tasks that ended with a landing or a
+/// capture; captures per pilot request (assisted only) and steps from request to capture.
+/// Averages are means over betas.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The run directory of `trainer train`.
-    pub run_dir: PathBuf,
-    /// Checkpoint step to evaluate (default: the newest valid one).
+    /// A run directory of `trainer train` or an exported assistant (`trainer export`);
+    /// optional for `--assistant none|mirror|zero` (then `--config` gives the env).
+    pub target: Option<PathBuf>,
+    /// Who flies beside the pilot.
+    #[arg(long, value_enum, default_value_t = AssistantArg::Policy)]
+    pub assistant: AssistantArg,
+    /// Checkpoint step of a run directory (default: the newest valid one).
     #[arg(long, value_name = "STEP")]
     pub checkpoint: Option<u64>,
+    /// Without a target: the config whose `[env]` is flown (an env or a training config).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Change the env for the evaluation only, e.g. `--set env.max_steps=900` (only `env.*`;
+    /// the target is not modified).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
     /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
     #[arg(long, default_value_t = 0.01)]
     pub beta_step: f32,
-    /// One CSV row per beta (default: `RUN_DIR/eval/<step>.csv`).
-    #[arg(long, value_name = "FILE.csv")]
+    /// Output directory [default: RUN_DIR/eval/<step>-<assistant>, else
+    /// runs/eval/<name>-<assistant>].
+    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Change the env for the evaluation only, e.g. `--set env.max_steps=900` (only `env.*`;
-    /// the run directory is not modified).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The run directory of `trainer train`.
+    pub run_dir: PathBuf,
+    /// Checkpoint step (default: the newest valid one).
+    #[arg(long, value_name = "STEP")]
+    pub checkpoint: Option<u64>,
+    /// The assistant's directory (created; e.g. `assets/assistant`).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -307,14 +351,27 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::train::resume(&run, cfg, &a.overrides, a.json.json)
         }
         Command::Report(a) => commands::report::run(&a.run_dir, a.out.as_deref(), a.json.json),
-        Command::Eval(a) => commands::eval::run(&commands::eval::EvalRequest {
-            run_dir: a.run_dir,
-            checkpoint: a.checkpoint,
-            beta_step: a.beta_step,
-            out: a.out,
-            overrides: a.overrides,
-            json: a.json.json,
-        }),
+        Command::Eval(a) => {
+            use crate::evaluation::Reference;
+            use commands::eval::AssistantChoice;
+            let assistant = match a.assistant {
+                AssistantArg::Policy => AssistantChoice::Policy,
+                AssistantArg::None => AssistantChoice::Reference(Reference::None),
+                AssistantArg::Mirror => AssistantChoice::Reference(Reference::Mirror),
+                AssistantArg::Zero => AssistantChoice::Reference(Reference::Zero),
+            };
+            commands::eval::run(&commands::eval::EvalRequest {
+                target: a.target,
+                assistant,
+                checkpoint: a.checkpoint,
+                config: a.config,
+                overrides: a.overrides,
+                beta_step: a.beta_step,
+                out: a.out,
+                json: a.json.json,
+            })
+        }
+        Command::Export(a) => commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.json.json),
         Command::Baseline(a) => {
             let env = a.config.env()?;
             commands::baseline::run(&env, a.beta_step, a.out.as_deref(), a.json.json)

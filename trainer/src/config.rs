@@ -70,8 +70,23 @@ pub fn validate_env(env: &EnvConfig) -> Result<(), Invalid> {
 
 pub use crate::perception::config::validate_env_and_renderer;
 
-/// Loads an [`EnvOnlyConfig`] and validates the environment.
+/// Loads the environment of a config file: an [`EnvOnlyConfig`], or the `[env]` of a
+/// training config (a file with other sections is loaded and validated whole as a
+/// [`crate::train::config::TrainConfig`], so `trainer baseline --config configs/smoke.toml`
+/// flies the smoke run's env, and a typo anywhere in it is still an error).
 pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {
+    let training = match file {
+        Some(path) => std::fs::read_to_string(path)
+            .ok()
+            .and_then(|text| text.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.keys().any(|k| k != "env")),
+        None => false,
+    };
+    if training {
+        let cfg: crate::train::config::TrainConfig =
+            load_valid(file, overrides, crate::train::config::TrainConfig::validate)?;
+        return Ok(cfg.env);
+    }
     let cfg: EnvOnlyConfig = load_valid(file, overrides, |c: &EnvOnlyConfig| validate_env(&c.env))?;
     Ok(cfg.env)
 }

@@ -18,6 +18,46 @@ pub const EPOCH_TOPIC: &str = "train/epoch";
 pub const UPDATE_TOPIC: &str = "train/update";
 /// Topic of [`RunRecord`].
 pub const RUN_TOPIC: &str = "train/run";
+/// Topic of [`EvalBetaRecord`] in `trainer eval`'s `eval.mcap`.
+pub const EVAL_BETA_TOPIC: &str = "eval/beta";
+/// Topic of [`EvalSummaryRecord`] in `trainer eval`'s `eval.mcap`.
+pub const EVAL_SUMMARY_TOPIC: &str = "eval/summary";
+
+/// `eval/beta`: one beta of one flight of `trainer eval` (step: the beta's index); the figures
+/// of `envsim::validation::BetaResult`, undefined ones as `null`. Written for plotting tools;
+/// the trainer itself reads `summary.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalBetaRecord<'a> {
+    /// `assisted` or `unassisted`.
+    pub flight: &'a str,
+    #[serde(flatten)]
+    pub result: &'a envsim::validation::BetaResult,
+}
+
+impl<'a> EvalBetaRecord<'a> {
+    pub fn of(flight: &'a str, result: &'a envsim::validation::BetaResult) -> Self {
+        Self { flight, result }
+    }
+}
+
+/// `eval/summary`: both flights' figures averaged over betas (step 0).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummaryRecord<'a> {
+    pub assisted: &'a crate::protocol::Figures,
+    pub unassisted: &'a crate::protocol::Figures,
+}
+
+impl<'a> EvalSummaryRecord<'a> {
+    pub fn of(
+        assisted: &'a crate::protocol::Figures,
+        unassisted: &'a crate::protocol::Figures,
+    ) -> Self {
+        Self {
+            assisted,
+            unassisted,
+        }
+    }
+}
 
 /// `train/run`: one per run segment, at its start (step: the learner iteration).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -513,6 +513,7 @@ mod tests {
     use super::*;
     use crate::mcaplog::Logger;
     use serde_json::json;
+    use std::path::PathBuf;
 
     /// A `train/epoch` value (without `step`), with a field of a later version.
     fn epoch(e: u64, landing: f64, inspection: f64, cost: f64) -> Value {

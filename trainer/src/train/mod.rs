@@ -48,6 +48,7 @@ use self::summary::Summary;
 use crate::error::bad_input;
 use crate::perception::encoder::FrozenEncoder;
 use anyhow::Context;
+use std::path::Path;
 
 /// A new run in `run` (which must not hold one), configured by `cfg` as `invocation` records,
 /// trained to its end or until stopped.
@@ -136,14 +137,18 @@ pub fn resume(run: &RunDir, cfg: TrainConfig, overrides: &[String]) -> anyhow::R
     segment.run_to_end()
 }
 
-/// The perception and acting of a run directory: its copy of the frozen encoder (checked
-/// against the config's cameras) and a renderer of the config's rig.
-pub(crate) fn open_acting(run: &RunDir, cfg: &TrainConfig) -> anyhow::Result<acting::Acting> {
+/// The perception and acting of a run directory or an exported assistant: the frozen encoder
+/// in `encoder_dir` (checked against the cameras of `cfg`, read from `config_file`) and a
+/// renderer of the config's rig.
+pub fn open_acting(
+    encoder_dir: &Path,
+    config_file: &Path,
+    cfg: &TrainConfig,
+) -> anyhow::Result<acting::Acting> {
     let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
-    let encoder_dir = run.encoder();
-    let encoder = FrozenEncoder::load(&encoder_dir, &plain)
+    let encoder = FrozenEncoder::load(encoder_dir, &plain)
         .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
-    check_encoder(cfg, &encoder, &run.config().display().to_string())?;
+    check_encoder(cfg, &encoder, &config_file.display().to_string())?;
     let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
     let renderer = renderer::Renderer::new(&cfg.renderer, &rig)?;
     tracing::info!("renderer: {}", renderer.adapter().name);

@@ -119,9 +119,9 @@ impl RunDir {
         self.root.join("logs")
     }
 
-    /// `trainer eval`'s default CSV for checkpoint `step`.
-    pub fn eval_csv(&self, step: u64) -> PathBuf {
-        self.root.join("eval").join(format!("{step}.csv"))
+    /// `trainer eval`'s default output directory `eval/<name>`.
+    pub fn eval_dir(&self, name: &str) -> PathBuf {
+        self.root.join("eval").join(name)
     }
 
     /// `trainer report`'s default output directory.

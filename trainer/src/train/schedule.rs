@@ -123,7 +123,7 @@ impl Segment {
     pub fn open(run: &RunDir, lock: RunLock, cfg: TrainConfig) -> anyhow::Result<Self> {
         let device =
             crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
-        let acting = super::open_acting(run, &cfg)?;
+        let acting = super::open_acting(&run.encoder(), &run.config(), &cfg)?;
         let state = State::new(&cfg, &device);
         let collector = Collector::new(
             cfg.env.clone(),
