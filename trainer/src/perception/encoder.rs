@@ -8,6 +8,7 @@
 
 use super::config::CmSvaeConfig;
 use super::dataset::{Dims, push_inputs};
+use super::fast::FastEncoder;
 use super::model::Encoder;
 use anyhow::{Context, ensure};
 use burn::module::Module;
@@ -37,6 +38,8 @@ pub struct FrozenEncoder {
     pub meta: EncoderMeta,
     device: Device,
     scratch: Vec<f32>,
+    /// The forward pass `encode` runs, with the weights of `encoder`.
+    fast: FastEncoder,
 }
 
 impl FrozenEncoder {
@@ -48,11 +51,13 @@ impl FrozenEncoder {
             .into_iter()
             .next()
             .expect("the encoder has parameters");
+        let fast = FastEncoder::new(&encoder, meta.dims, meta.model.depth_max_m);
         Self {
             encoder,
             meta,
             device,
             scratch: Vec::new(),
+            fast,
         }
     }
 
@@ -135,8 +140,14 @@ impl FrozenEncoder {
         ))
     }
 
-    /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient.
+    /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient
+    /// (the fast path, [`FastEncoder`]).
     pub fn encode(&mut self, cams: &ImageBatch) -> anyhow::Result<Vec<f32>> {
+        Ok(self.fast.encode(cams)?.to_vec())
+    }
+
+    /// [`encode`](Self::encode) through burn's forward pass (the reference of the fast path).
+    pub fn encode_burn(&mut self, cams: &ImageBatch) -> anyhow::Result<Vec<f32>> {
         let x = self.input(cams)?; // [2n, 2, H, W]
         let (mu, _) = self.encoder.forward(x); // [n, latent]
         Ok(mu.into_data().try_to_vec::<f32>().expect("f32 latents"))
@@ -160,7 +171,7 @@ impl FrozenEncoder {
             out.len(),
             cams.images
         );
-        let mu = self.encode(cams)?;
+        let mu = self.fast.encode(cams)?;
         for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
             row.copy_from_slice(src);
         }

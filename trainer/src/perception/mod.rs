@@ -6,11 +6,13 @@
 //!   `p_G`, `p_D`, `p_S` and the five-term loss;
 //! - [`train`]: optimisation steps and resumable checkpoints;
 //! - [`encoder`]: the frozen encoder of the policy loop (mean latent, batched, no autodiff);
+//! - [`fast`]: the frozen encoder's forward pass on the CPU without burn, which it runs;
 //! - [`grid`]: the PNG grid of inputs and reconstructions.
 
 pub mod config;
 pub mod dataset;
 pub mod encoder;
+pub mod fast;
 pub mod grid;
 pub mod model;
 pub mod train;
