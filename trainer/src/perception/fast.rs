@@ -69,7 +69,11 @@ impl ConvW {
         let [co, ci, k, k2] = conv.weight.val().dims();
         assert!(k == k2 && conv.padding == k / 2 && ci <= cin);
         let src = values(conv.weight.val());
-        let cb = if pad_to(co, LANES) % 16 == 0 { 16 } else { 8 };
+        let cb = if pad_to(co, LANES).is_multiple_of(16) {
+            16
+        } else {
+            8
+        };
         let cout = pad_to(co, cb);
         let mut w = vec![0.0; cout * k * k * cin];
         for o in 0..co {
@@ -106,6 +110,7 @@ trait Lanes: Copy {
     /// `a * b + c`
     fn madd(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
     fn add(self, a: Self::V, b: Self::V) -> Self::V;
+    fn max(self, a: Self::V, b: Self::V) -> Self::V;
     fn relu(self, a: Self::V) -> Self::V;
     fn store(self, a: Self::V, out: &mut [f32; 8]);
     /// Scalar `a * b + c`, fused where `madd` is.
@@ -126,12 +131,25 @@ impl Lanes for Plain {
         [x; 8]
     }
     #[inline(always)]
-    fn madd(self, a: [f32; 8], b: [f32; 8], c: [f32; 8]) -> [f32; 8] {
-        std::array::from_fn(|l| c[l] + a[l] * b[l])
+    fn madd(self, a: [f32; 8], b: [f32; 8], mut c: [f32; 8]) -> [f32; 8] {
+        for l in 0..8 {
+            c[l] += a[l] * b[l];
+        }
+        c
     }
     #[inline(always)]
-    fn add(self, a: [f32; 8], b: [f32; 8]) -> [f32; 8] {
-        std::array::from_fn(|l| a[l] + b[l])
+    fn add(self, mut a: [f32; 8], b: [f32; 8]) -> [f32; 8] {
+        for l in 0..8 {
+            a[l] += b[l];
+        }
+        a
+    }
+    #[inline(always)]
+    fn max(self, mut a: [f32; 8], b: [f32; 8]) -> [f32; 8] {
+        for l in 0..8 {
+            a[l] = a[l].max(b[l]);
+        }
+        a
     }
     #[inline(always)]
     fn relu(self, a: [f32; 8]) -> [f32; 8] {
@@ -179,6 +197,7 @@ enum Start {
 
 /// `out (+)= conv(input) + bias`, optionally rectified. `input` is padded by the convolution's
 /// padding (`inp.pad == k / 2`).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn conv<S: Lanes>(
     s: S,
@@ -308,7 +327,10 @@ fn tile<S: Lanes, const NV: usize, const T: usize>(
     // One kernel row reads `k * cin` consecutive inputs (NHWC): kernel columns and channels.
     let (k, span) = (c.k, c.k * c.cin);
     let in_row = inp.row() * c.cin;
-    let bias: [S::V; NV] = std::array::from_fn(|v| s.load(&b[v]));
+    let mut bias = [s.splat(0.0); NV];
+    for v in 0..NV {
+        bias[v] = s.load(&b[v]);
+    }
     let mut acc = [bias; T];
     if start == Start::AddToOutput {
         for t in 0..T {
@@ -325,7 +347,10 @@ fn tile<S: Lanes, const NV: usize, const T: usize>(
             px[t] = &input[base[t] + ky * in_row..][..span];
         }
         for j in 0..span {
-            let wv: [S::V; NV] = std::array::from_fn(|v| s.load(&wk[j * NV + v]));
+            let mut wv = [s.splat(0.0); NV];
+            for v in 0..NV {
+                wv[v] = s.load(&wk[j * NV + v]);
+            }
             for t in 0..T {
                 let x = s.splat(px[t][j]);
                 for v in 0..NV {
@@ -347,34 +372,43 @@ fn tile<S: Lanes, const NV: usize, const T: usize>(
 
 /// 3 x 3 stride-2 max pool with padding 1 (padding never wins) of `src` (`sm`, unpadded):
 /// the result as is into `raw` and rectified into `relu` (`rm`, padded by 1).
-fn max_pool(src: &[f32], sm: Map, raw: &mut [f32], relu: &mut [f32], rm: Map) {
-    let c = sm.c;
+#[inline(always)]
+fn max_pool<S: Lanes>(l: S, src: &[f32], sm: Map, raw: &mut [f32], relu: &mut [f32], rm: Map) {
     relu[..rm.len()].fill(0.0);
     for yo in 0..rm.h {
+        let ys = (2 * yo).saturating_sub(1)..(2 * yo + 2).min(sm.h);
         for xo in 0..rm.w {
-            let o = &mut raw[(yo * rm.w + xo) * c..][..c];
-            o.fill(f32::NEG_INFINITY);
-            for y in (2 * yo).saturating_sub(1)..(2 * yo + 2).min(sm.h) {
-                for x in (2 * xo).saturating_sub(1)..(2 * xo + 2).min(sm.w) {
-                    for (m, v) in o.iter_mut().zip(&src[sm.at(y, x)..][..c]) {
-                        *m = m.max(*v);
+            let xs = (2 * xo).saturating_sub(1)..(2 * xo + 2).min(sm.w);
+            for v in 0..sm.c / 8 {
+                let mut m = l.splat(f32::NEG_INFINITY);
+                for y in ys.clone() {
+                    for x in xs.clone() {
+                        let px = src[sm.at(y, x) + 8 * v..][..8].try_into().expect("8 lanes");
+                        m = l.max(m, l.load(px));
                     }
                 }
-            }
-            for (r, v) in relu[rm.at(yo, xo)..][..c].iter_mut().zip(&*o) {
-                *r = v.max(0.0);
+                let o = (yo * rm.w + xo) * sm.c + 8 * v;
+                l.store(m, (&mut raw[o..][..8]).try_into().expect("8 lanes"));
+                let o = rm.at(yo, xo) + 8 * v;
+                l.store(
+                    l.relu(m),
+                    (&mut relu[o..][..8]).try_into().expect("8 lanes"),
+                );
             }
         }
     }
 }
 
 /// `dst` (`dm`, padded by 1) = zero-padded ReLU of `src` (unpadded, same size).
-fn relu_pad(src: &[f32], dst: &mut [f32], dm: Map) {
+#[inline(always)]
+fn relu_pad<S: Lanes>(l: S, src: &[f32], dst: &mut [f32], dm: Map) {
     dst[..dm.len()].fill(0.0);
-    for y in 0..dm.h {
-        let s = &src[y * dm.w * dm.c..][..dm.w * dm.c];
-        for (d, v) in dst[dm.at(y, 0)..][..dm.w * dm.c].iter_mut().zip(s) {
-            *d = v.max(0.0);
+    let (src, _) = src[..dm.h * dm.w * dm.c].as_chunks::<8>();
+    let per_row = dm.w * dm.c / 8;
+    for (y, row) in src.chunks_exact(per_row).enumerate() {
+        let (d, _) = dst[dm.at(y, 0)..][..dm.w * dm.c].as_chunks_mut::<8>();
+        for (d, v) in d.iter_mut().zip(row) {
+            l.store(l.relu(l.load(v)), d);
         }
     }
 }
@@ -575,6 +609,7 @@ impl Net {
         );
         let first = self.blocks[0].inp;
         max_pool(
+            l,
             &s.stem,
             self.stem_out,
             &mut s.x_raw,
@@ -622,7 +657,7 @@ impl Net {
                 i == last,
             );
             if i < last {
-                relu_pad(&s.z, &mut s.x_relu, Map { pad: 1, ..b.out });
+                relu_pad(l, &s.z, &mut s.x_relu, Map { pad: 1, ..b.out });
                 std::mem::swap(&mut s.x_raw, &mut s.z);
             }
         }
@@ -741,6 +776,10 @@ mod avx2 {
         #[inline(always)]
         fn add(self, a: __m256, b: __m256) -> __m256 {
             unsafe { _mm256_add_ps(a, b) }
+        }
+        #[inline(always)]
+        fn max(self, a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_max_ps(a, b) }
         }
         #[inline(always)]
         fn relu(self, a: __m256) -> __m256 {
@@ -995,10 +1034,11 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/perception/encoder");
         let mut enc = FrozenEncoder::load(&dir, &Device::flex()).unwrap();
         let d = enc.meta.dims;
-        let mut rig_cfg = envsim::camera::CameraRigConfig::default();
-        rig_cfg.width = d.cam_width as u32;
-        rig_cfg.height = d.cam_height as u32;
-        let rig = CameraRig::new(&rig_cfg);
+        let rig = CameraRig::new(&envsim::camera::CameraRigConfig {
+            width: d.cam_width as u32,
+            height: d.cam_height as u32,
+            ..Default::default()
+        });
         let mut r = Renderer::new(&RendererConfig::default(), &rig).expect("a renderer adapter");
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let scenes: Vec<_> = (0..4)
