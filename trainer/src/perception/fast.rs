@@ -6,13 +6,13 @@
 //!   8 with zero weights and biases, so the extra channels stay exactly zero throughout.
 //! - A convolution is direct: each output pixel's accumulators are one or two 8-lane vectors of
 //!   output channels, `T` output pixels at a time share every weight load, and the inputs sit in
-//!   zero-padded buffers, so the inner loops have no bounds tests. Bias, ReLU and the residual
+//!   zero-padded buffers, so the inner loops have no edge cases. Bias, ReLU and the residual
 //!   sum are fused into the convolutions; the max pool writes the block input twice (as is,
 //!   for the shortcut, and rectified and padded, for the first convolution).
 //! - The dense head reads the NHWC features through a row permutation of the hidden layer's
 //!   weights made at load, skips the features that ReLU zeroed, and computes only `mu`.
 //! - Views run in parallel on rayon, one chunk of views per thread, each chunk with its own
-//!   buffers, kept across calls: after the first call of a batch size nothing is allocated.
+//!   buffers, kept across calls: once a batch of the largest size has run, nothing is allocated.
 //!   Every view's arithmetic is the same whatever the thread count, so latents do not depend on
 //!   it; they match burn's to float rounding (the sums run in another order).
 //! - The kernels are written once over 8-lane vectors ([`Lanes`]): portable Rust, and on x86-64
@@ -256,17 +256,18 @@ fn conv_blocks<S: Lanes, const NV: usize, const T: usize>(
 /// Walks the output pixels in row-major order: where each one's receptive field starts in the
 /// input and where it goes in the output.
 struct Pixels {
-    y: usize,
+    /// Column of the next pixel, of `w`.
     x: usize,
     w: usize,
-    /// Input step of one output column, and of one output row less a row's columns.
-    col_step: usize,
-    row_step: usize,
+    /// The next pixel's receptive field (input index) and output index.
     base: usize,
     dst: usize,
-    /// Output step at the end of a row (its padding).
-    dst_row_gap: usize,
+    /// Input steps: to the next column, and from past a row's last column to the next row.
+    col_step: usize,
+    row_step: usize,
+    /// Output steps: to the next column, and over a row's padding.
     dst_col: usize,
+    dst_row_gap: usize,
 }
 
 impl Pixels {
@@ -274,15 +275,14 @@ impl Pixels {
     fn new(c: &ConvW, inp: Map, om: Map, channel0: usize) -> Self {
         let col_step = c.stride * c.cin;
         Self {
-            y: 0,
             x: 0,
             w: om.w,
-            col_step,
-            row_step: c.stride * inp.row() * c.cin - om.w * col_step,
             base: 0,
             dst: om.at(0, 0) + channel0,
-            dst_row_gap: 2 * om.pad * om.c,
+            col_step,
+            row_step: c.stride * inp.row() * c.cin - om.w * col_step,
             dst_col: om.c,
+            dst_row_gap: 2 * om.pad * om.c,
         }
     }
 
@@ -298,7 +298,6 @@ impl Pixels {
             self.dst += self.dst_col;
             if self.x == self.w {
                 self.x = 0;
-                self.y += 1;
                 self.base += self.row_step;
                 self.dst += self.dst_row_gap;
             }
@@ -883,10 +882,6 @@ impl FastEncoder {
             .zip(self.scratch.par_iter_mut())
             .for_each(|((m, f), s)| net.heads(f, s, m));
         Ok(&self.mu)
-    }
-
-    pub fn latent(&self) -> usize {
-        self.net.latent
     }
 }
 
