@@ -9,6 +9,7 @@
 use super::config::CmSvaeConfig;
 use super::dataset::{Dims, push_inputs, write_file};
 use super::error::{PerceptionError, Result};
+use super::fast::FastEncoder;
 use super::model::Encoder;
 use crate::modbytes;
 use burn::module::Module;
@@ -41,6 +42,8 @@ pub struct FrozenEncoder {
     pub meta: EncoderMeta,
     device: Device,
     scratch: Vec<f32>,
+    /// The forward pass `encode` runs, with the weights of `encoder`.
+    fast: FastEncoder,
 }
 
 impl FrozenEncoder {
@@ -52,11 +55,13 @@ impl FrozenEncoder {
             .into_iter()
             .next()
             .expect("the encoder has parameters");
+        let fast = FastEncoder::new(&encoder, meta.dims, meta.model.depth_max_m);
         Self {
             encoder,
             meta,
             device,
             scratch: Vec::new(),
+            fast,
         }
     }
 
@@ -143,8 +148,18 @@ impl FrozenEncoder {
         ))
     }
 
-    /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient.
+    /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient
+    /// (the fast path, [`FastEncoder`]).
     pub fn encode(&mut self, cams: &ImageBatch) -> Result<Vec<f32>> {
+        Ok(self
+            .fast
+            .encode(cams)
+            .map_err(|e| PerceptionError::Input(e.to_string()))?
+            .to_vec())
+    }
+
+    /// [`encode`](Self::encode) through burn's forward pass (the reference of the fast path).
+    pub fn encode_burn(&mut self, cams: &ImageBatch) -> Result<Vec<f32>> {
         let x = self.input(cams)?; // [2n, 2, H, W]
         let (mu, _) = self.encoder.forward(x); // [n, latent]
         Ok(mu.into_data().try_to_vec::<f32>().expect("f32 latents"))
@@ -169,7 +184,10 @@ impl FrozenEncoder {
                 cams.images
             )));
         }
-        let mu = self.encode(cams)?;
+        let mu = self
+            .fast
+            .encode(cams)
+            .map_err(|e| PerceptionError::Input(e.to_string()))?;
         for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
             row.copy_from_slice(src);
         }

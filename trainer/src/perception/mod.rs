@@ -6,6 +6,7 @@
 //!   `p_G`, `p_D`, `p_S` and the five-term loss;
 //! - [`train`]: optimisation steps and resumable checkpoints (a [`crate::checkpoint::Store`]);
 //! - [`encoder`]: the frozen encoder of the policy loop (mean latent, batched, no autodiff);
+//! - [`fast`]: the frozen encoder's forward pass on the CPU without burn, which it runs;
 //! - [`grid`]: the PNG grid of inputs and reconstructions;
 //! - [`error`]: [`PerceptionError`], which tells bad input from internal failures.
 
@@ -13,6 +14,7 @@ pub mod config;
 pub mod dataset;
 pub mod encoder;
 pub mod error;
+pub mod fast;
 pub mod grid;
 pub mod model;
 pub mod train;
