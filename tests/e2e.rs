@@ -95,3 +95,65 @@ fn bench_env_reports_steps_per_second() {
     assert!(j["env_steps_per_s"].as_f64().unwrap() > 0.0);
     assert_eq!(j["num_envs"].as_u64(), Some(4));
 }
+
+/// The reference assistants check the assisted path: `none` is `trainer baseline`, and the
+/// mirror (the pilot's own action as the assistant's) reproduces the pilot alone to the bit
+/// once the one rule of assisted flight it meets is out of play (stick jitter: the pilot reads
+/// the assistant's motion against its own stick).
+#[test]
+fn reference_assistants_reproduce_the_unassisted_pilot() {
+    let dir = scratch("reference-assistants");
+    let d = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    let grid = ["--beta-step", "0.25", "--json"];
+    let with = |extra: &[&str]| {
+        let args: Vec<&str> = extra.iter().chain(&grid).copied().collect();
+        let out = trainer(&args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        last_json(&out)
+    };
+    let base = with(&["baseline", "--out", &d("baseline.csv")]);
+    let none = with(&["eval", "--assistant", "none", "--out", &d("none")]);
+    let read = |p: &str| std::fs::read_to_string(p).unwrap();
+    assert_eq!(read(&d("baseline.csv")), read(&d("none/unassisted.csv")));
+    assert_eq!(
+        read(&d("none/assisted.csv")),
+        read(&d("none/unassisted.csv"))
+    );
+    assert_eq!(none["landing_success"], base["landing_success"]);
+    assert_eq!(none["inspection_success"], base["inspection_success"]);
+    assert_eq!(none["episodes"], 30, "one flight of 5 betas x 6 missions");
+
+    let jitter = "env.pilot.stick_jitter_std=0";
+    let mirror = with(&[
+        "eval",
+        "--assistant",
+        "mirror",
+        "--set",
+        jitter,
+        "--out",
+        &d("mirror"),
+    ]);
+    assert_eq!(read(&d("mirror/assisted.csv")).lines().count(), 6);
+    assert_eq!(
+        mirror["assisted"]["landing"],
+        mirror["unassisted"]["landing"]
+    );
+    assert_eq!(
+        mirror["assisted"]["inspection"],
+        mirror["unassisted"]["inspection"]
+    );
+    assert_eq!(
+        mirror["capture_request_ratio"], 1.0,
+        "a capture for every request"
+    );
+    assert_eq!(mirror["episodes"], 60);
+
+    let zero = with(&["eval", "--assistant", "zero", "--out", &d("zero")]);
+    assert_eq!(zero["inspection_success"], 0.0, "no photo, no inspection");
+    assert_eq!(zero["unassisted_landing_success"], base["landing_success"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -537,46 +537,93 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
 }
 
 #[test]
-fn eval_flies_the_validation_protocol_with_a_checkpoint_deterministically() {
-    if !slow("eval_flies_the_validation_protocol_with_a_checkpoint_deterministically") {
+fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
+    if !slow("eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it") {
         return;
     }
     let (ref_dir, _) = reference();
     let run = ref_dir.to_str().unwrap();
-    let csv = scratch("eval").with_extension("csv");
-    let args = [
-        "eval",
-        run,
-        "--beta-step",
-        "0.5",
-        "--json",
-        "--out",
-        csv.to_str().unwrap(),
-        "--set",
-        "env.max_steps=120",
-    ];
-    let a = run_ok(&args.map(String::from));
-    assert_eq!(a["episodes"], 18, "3 betas x 6 missions: {a}");
-    assert_eq!(a["betas"], 3);
-    assert!(a["env_steps"].as_u64().unwrap() > 0);
-    for k in ["landing_success", "inspection_success"] {
-        let v = a[k].as_f64().unwrap();
-        assert!((0.0..=1.0).contains(&v), "{k}: {v}");
-    }
-    let text = std::fs::read_to_string(&csv).unwrap();
-    assert_eq!(text.lines().count(), 4, "header + 3 betas:\n{text}");
-    assert!(a["checkpoint"].as_str().unwrap().contains("checkpoints/"));
-    // The same checkpoint flies the same episodes.
-    let b = run_ok(&args.map(String::from));
+    let out = scratch("eval");
+    let o = out.to_str().unwrap();
+    let protocol = ["--beta-step", "0.5", "--set", "env.max_steps=120", "--json"];
+    let args: Vec<String> = ["eval", run, "--out", o]
+        .iter()
+        .chain(&protocol)
+        .map(|s| s.to_string())
+        .collect();
+    let a = run_ok(&args);
     for k in [
         "landing_success",
         "inspection_success",
-        "env_steps",
-        "iteration",
+        "unassisted_landing_success",
+        "unassisted_inspection_success",
+        "capture_request_ratio",
+        "request_to_capture_steps",
+        "paper_landing_success",
+        "paper_unassisted_landing_success",
     ] {
-        assert_eq!(a[k], b[k], "{k}");
+        assert!(a.get(k).is_some(), "key {k} in {a}");
     }
-    assert_eq!(std::fs::read_to_string(&csv).unwrap(), text);
+    assert_eq!(a["episodes"], 36, "3 betas x 6 missions, twice: {a}");
+    assert_eq!(
+        (a["betas"].as_u64(), a["variant"].as_str()),
+        (Some(3), Some("shared-td3"))
+    );
+    let assisted = std::fs::read_to_string(out.join("assisted.csv")).unwrap();
+    assert_eq!(assisted.lines().count(), 4, "header + 3 betas:\n{assisted}");
+    let png = renderer::image_io::read_png(&out.join("success.png")).unwrap();
+    assert!(png.width > 0 && png.height > 0);
+    let log = trainer::mcaplog::read_all(&out.join("eval.mcap")).unwrap();
+    let beta_msgs = log.iter().filter(|(t, _)| t == "eval/beta").count();
+    assert_eq!(beta_msgs, 6, "3 betas x 2 flights");
+    assert!(log.iter().any(|(t, _)| t == "eval/summary"));
+
+    // The pilot alone equals `trainer baseline` on the same config.
+    let csv = out.join("baseline.csv");
+    let b = run_ok(
+        &[
+            "baseline",
+            "--config",
+            ref_dir.join("config.toml").to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ]
+        .iter()
+        .chain(&protocol)
+        .map(|s| s.to_string())
+        .collect::<Vec<_>>(),
+    );
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        std::fs::read_to_string(out.join("unassisted.csv")).unwrap()
+    );
+    assert_eq!(b["landing_success"], a["unassisted_landing_success"]);
+    assert_eq!(b["inspection_success"], a["unassisted_inspection_success"]);
+
+    // The same checkpoint flies the same episodes; so does its exported assistant.
+    let again = run_ok(&args);
+    assert_eq!(a["assisted"], again["assisted"]);
+    let exported = scratch("assistant");
+    run_ok(&["export", run, "--out", exported.to_str().unwrap(), "--json"].map(String::from));
+    let out2 = scratch("eval-exported");
+    let e = run_ok(
+        &[
+            "eval",
+            exported.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+        ]
+        .iter()
+        .chain(&protocol)
+        .map(|s| s.to_string())
+        .collect::<Vec<_>>(),
+    );
+    assert_eq!(a["assisted"], e["assisted"]);
+    assert_eq!(a["iteration"], e["iteration"]);
+    assert_eq!(
+        assisted,
+        std::fs::read_to_string(out2.join("assisted.csv")).unwrap()
+    );
     // Only env fields may change, and a missing checkpoint is bad input.
     let out = trainer(&["eval", run, "--set", "learner.lr=0.1"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
