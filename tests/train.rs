@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
-use trainer::metrics::{EPOCH_TOPIC, EpochRecord, RUN_TOPIC, UPDATE_TOPIC, UpdateRecord};
+use trainer::metrics::{
+    EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, EvalRecord, RUN_TOPIC, UPDATE_TOPIC, UpdateRecord,
+};
 use trainer::train::state::Counters;
 
 /// Whether the slow tests run (`WINGMAN_SLOW=1`). Otherwise `test` says on the terminal that it
@@ -306,6 +308,14 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
             .is_some_and(|v| v.is_finite()),
         "{EPOCH_TOPIC}.cost_cooperation_xyz: {epoch:?}"
     );
+    // The smoke config evaluates after every epoch (its own episodes): the resumed run logged
+    // the epochs it evaluated, with both flights' figures, and trained exactly as the
+    // uninterrupted run (checked above), so evaluation drew on no training random stream.
+    let eval: EvalRecord = serde_json::from_value(record(EVAL_TOPIC)).unwrap();
+    assert_eq!(eval.episodes, 6, "{eval:?}");
+    for v in [eval.landing_success, eval.unassisted_inspection_success] {
+        assert!((0.0..=1.0).contains(&v), "{eval:?}");
+    }
     // The report reads both segments (the killed one is cut short) and draws every plot.
     let out = trainer(&["report", dir.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));

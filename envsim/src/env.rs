@@ -84,8 +84,13 @@ pub struct StepInfo {
 pub struct EpisodeSummary {
     pub steps: u32,
     pub cost: CostTerms,
+    /// Tasks of the mission (of each kind: `landing_tasks`, `inspection_tasks`), and those that
+    /// ended (`tasks_done`; per kind `landings`, `inspections`: attempts, given-up inspections
+    /// included). Tasks that did not end were cut off by the time limit.
     pub tasks: u32,
     pub tasks_done: u32,
+    pub landing_tasks: u32,
+    pub inspection_tasks: u32,
     pub landings: u32,
     pub landing_successes: u32,
     pub inspections: u32,
@@ -198,6 +203,8 @@ impl EnvState {
             done: false,
             summary: EpisodeSummary {
                 tasks: spec.mission.tasks.len() as u32,
+                landing_tasks: spec.mission.count(TaskKind::Land),
+                inspection_tasks: spec.mission.count(TaskKind::Inspect),
                 ..EpisodeSummary::default()
             },
             last_obs: None,

@@ -32,6 +32,13 @@ pub struct Mission {
     pub tasks: Vec<Task>,
 }
 
+impl Mission {
+    /// Tasks of this kind.
+    pub fn count(&self, kind: TaskKind) -> u32 {
+        self.tasks.iter().filter(|t| t.kind == kind).count() as u32
+    }
+}
+
 /// Draws a training mission: `tasks_min..=tasks_max` tasks, each a landing with probability
 /// `land_probability`, on a platform different from the previous task's when there are at
 /// least two platforms.

@@ -70,6 +70,11 @@ impl PolicyAssistant {
         }
     }
 
+    /// Flies `policy` from now on.
+    pub fn set_policy(&mut self, policy: Policy) {
+        self.policy = policy;
+    }
+
     /// The first error of a step, if any (the protocol's actions after it were zeros).
     pub fn take_error(&mut self) -> Option<anyhow::Error> {
         self.error.take()
@@ -134,7 +139,7 @@ pub struct Evaluation {
 }
 
 /// One flight of the protocol; `progress(done)` after every finished episode.
-fn fly(
+pub fn fly(
     env: &EnvConfig,
     protocol: &Protocol,
     assistant: Option<&mut dyn Assistant>,

@@ -18,10 +18,55 @@ pub const EPOCH_TOPIC: &str = "train/epoch";
 pub const UPDATE_TOPIC: &str = "train/update";
 /// Topic of [`RunRecord`].
 pub const RUN_TOPIC: &str = "train/run";
+/// Topic of [`EvalRecord`]: evaluation during training.
+pub const EVAL_TOPIC: &str = "eval/protocol";
 /// Topic of [`EvalBetaRecord`] in `trainer eval`'s `eval.mcap`.
 pub const EVAL_BETA_TOPIC: &str = "eval/beta";
 /// Topic of [`EvalSummaryRecord`] in `trainer eval`'s `eval.mcap`.
 pub const EVAL_SUMMARY_TOPIC: &str = "eval/summary";
+
+/// `eval/protocol`: the reduced validation protocol flown during training (`[eval]`) with the
+/// learner's policy after an epoch's updates, and by the pilot alone (step: the epoch).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvalRecord {
+    pub epoch: u64,
+    pub iteration: u64,
+    /// Episodes of one flight.
+    pub episodes: u64,
+    #[serde(deserialize_with = "figure")]
+    pub landing_success: f64,
+    #[serde(deserialize_with = "figure")]
+    pub inspection_success: f64,
+    #[serde(deserialize_with = "figure")]
+    pub unassisted_landing_success: f64,
+    #[serde(deserialize_with = "figure")]
+    pub unassisted_inspection_success: f64,
+    #[serde(deserialize_with = "figure")]
+    pub capture_request_ratio: f64,
+    #[serde(deserialize_with = "figure")]
+    pub request_to_capture_steps: f64,
+    /// Wall time of the assisted flight.
+    #[serde(deserialize_with = "figure")]
+    pub seconds: f64,
+}
+
+impl Default for EvalRecord {
+    fn default() -> Self {
+        Self {
+            epoch: 0,
+            iteration: 0,
+            episodes: 0,
+            landing_success: f64::NAN,
+            inspection_success: f64::NAN,
+            unassisted_landing_success: f64::NAN,
+            unassisted_inspection_success: f64::NAN,
+            capture_request_ratio: f64::NAN,
+            request_to_capture_steps: f64::NAN,
+            seconds: f64::NAN,
+        }
+    }
+}
 
 /// `eval/beta`: one beta of one flight of `trainer eval` (step: the beta's index); the figures
 /// of `envsim::validation::BetaResult`, undefined ones as `null`. Written for plotting tools;
@@ -84,14 +129,25 @@ pub struct EpochRecord {
     /// Transitions in the replay so far, this epoch's included.
     pub total_transitions: u64,
     pub episodes: u64,
+    /// Tasks of the epoch's missions; tasks cut off by the time limit never end.
+    pub landing_tasks: u64,
+    /// Tasks that ended (landing attempts; inspections captured or given up).
     pub landing_attempts: u64,
     pub landing_successes: u64,
+    /// Successes over tasks, tasks cut off by the time limit counting as failures (as the
+    /// validation protocol counts them).
     #[serde(deserialize_with = "figure")]
     pub landing_success_rate: f64,
+    /// Successes over the tasks that ended.
+    #[serde(deserialize_with = "figure")]
+    pub landing_attempt_success_rate: f64,
+    pub inspection_tasks: u64,
     pub inspection_attempts: u64,
     pub inspection_successes: u64,
     #[serde(deserialize_with = "figure")]
     pub inspection_success_rate: f64,
+    #[serde(deserialize_with = "figure")]
+    pub inspection_attempt_success_rate: f64,
     /// Mean cost per episode: the sum of [`cost_terms`](Self::cost_terms).
     #[serde(deserialize_with = "figure")]
     pub episode_cost: f64,
@@ -141,12 +197,16 @@ impl Default for EpochRecord {
             transitions: 0,
             total_transitions: 0,
             episodes: 0,
+            landing_tasks: 0,
             landing_attempts: 0,
             landing_successes: 0,
             landing_success_rate: f64::NAN,
+            landing_attempt_success_rate: f64::NAN,
+            inspection_tasks: 0,
             inspection_attempts: 0,
             inspection_successes: 0,
             inspection_success_rate: f64::NAN,
+            inspection_attempt_success_rate: f64::NAN,
             episode_cost: f64::NAN,
             cost_terms: Prefixed::default(),
             exploration_sigma: f64::NAN,

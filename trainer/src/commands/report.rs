@@ -15,7 +15,10 @@
 
 use crate::error::bad_input;
 use crate::mcaplog::read_segment;
-use crate::metrics::{EPOCH_TOPIC, EpochRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord};
+use crate::metrics::{
+    EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, EvalRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC,
+    UpdateRecord,
+};
 use crate::plot::{Line, Panel, num_text, write_plot};
 use crate::train::run_dir::RunDir;
 use anyhow::Context;
@@ -37,6 +40,8 @@ pub struct Curves {
     pub updates: BTreeMap<u64, UpdateRecord>,
     /// `train/run`, in segment order.
     pub runs: Vec<RunRecord>,
+    /// `eval/protocol` (evaluation during training) by epoch.
+    pub evals: BTreeMap<u64, EvalRecord>,
 }
 
 /// A message's step and record, if it is an object with an integer `step` that reads as `T`.
@@ -57,6 +62,7 @@ pub fn merge(segments: Vec<Vec<(String, Value)>>) -> Curves {
             EPOCH_TOPIC => c.epochs.extend(record(value)),
             UPDATE_TOPIC => c.updates.extend(record(value)),
             RUN_TOPIC => c.runs.extend(record(value).map(|(_, r)| r)),
+            EVAL_TOPIC => c.evals.extend(record(value)),
             _ => {}
         }
     }
@@ -376,14 +382,41 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
         losses.push(Panel::new("Decoder loss", ITER, "decoder loss", decoder).logarithmic());
     }
     let per_episode = "mean cost per episode";
+    let mut success = vec![Panel {
+        y_range: Some((-0.02, 1.02)),
+        ..Panel::new(
+            "Success rate in training (tasks cut off by the time limit count as failures)",
+            EPOCH,
+            "success rate",
+            success,
+        )
+    }];
+    if !c.evals.is_empty() {
+        let v = |f: fn(&EvalRecord) -> f64| series(&c.evals, f);
+        let lines = vec![
+            ("landing, assisted".into(), v(|r| r.landing_success)),
+            ("inspection, assisted".into(), v(|r| r.inspection_success)),
+            (
+                "landing, pilot alone".into(),
+                v(|r| r.unassisted_landing_success),
+            ),
+            (
+                "inspection, pilot alone".into(),
+                v(|r| r.unassisted_inspection_success),
+            ),
+        ];
+        success.push(Panel {
+            y_range: Some((-0.02, 1.02)),
+            ..Panel::new(
+                "Evaluation during training (reduced validation protocol)",
+                "after epoch",
+                "success rate",
+                lines,
+            )
+        });
+    }
     vec![
-        (
-            "success.png",
-            vec![Panel {
-                y_range: Some((-0.02, 1.02)),
-                ..Panel::new("Success rate", EPOCH, "success rate", success)
-            }],
-        ),
+        ("success.png", success),
         (
             "cost.png",
             vec![
@@ -523,12 +556,16 @@ mod tests {
             transitions: 1000,
             total_transitions: (e + 1) * 1000,
             episodes: 10,
+            landing_tasks: 10,
             landing_attempts: 10,
             landing_successes: (landing * 10.0) as u64,
             landing_success_rate: landing,
+            landing_attempt_success_rate: landing,
+            inspection_tasks: 10,
             inspection_attempts: 10,
             inspection_successes: (inspection * 10.0) as u64,
             inspection_success_rate: inspection,
+            inspection_attempt_success_rate: inspection,
             episode_cost: cost,
             cost_terms: [
                 ("landing_success".into(), cost / 2.0),

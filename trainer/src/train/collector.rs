@@ -47,6 +47,11 @@ pub struct Staged {
 pub struct EpochStats {
     pub transitions: u64,
     pub episodes: u64,
+    /// Tasks of the epoch's missions, of each kind (those that did not end were cut off by the
+    /// episode's time limit).
+    pub landing_tasks: u64,
+    pub inspection_tasks: u64,
+    /// Tasks that ended (attempts; given-up inspections included) and their successes.
     pub landings: u64,
     pub landing_successes: u64,
     pub inspections: u64,
@@ -58,6 +63,8 @@ pub struct EpochStats {
 impl EpochStats {
     fn add_episode(&mut self, e: &EpisodeSummary) {
         self.episodes += 1;
+        self.landing_tasks += u64::from(e.landing_tasks);
+        self.inspection_tasks += u64::from(e.inspection_tasks);
         self.landings += u64::from(e.landings);
         self.landing_successes += u64::from(e.landing_successes);
         self.inspections += u64::from(e.inspections);

@@ -26,6 +26,7 @@ pub struct TrainConfig {
     pub exploration: OuConfig,
     pub checkpoint: CheckpointConfig,
     pub log: LogConfig,
+    pub eval: EvalConfig,
 }
 
 /// How collection and learning are scheduled.
@@ -192,6 +193,30 @@ impl Default for LogConfig {
     }
 }
 
+/// `[eval]`: evaluation during training, a reduced validation protocol flown between epochs
+/// with the learner's current policy and by the pilot alone (logged on `eval/protocol`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Evaluate after every this many epochs' updates (0: never).
+    pub every_epochs: u64,
+    /// The betas flown (each with the protocol's six missions).
+    pub betas: Vec<f32>,
+    /// Seed base of the evaluation's pilots, apart from the final validation's (1000), so that
+    /// tuning on these curves never sees the validation protocol's own episodes.
+    pub seeds: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            every_epochs: 10,
+            betas: vec![0.1, 0.5, 0.9],
+            seeds: 7_000,
+        }
+    }
+}
+
 impl TrainConfig {
     /// The learner's config for these settings.
     pub fn learner_config(&self) -> SharedTd3Config {
@@ -251,6 +276,22 @@ impl TrainConfig {
         }
         if !(o.decay > 0.0 && o.decay <= 1.0) {
             return err("exploration.decay", "must be in (0, 1]");
+        }
+        let e = &self.eval;
+        if e.every_epochs > 0 && e.betas.is_empty() {
+            return err(
+                "eval.betas",
+                "must name at least one beta when eval.every_epochs > 0",
+            );
+        }
+        if e.betas.iter().any(|b| !(0.0..=1.0).contains(b)) {
+            return err("eval.betas", "every beta must be in [0, 1]");
+        }
+        if e.seeds == envsim::EpisodeSpec::VALIDATION_SEEDS {
+            return err(
+                "eval.seeds",
+                "must differ from the validation protocol's seeds (1000): tune on other episodes",
+            );
         }
         let c = &self.checkpoint;
         if c.keep_last == 0 {

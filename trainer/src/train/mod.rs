@@ -36,6 +36,7 @@ pub mod checkpoints;
 pub mod collector;
 pub mod config;
 pub mod health;
+pub mod periodic;
 pub mod run_dir;
 pub mod schedule;
 pub mod state;

@@ -12,13 +12,16 @@ use super::checkpoints::Checkpoints;
 use super::collector::{Collector, EpochStats};
 use super::config::{Mode, TrainConfig};
 use super::health::{self, HealthError};
+use super::periodic::Periodic;
 use super::run_dir::{RunDir, RunLock};
 use super::state::State;
 use super::summary::{Ending, Summary};
 use crate::checkpoint::Loaded;
 use crate::error::bad_input;
 use crate::mcaplog::Logger;
-use crate::metrics::{EPOCH_TOPIC, EpochRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord};
+use crate::metrics::{
+    EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord,
+};
 use crate::rl::shared_td3::UpdateStats;
 use anyhow::Context;
 use std::path::PathBuf;
@@ -44,6 +47,7 @@ pub struct Segment {
     update_rates: Vec<f64>,
     last_epoch: Option<EpochStats>,
     bars: Bars,
+    periodic: Periodic,
 }
 
 /// What the collector did that the loop has not taken in yet.
@@ -156,6 +160,7 @@ impl Segment {
             update_rates: Vec::new(),
             last_epoch: None,
             bars: Bars::default(),
+            periodic: Periodic::new(&cfg),
             cfg,
         })
     }
@@ -355,12 +360,16 @@ impl Segment {
             transitions: stats.transitions,
             total_transitions,
             episodes: stats.episodes,
+            landing_tasks: stats.landing_tasks,
             landing_attempts: stats.landings,
             landing_successes: stats.landing_successes,
-            landing_success_rate: ratio(stats.landing_successes, stats.landings),
+            landing_success_rate: ratio(stats.landing_successes, stats.landing_tasks),
+            landing_attempt_success_rate: ratio(stats.landing_successes, stats.landings),
+            inspection_tasks: stats.inspection_tasks,
             inspection_attempts: stats.inspections,
             inspection_successes: stats.inspection_successes,
-            inspection_success_rate: ratio(stats.inspection_successes, stats.inspections),
+            inspection_success_rate: ratio(stats.inspection_successes, stats.inspection_tasks),
+            inspection_attempt_success_rate: ratio(stats.inspection_successes, stats.inspections),
             episode_cost,
             cost_terms: terms.into_iter().collect(),
             exploration_sigma: sigma,
@@ -406,6 +415,27 @@ impl Segment {
         true
     }
 
+    /// The evaluation during training after `epoch`'s updates, logged on `eval/protocol`.
+    fn evaluate(&mut self, epoch: u64) -> anyhow::Result<()> {
+        let it = self.state.learner.iteration();
+        let policy = self.state.learner.policy();
+        let r = self
+            .periodic
+            .evaluate(&self.run, &self.cfg, policy, epoch, it)
+            .context("evaluation during training")?;
+        self.log.log(EVAL_TOPIC, epoch, &r)?;
+        tracing::info!(
+            "eval after epoch {epoch} ({} episodes, {:.1} s): landing {:.1} %, inspection {:.1} % (the pilot alone: {:.1} %, {:.1} %)",
+            r.episodes,
+            r.seconds,
+            100.0 * r.landing_success,
+            100.0 * r.inspection_success,
+            100.0 * r.unassisted_landing_success,
+            100.0 * r.unassisted_inspection_success,
+        );
+        Ok(())
+    }
+
     /// One learner iteration on a mini-batch of the replay, with its health check and curves.
     fn update_once(&mut self) -> anyhow::Result<()> {
         let s = &mut self.state;
@@ -427,8 +457,12 @@ impl Segment {
             self.check_parameters()?;
         }
         let c = &self.state.counters;
-        if it.is_multiple_of(self.cfg.log.update_every) || c.done == c.budget {
+        let (phase_done, epoch) = (c.done == c.budget, c.epoch);
+        if it.is_multiple_of(self.cfg.log.update_every) || phase_done {
             self.log_updates()?;
+        }
+        if phase_done && self.periodic.due(epoch) {
+            self.evaluate(epoch)?;
         }
         Ok(())
     }
@@ -550,9 +584,10 @@ impl Segment {
             epochs_collected: self.state.counters.epochs_collected(),
             iterations: self.state.learner.iteration(),
             transitions: self.state.counters.total_transitions,
-            last_landing_success_rate: last.and_then(|e| rate(e.landing_successes, e.landings)),
+            last_landing_success_rate: last
+                .and_then(|e| rate(e.landing_successes, e.landing_tasks)),
             last_inspection_success_rate: last
-                .and_then(|e| rate(e.inspection_successes, e.inspections)),
+                .and_then(|e| rate(e.inspection_successes, e.inspection_tasks)),
             collect_transitions_per_s: crate::stats::median(&self.collect_rates),
             update_iterations_per_s: crate::stats::median(&self.update_rates),
             parameters_crc32,

@@ -1,0 +1,87 @@
+//! Evaluation during training (`[eval]`): after every `eval.every_epochs` epochs' updates, the
+//! reduced validation protocol (the configured betas, pilots seeded apart from the final
+//! validation's) flown with the learner's current policy, and by the pilot alone (flown once:
+//! it does not change), logged on `eval/protocol`. It has its own vector env, renderer and
+//! encoder and draws on no random stream of training, so a run with evaluation trains exactly
+//! as one without, and a resumed run exactly as the uninterrupted one.
+
+use super::config::TrainConfig;
+use super::run_dir::RunDir;
+use crate::evaluation::{PolicyAssistant, fly};
+use crate::metrics::EvalRecord;
+use crate::protocol::Figures;
+use crate::rl::shared_td3::Policy;
+use envsim::validation::Protocol;
+
+/// The evaluator of a run segment, opened at its first evaluation.
+pub struct Periodic {
+    protocol: Protocol,
+    every: u64,
+    assistant: Option<PolicyAssistant>,
+    unassisted: Option<Figures>,
+}
+
+impl Periodic {
+    pub fn new(cfg: &TrainConfig) -> Self {
+        Self {
+            protocol: Protocol {
+                betas: cfg.eval.betas.clone(),
+                seeds: cfg.eval.seeds,
+            },
+            every: cfg.eval.every_epochs,
+            assistant: None,
+            unassisted: None,
+        }
+    }
+
+    /// Whether the updates of `epoch` end with an evaluation.
+    pub fn due(&self, epoch: u64) -> bool {
+        self.every > 0 && (epoch + 1).is_multiple_of(self.every)
+    }
+
+    /// Flies the protocol with `policy` (and, the first time, the pilot alone).
+    pub fn evaluate(
+        &mut self,
+        run: &RunDir,
+        cfg: &TrainConfig,
+        policy: Policy,
+        epoch: u64,
+        iteration: u64,
+    ) -> anyhow::Result<EvalRecord> {
+        let env = &cfg.env;
+        if self.unassisted.is_none() {
+            let (report, _) = fly(env, &self.protocol, None, &mut |_| {})?;
+            self.unassisted = Some(Figures::of(&report));
+        }
+        let assistant = match &mut self.assistant {
+            Some(a) => {
+                a.set_policy(policy);
+                a
+            }
+            None => {
+                let acting = super::open_acting(&run.encoder(), &run.config(), cfg)?;
+                self.assistant
+                    .insert(PolicyAssistant::new(acting, policy, env.num_envs))
+            }
+        };
+        let (report, seconds) = fly(env, &self.protocol, Some(&mut *assistant), &mut |_| {})?;
+        if let Some(e) = assistant.take_error() {
+            return Err(e.context("the assistant failed during the evaluation"));
+        }
+        let f = Figures::of(&report);
+        let alone = self.unassisted.as_ref().expect("flown above");
+        let nan = |x: Option<f32>| x.map_or(f64::NAN, f64::from);
+        Ok(EvalRecord {
+            epoch,
+            iteration,
+            episodes: u64::from(f.episodes),
+            landing_success: f64::from(f.landing.success),
+            inspection_success: f64::from(f.inspection.success),
+            unassisted_landing_success: f64::from(alone.landing.success),
+            unassisted_inspection_success: f64::from(alone.inspection.success),
+            capture_request_ratio: nan(f.capture_request_ratio),
+            request_to_capture_steps: nan(f.request_to_capture_steps),
+            seconds,
+        })
+    }
+}
