@@ -443,11 +443,12 @@ fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
     }
     let (_, ref_json) = reference();
     let dir = scratch("kill9-collecting");
-    // What is timed: checkpoints every 0.12 s of wall time, the only ones that can land while
+    // What is timed: checkpoints every 18 ms of wall time, the only ones that can land while
     // an epoch is collected (iteration checkpoints come in update phases). A smoke epoch's
-    // collection (60 steps of rendering, encoding and acting for 4 envs) takes well over a
-    // second, so several land in it; the test waits for one of epoch 1 or 2 (bounded wait).
-    let args = smoke(&dir, &["checkpoint.every_minutes=0.002"]);
+    // collection (60 steps of rendering, encoding and acting for 4 envs) takes about 0.25 s
+    // on 2 cores (about 900 transitions/s), so about ten land in each; the test waits for one
+    // of epoch 1 or 2 (bounded wait).
+    let args = smoke(&dir, &["checkpoint.every_minutes=0.0003"]);
     let mut child = spawn(&args);
     let mid_collection = |c: Option<Counters>| c.is_some_and(|c| c.epoch >= 1 && !c.closed);
     let collecting = |d: &Path| {
@@ -701,11 +702,17 @@ fn malformed_configs_are_rejected_naming_the_field() {
 #[test]
 fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
     let dir = scratch("nan");
-    // An absurd learning rate overflows the networks in the first update phase; the good
-    // checkpoints are the timed ones (every 0.3 s of wall time) of the first epoch's
-    // collection, which takes well over a second, so at least one lands in it.
-    let args = smoke(&dir, &["learner.lr=1e30", "checkpoint.every_minutes=0.005"]);
-    let out = trainer(&args);
+    // A good first epoch (its final checkpoint), then the run's config is changed by hand to
+    // an absurd learning rate, which overflows the networks in the next update phase.
+    run_ok(&smoke(&dir, &["run.epochs=1"]));
+    let cfg_path = dir.join("config.toml");
+    let cfg = std::fs::read_to_string(&cfg_path).unwrap();
+    let lr = cfg
+        .lines()
+        .find(|l| l.starts_with("lr = "))
+        .expect("the learner's lr in config.toml");
+    std::fs::write(&cfg_path, cfg.replace(lr, "lr = 1e30")).unwrap();
+    let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "run.epochs=2"]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(err.contains("training diverged"), "{err}");
