@@ -756,8 +756,9 @@ impl Renderer {
                     rows_per_image: Some(atlas.height),
                 },
             },
+            // Only the tiles' columns: the alignment padding on the right is never read.
             wgpu::Extent3d {
-                width: atlas.width,
+                width: cols as u32 * width,
                 height: atlas.height,
                 depth_or_array_layers: 1,
             },
@@ -798,17 +799,7 @@ impl Renderer {
                         .zip(seg.chunks_exact_mut(w).zip(ids.chunks_exact_mut(w)));
                     for (y, ((depth, gray), (seg, ids))) in rows.enumerate() {
                         let src_row = (slot * h + y) * row_texels + col * w;
-                        let texels = texels[src_row..src_row + w].iter();
-                        let dst = depth
-                            .iter_mut()
-                            .zip(gray.iter_mut())
-                            .zip(seg.iter_mut().zip(ids.iter_mut()));
-                        for (t, ((d, g), (s, id))) in texels.zip(dst) {
-                            *d = f32::from_bits(t[0]);
-                            *g = (t[1] & 0xff) as f32 * (1.0 / 255.0);
-                            *id = ((t[1] >> 8) & 0x7f) as u8;
-                            *s = ((t[1] >> 15) & 1) as f32;
-                        }
+                        unpack_row(&texels[src_row..src_row + w], depth, gray, seg, ids);
                     }
                 });
         }
@@ -822,5 +813,37 @@ impl Renderer {
             instances: instances.len(),
         };
         Ok(())
+    }
+}
+
+/// Unpacks one row of atlas texels into the output planes (depth bits; grey, id and the
+/// safe-to-land bit in the second word). One pass per plane over equal-length slices: each loop
+/// has a single output stream and no bounds checks, so it vectorises, and the texels it reads
+/// stay in L1 between the passes.
+fn unpack_row(
+    texels: &[[u32; 2]],
+    depth: &mut [f32],
+    gray: &mut [f32],
+    seg: &mut [f32],
+    ids: &mut [u8],
+) {
+    let n = texels.len();
+    let (depth, gray, seg, ids) = (
+        &mut depth[..n],
+        &mut gray[..n],
+        &mut seg[..n],
+        &mut ids[..n],
+    );
+    for (d, t) in depth.iter_mut().zip(texels) {
+        *d = f32::from_bits(t[0]);
+    }
+    for (g, t) in gray.iter_mut().zip(texels) {
+        *g = (t[1] & 0xff) as f32 * (1.0 / 255.0);
+    }
+    for (s, t) in seg.iter_mut().zip(texels) {
+        *s = ((t[1] >> 15) & 1) as f32;
+    }
+    for (id, t) in ids.iter_mut().zip(texels) {
+        *id = ((t[1] >> 8) & 0x7f) as u8;
     }
 }

@@ -70,10 +70,9 @@ struct VsOut {
 };
 
 // The fragment stage may not take the struct that carries clip distances. Each fragment entry
-// point reads only the outputs it needs: interpolation is much of the cost on a software
-// rasteriser, and so is reading storage buffers per fragment.
+// point reads only the outputs it needs (not even the fragment position): interpolation is much
+// of the cost on a software rasteriser, and so is reading storage buffers per fragment.
 struct FsLowIn {
-    @builtin(position) pos: vec4<f32>,
     @location(0) depth: f32,
     @location(1) marker: vec2<f32>,
     @location(2) @interpolate(flat) low_gray: f32,
@@ -81,7 +80,6 @@ struct FsLowIn {
 };
 
 struct FsHighIn {
-    @builtin(position) pos: vec4<f32>,
     @location(0) depth: f32,
     @location(1) marker: vec2<f32>,
     @location(3) @interpolate(flat) id_seg: u32,
