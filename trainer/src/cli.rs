@@ -58,6 +58,7 @@ pub enum Command {
     /// Plot a run's MCAP curves to PNGs and write a one-page summary.
     Report(ReportArgs),
     /// Fly the paper's validation protocol with an assistant beside the pilot, and alone.
+    #[command(after_long_help = EVAL_FIGURES)]
     Eval(EvalArgs),
     /// Write a checkpoint's assistant (policy, frozen encoder, config) to its own directory.
     Export(ExportArgs),
@@ -132,13 +133,23 @@ pub enum AssistantArg {
     Zero,
 }
 
-/// The protocol is flown twice, with the assistant and by the pilot alone, on the same env
-/// config and seeds. Figures per beta and task kind (defined in the docs, docs/evaluation.md):
-/// success rate = successes / tasks flown, where a task still open at the time limit (or never
-/// reached) and an inspection given up for want of a capture are failures; position and yaw
-/// error, time and distance per initial distance over the tasks that ended with a landing or a
-/// capture; captures per pilot request (assisted only) and steps from request to capture.
-/// Averages are means over betas.
+/// `trainer eval --help`'s definitions of the figures (docs/evaluation.md has them in full).
+const EVAL_FIGURES: &str = "\
+The protocol is flown twice on the same env config and seeds: with the assistant, and by the
+pilot alone. Figures, per beta and for landings and inspections apart:
+  success rate      successes / tasks flown; a task still open at the time limit (or never
+                    reached) and an inspection the pilot gave up waiting for a capture are
+                    failures
+  position error,   at the landing or the capture (XY distance from the platform's centre;
+  yaw error         absolute yaw difference), over the tasks that ended with one
+  time / initial distance, distance travelled / initial distance
+                    from the task's start to its landing or capture, over the same tasks
+  captures per request
+                    the assistant's captures / the pilot's requests, pooled (assisted only)
+  steps from request to capture
+                    over the inspections that ended with a capture answering a request
+Averages are means over betas (betas where a figure is undefined are left out).";
+
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// A run directory of `trainer train` or an exported assistant (`trainer export`);
