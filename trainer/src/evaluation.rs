@@ -136,6 +136,29 @@ pub struct Evaluation {
     pub unassisted: ValidationReport,
     pub assisted_seconds: f64,
     pub unassisted_seconds: f64,
+    /// Flights flown: 2, or 1 for [`Reference::None`], whose assisted flight is the pilot alone.
+    pub flights: usize,
+}
+
+impl Evaluation {
+    /// Episodes flown and their wall time, over the flights flown.
+    pub fn flown(&self) -> (u32, f64) {
+        match self.flights {
+            1 => (self.unassisted.episodes, self.unassisted_seconds),
+            _ => (
+                self.assisted.episodes + self.unassisted.episodes,
+                self.assisted_seconds + self.unassisted_seconds,
+            ),
+        }
+    }
+}
+
+/// Flights [`evaluate`] flies for `flier`.
+pub fn flights(flier: &Flier<'_>) -> usize {
+    match flier {
+        Flier::Reference(Reference::None) => 1,
+        _ => 2,
+    }
 }
 
 /// One flight of the protocol; `progress(done)` after every finished episode.
@@ -151,9 +174,9 @@ pub fn fly(
     Ok((report, start.elapsed().as_secs_f64()))
 }
 
-/// Flies `protocol` on `env` with `flier`, then with the pilot alone. `progress(done, total)`
-/// counts the episodes of both flights (`total` is twice the protocol's, or once for
-/// [`Reference::None`], whose two flights are one).
+/// Flies `protocol` on `env` by the pilot alone, then with `flier` (unless it is
+/// [`Reference::None`], whose flight is the same). `progress(done, total)` counts the episodes
+/// of the flights flown ([`flights`] of them).
 pub fn evaluate(
     env: &EnvConfig,
     protocol: &Protocol,
@@ -161,17 +184,10 @@ pub fn evaluate(
     mut progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Evaluation> {
     let episodes = protocol.episodes();
-    if let Flier::Reference(Reference::None) = flier {
-        let (report, seconds) = fly(env, protocol, None, &mut |d| progress(d, episodes))?;
-        return Ok(Evaluation {
-            assisted: report.clone(),
-            unassisted: report,
-            assisted_seconds: seconds,
-            unassisted_seconds: seconds,
-        });
-    }
-    let total = 2 * episodes;
-    let mut tick = |d: usize| progress(d, total);
+    let flights = flights(&flier);
+    let total = flights * episodes;
+    let (unassisted, unassisted_seconds) = fly(env, protocol, None, &mut |d| progress(d, total))?;
+    let mut tick = |d: usize| progress(episodes + d, total);
     let (assisted, assisted_seconds) = match flier {
         Flier::Policy(p) => {
             let flown = fly(env, protocol, Some(&mut *p), &mut tick)?;
@@ -180,19 +196,18 @@ pub fn evaluate(
             }
             flown
         }
+        Flier::Reference(Reference::None) => (unassisted.clone(), unassisted_seconds),
         Flier::Reference(Reference::Mirror) => {
             fly(env, protocol, Some(&mut Mirror::new(env)), &mut tick)?
         }
         Flier::Reference(Reference::Zero) => fly(env, protocol, Some(&mut Zero), &mut tick)?,
-        Flier::Reference(Reference::None) => unreachable!("handled above"),
     };
-    let (unassisted, unassisted_seconds) =
-        fly(env, protocol, None, &mut |d| progress(episodes + d, total))?;
     Ok(Evaluation {
         assisted,
         unassisted,
         assisted_seconds,
         unassisted_seconds,
+        flights,
     })
 }
 

@@ -225,10 +225,24 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let out = req.out.clone().unwrap_or(resolved.default_out.clone());
     std::fs::create_dir_all(&out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
     let env = &resolved.env;
-    let label = match (&resolved.trained, req.assistant) {
-        (Some(t), _) => format!("{} after {} iterations", t.variant, t.iteration),
-        (None, AssistantChoice::Reference(r)) => format!("reference assistant `{}`", r.name()),
-        (None, AssistantChoice::Policy) => unreachable!("a policy always resolves to one"),
+    let mut policy = match &resolved.trained {
+        Some(t) => {
+            let (cfg, cfg_file) = resolved.cfg.as_ref().expect("a policy has its config");
+            let acting = crate::train::open_acting(&t.encoder, cfg_file, cfg)?;
+            Some(PolicyAssistant::new(acting, t.policy.clone(), env.num_envs))
+        }
+        None => None,
+    };
+    let (flier, label) = match (policy.as_mut(), &resolved.trained, req.assistant) {
+        (Some(p), Some(t), _) => (
+            Flier::Policy(p),
+            format!("{} after {} iterations", t.variant, t.iteration),
+        ),
+        (None, None, AssistantChoice::Reference(r)) => (
+            Flier::Reference(r),
+            format!("reference assistant `{}`", r.name()),
+        ),
+        _ => unreachable!("resolve gives a trained policy exactly for --assistant policy"),
     };
     tracing::info!(
         "validation protocol, {label} and the pilot alone: {} missions x {} betas on {} envs",
@@ -236,26 +250,9 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         protocol.betas.len(),
         env.num_envs
     );
-    let flights = if req.assistant == AssistantChoice::Reference(Reference::None) {
-        1
-    } else {
-        2
-    };
-    let total = (flights * protocol.episodes()) as u64;
+    let total = (crate::evaluation::flights(&flier) * protocol.episodes()) as u64;
     let mut progress = crate::progress::Progress::new("eval episodes", total);
-    let tick = |done: usize, _: usize| progress.set(done as u64);
-    let evaluation = match (&resolved.trained, req.assistant) {
-        (Some(t), _) => {
-            let (cfg, cfg_file) = resolved.cfg.as_ref().expect("a policy has its config");
-            let acting = crate::train::open_acting(&t.encoder, cfg_file, cfg)?;
-            let mut assistant = PolicyAssistant::new(acting, t.policy.clone(), env.num_envs);
-            evaluate(env, &protocol, Flier::Policy(&mut assistant), tick)?
-        }
-        (None, AssistantChoice::Reference(r)) => {
-            evaluate(env, &protocol, Flier::Reference(r), tick)?
-        }
-        (None, AssistantChoice::Policy) => unreachable!("a policy always resolves to one"),
-    };
+    let evaluation = evaluate(env, &protocol, flier, |done, _| progress.set(done as u64))?;
     progress.finish();
     let summary = Summary::new(req, &resolved, &protocol, &evaluation, &out);
     write_outputs(&out, &evaluation, &summary, &label)?;
@@ -290,7 +287,7 @@ impl Summary {
     ) -> Self {
         let (assisted, unassisted) = (Figures::of(&e.assisted), Figures::of(&e.unassisted));
         let t = resolved.trained.as_ref();
-        let once = req.assistant == AssistantChoice::Reference(Reference::None);
+        let (episodes, seconds) = e.flown();
         Self {
             landing_success: assisted.landing.success,
             inspection_success: assisted.inspection.success,
@@ -310,8 +307,8 @@ impl Summary {
             iteration: t.map(|t| t.iteration),
             checkpoint: t.map(|t| t.checkpoint),
             betas: protocol.betas.len(),
-            episodes: assisted.episodes + if once { 0 } else { unassisted.episodes },
-            seconds: e.assisted_seconds + if once { 0.0 } else { e.unassisted_seconds },
+            episodes,
+            seconds,
             assisted_seconds: e.assisted_seconds,
             unassisted_seconds: e.unassisted_seconds,
             out: out.display().to_string(),

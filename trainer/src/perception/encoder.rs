@@ -151,11 +151,7 @@ impl FrozenEncoder {
     /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient
     /// (the fast path, [`FastEncoder`]).
     pub fn encode(&mut self, cams: &ImageBatch) -> Result<Vec<f32>> {
-        Ok(self
-            .fast
-            .encode(cams)
-            .map_err(|e| PerceptionError::Input(e.to_string()))?
-            .to_vec())
+        Ok(self.fast.encode(cams)?.to_vec())
     }
 
     /// [`encode`](Self::encode) through burn's forward pass (the reference of the fast path).
@@ -184,10 +180,7 @@ impl FrozenEncoder {
                 cams.images
             )));
         }
-        let mu = self
-            .fast
-            .encode(cams)
-            .map_err(|e| PerceptionError::Input(e.to_string()))?;
+        let mu = self.fast.encode(cams)?;
         for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
             row.copy_from_slice(src);
         }
