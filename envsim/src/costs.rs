@@ -9,8 +9,8 @@
 //!   the height of the feet above the goal platform's top;
 //! - `R_Inspection = k4 R_IT + k5 R_IS + k6 R_IVel + k7 R_IA`, `R_IT = 1.07^T` while a photo
 //!   request is pending (`T` steps since the request), `R_IS = -P / (W H)` for a successful
-//!   capture and `1` for a failed or unrequested one, `R_IVel = V^2` and `R_IA = omega^2` at
-//!   the moment of a capture;
+//!   capture and `1` for a failed or unrequested one (and for a request the pilot gave up on),
+//!   `R_IVel = V^2` and `R_IA = omega^2` at the moment of a capture;
 //! - `R_Cooperation = k8 |v_a - v_u|^2 + k9 (w_a - w_u)^2 + k10 [red on] + k11 [green on]`,
 //!   velocities in m/s and yaw rates in rad/s (zero when no assistant flies).
 
@@ -196,6 +196,8 @@ pub struct CostInputs {
     /// Steps since the pilot's pending photo request (`None` if none is pending).
     pub pending_request_steps: Option<u32>,
     pub capture: Option<Capture>,
+    /// The pilot gave up waiting for a capture this step: the inspection failed without one.
+    pub request_given_up: bool,
     /// Pilot's commanded velocity and yaw rate (physical units).
     pub pilot_velocity: Vec3,
     pub pilot_yaw_rate: f32,
@@ -237,6 +239,12 @@ pub fn step_costs(w: &CostWeights, x: &CostInputs) -> CostTerms {
         t.inspection_velocity = w.inspection_velocity * x.linear_velocity.length_squared();
         t.inspection_angular_velocity = w.inspection_angular_velocity * x.yaw_rate * x.yaw_rate;
     }
+    if x.request_given_up {
+        // The paper's pilot waits for a capture however long it takes (R_IT grows without
+        // bound); ours gives up after `pilot.photo_timeout_steps`, and the inspection is
+        // charged as the failed capture it is, so that outwaiting the pilot never pays.
+        t.inspection_success = w.inspection_success;
+    }
     if let Some(a) = x.assistant {
         t.cooperation_xyz = w.cooperation_xyz * (a.velocity - x.pilot_velocity).length_squared();
         let dy = a.yaw_rate - x.pilot_yaw_rate;
@@ -260,6 +268,7 @@ mod tests {
             linear_velocity: Vec3::ZERO,
             yaw_rate: 0.0,
             pending_request_steps: None,
+            request_given_up: false,
             capture: None,
             pilot_velocity: Vec3::ZERO,
             pilot_yaw_rate: 0.0,
@@ -348,6 +357,14 @@ mod tests {
             },
         );
         assert!((t.inspection_time - 0.4 * 1.07f32.powi(3)).abs() < 1e-6); // 0.4 * 1.225043
+        let given_up = step_costs(
+            &w,
+            &CostInputs {
+                request_given_up: true,
+                ..quiet()
+            },
+        );
+        assert_eq!(given_up.inspection_success, 50.0);
         let cap = CostInputs {
             capture: Some(Capture {
                 success: true,
@@ -407,6 +424,7 @@ mod tests {
                 yaw_rate: yr,
                 pending_request_steps: pending,
                 capture: Some(Capture { success, pixel_fraction: frac }),
+                request_given_up: false,
                 pilot_velocity: Vec3::new(vz, vx, 0.0),
                 pilot_yaw_rate: yr,
                 assistant: Some(AssistantCommand { velocity: Vec3::splat(ax), yaw_rate: ax, red: success, green: !success }),

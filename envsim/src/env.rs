@@ -434,6 +434,7 @@ impl EnvState {
             yaw_rate: s.angular_velocity.z,
             pending_request_steps: events.pending_request_steps,
             capture: events.capture,
+            request_given_up: events.outcome.as_ref().is_some_and(|o| o.timed_out),
             pilot_velocity: events.pilot.velocity,
             pilot_yaw_rate: events.pilot.yaw_rate,
             assistant: assistant.map(|a| assistant_command(&cfg.controller, a)),

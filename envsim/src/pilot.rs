@@ -407,9 +407,11 @@ impl Pilot {
         }
     }
 
-    /// Whether the pilot currently intends to land (is descending on a landing task).
+    /// Whether the pilot intends to land: its task is a landing (paper: a landing succeeds
+    /// when "the user intends to land"), whatever phase of it the pilot is in, so that an
+    /// assistant that sets the UAV down on the goal before the pilot's own descent succeeds.
     pub fn intends_to_land(&self) -> bool {
-        self.phase == Phase::Descent
+        matches!(self.task, Some((TaskKind::Land, _)))
     }
 
     pub fn red_state(&self) -> bool {
@@ -527,7 +529,9 @@ impl Pilot {
                 let horizontal_speed = Vec2::new(view.velocity.x, view.velocity.y).length();
                 let arrived =
                     to_goal.length() < cfg.approach_tolerance_m && horizontal_speed < 0.25;
-                if arrived || (k == TaskKind::Land && green) {
+                // Green means "do the essential action now" (paper: Simulating Users):
+                // descend on a landing, request the photo on an inspection.
+                if arrived || green {
                     self.phase = if k == TaskKind::Land {
                         Phase::Descent
                     } else {

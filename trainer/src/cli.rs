@@ -71,6 +71,9 @@ pub enum Command {
     Render(RenderArgs),
     /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
     Perception(PerceptionArgs),
+    /// Probe exported encoders: how well a ridge regression reads the platform below (position,
+    /// height, yaw) off the mean latent, on held-out scenes.
+    Probe(ProbeArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -243,6 +246,19 @@ pub struct PerceptionArgs {
     /// Also copy the exported encoder to this directory (e.g. `assets/perception/encoder`).
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct ProbeArgs {
+    /// Exported encoder directories (`encoder.bpk`, `encoder.json`), each probed on the same
+    /// poses.
+    #[arg(required = true, value_name = "ENCODER_DIR")]
+    pub encoders: Vec<PathBuf>,
+    /// Perception config whose `[probe]`, `[env]` and `[renderer]` sections are used.
+    #[command(flatten)]
+    pub config: ConfigArgs,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -435,6 +451,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .resolve(crate::perception::PerceptionConfig::validate)?;
             let (run, data, export) = (a.run.as_deref(), a.dataset.as_deref(), a.export.as_deref());
             commands::perception::run(&cfg, run, data, export, a.json.json)
+        }
+        Command::Probe(a) => {
+            let cfg = a
+                .config
+                .resolve(crate::perception::PerceptionConfig::validate)?;
+            commands::perception::probe_encoders(&cfg, &a.encoders, a.json.json)
         }
         Command::Render(a) => commands::render::run(&commands::render::RenderRequest {
             seed: a.seed,

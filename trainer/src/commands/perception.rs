@@ -15,6 +15,7 @@ use crate::perception::PerceptionConfig;
 use crate::perception::dataset::{self, Loader, Manifest, Records};
 use crate::perception::encoder::{EncoderMeta, FrozenEncoder};
 use crate::perception::grid::{GridStats, write_grid};
+use crate::perception::probe::{ProbeReport, probe};
 use crate::perception::train::{StepStats, Trainer};
 use crate::progress::Progress;
 use burn::module::Module;
@@ -44,6 +45,8 @@ pub struct PerceptionSummary {
     pub eval_before: StepStats,
     pub eval_after: StepStats,
     pub grid: GridStats,
+    /// The latent probe of the exported encoder (`[probe]`, held-out scenes).
+    pub probe: ProbeReport,
     pub grid_png: String,
     pub encoder: String,
     pub log: String,
@@ -153,7 +156,7 @@ pub fn run(
     pin_config(&run, cfg)?;
     let summary = train_run(cfg, &run, dataset, export)?;
     eprintln!(
-        "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}",
+        "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}\n{}",
         summary.steps,
         summary.s_per_step,
         summary.first.as_ref().map_or(f32::NAN, |s| s.total),
@@ -162,10 +165,61 @@ pub fn run(
         summary.eval_after.cos_matched,
         summary.eval_after.cos_mismatched,
         summary.grid_png,
-        summary.encoder
+        summary.encoder,
+        crate::perception::probe::describe(&summary.probe)
     );
     if json {
         crate::output::print_json_line(&summary)?;
+    }
+    Ok(())
+}
+
+/// What `trainer probe` reports: one probe per encoder, on the same poses.
+#[derive(Debug, Serialize)]
+pub struct ProbeSummary {
+    pub encoders: Vec<ProbedEncoder>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ProbedEncoder {
+    pub encoder: String,
+    /// Training steps of the CM-SVAE the encoder came from.
+    pub steps: u64,
+    #[serde(flatten)]
+    pub report: ProbeReport,
+}
+
+/// `trainer probe ENCODER_DIR...`: the latent probe of `cfg.probe` for each encoder.
+pub fn probe_encoders(cfg: &PerceptionConfig, dirs: &[PathBuf], json: bool) -> anyhow::Result<()> {
+    let rig = CameraRig::new(&cfg.env.camera);
+    let mut renderer = Renderer::new(&cfg.renderer, &rig)?;
+    let device = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
+    let mut encoders = Vec::new();
+    for dir in dirs {
+        let mut enc = FrozenEncoder::load(dir, &device)?;
+        if enc.meta.dims != dataset::Dims::of(&rig) {
+            return Err(bad_input(format!(
+                "{}: the encoder was trained on {:?}, the config's cameras are {:?}",
+                dir.display(),
+                enc.meta.dims,
+                dataset::Dims::of(&rig)
+            )));
+        }
+        let report = probe(cfg, &mut enc, &mut renderer)?;
+        eprintln!(
+            "{} ({} steps)\n{}",
+            dir.display(),
+            enc.meta.steps,
+            crate::perception::probe::describe(&report)
+        );
+        encoders.push(ProbedEncoder {
+            encoder: dir.display().to_string(),
+            steps: enc.meta.steps,
+            report,
+        });
+    }
+    if json {
+        crate::output::print_json_line(&ProbeSummary { encoders })?;
     }
     Ok(())
 }
@@ -246,7 +300,7 @@ pub fn train_run(
     let grid = write_grid(&trainer.model.valid(), &grid_batch, &grid_png)?;
     log.log("perception/grid", trainer.step, &grid)?;
     log.finish()?;
-    let frozen = FrozenEncoder::new(
+    let mut frozen = FrozenEncoder::new(
         trainer.model.encoder.clone(),
         EncoderMeta {
             model: cfg.model.clone(),
@@ -260,6 +314,8 @@ pub fn train_run(
     if let Some(dir) = export {
         frozen.save(dir)?;
     }
+    let mut renderer = Renderer::new(&cfg.renderer, &rig)?;
+    let probe = probe(cfg, &mut frozen, &mut renderer)?;
     let done = trainer.step - start_step;
     Ok(PerceptionSummary {
         run: run.display().to_string(),
@@ -276,6 +332,7 @@ pub fn train_run(
         eval_before,
         eval_after,
         grid,
+        probe,
         grid_png: grid_png.display().to_string(),
         encoder: enc_dir.display().to_string(),
         log: log_path.display().to_string(),

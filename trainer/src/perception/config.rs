@@ -19,6 +19,8 @@ pub struct PerceptionConfig {
     pub dataset: DatasetConfig,
     pub model: CmSvaeConfig,
     pub train: TrainConfig,
+    /// The latent probe run after training and by `trainer probe`.
+    pub probe: super::probe::ProbeConfig,
 }
 
 /// Dataset generation (`[dataset]`).
@@ -169,6 +171,9 @@ impl PerceptionConfig {
     /// Checks ranges; returns the offending field (dotted path) and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
         validate_env_and_renderer(&self.env, &self.renderer)?;
+        self.probe
+            .validate()
+            .map_err(|(f, why)| (f.to_string(), why))?;
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
         let d = &self.dataset;
         if d.scenes == 0 || d.poses_per_scene == 0 {

@@ -8,6 +8,7 @@
 //! - [`encoder`]: the frozen encoder of the policy loop (mean latent, batched, no autodiff);
 //! - [`fast`]: the frozen encoder's forward pass on the CPU without burn, which it runs;
 //! - [`grid`]: the PNG grid of inputs and reconstructions;
+//! - [`probe`]: a ridge probe of what the mean latent tells about the platform below;
 //! - [`error`]: [`PerceptionError`], which tells bad input from internal failures.
 
 pub mod config;
@@ -17,6 +18,7 @@ pub mod error;
 pub mod fast;
 pub mod grid;
 pub mod model;
+pub mod probe;
 pub mod train;
 
 pub use config::PerceptionConfig;

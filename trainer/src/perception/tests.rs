@@ -32,6 +32,8 @@ pub(crate) fn tiny_config(scenes: usize) -> PerceptionConfig {
     c.train.lr = 2e-3;
     c.train.log_every = 5;
     c.train.grid_poses = 4;
+    c.probe.scenes = 12;
+    c.probe.folds = 3;
     c.validate().expect("tiny config is valid");
     c
 }

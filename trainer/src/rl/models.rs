@@ -241,29 +241,62 @@ pub struct ActorConfig {
     /// vx, vy, vz, yaw rate, photo, red, green.
     #[config(default = 7)]
     pub d_action: usize,
+    /// Residual on the pilot: the network's output is added to the pilot's own action before
+    /// the tanh (see [`Actor`]) **[ours]**.
+    #[config(default = false)]
+    pub residual: bool,
     #[config(default = 2)]
     pub seed: u64,
 }
 
+/// Pre-activation of an output switched on (photo with a pending request) or off (photo
+/// without one, lights) in the residual actor: `tanh(2) = 0.96`.
+pub const RESIDUAL_SWITCH: f32 = 2.0;
+
+/// Scale of the residual actor's initial output layer: it starts as (nearly) the pilot itself.
+pub const RESIDUAL_INIT_SCALE: f32 = 0.01;
+
 /// The actor: 7 tanh outputs in [-1, 1]. The first four are the XYZ velocity and yaw-rate
 /// command; the last three (take-photo, red light, green light) are continuous during learning
 /// and are switched on when positive when acting (see [`crate::rl::action_switches`]).
+///
+/// Plain (the paper): `a = tanh(mlp([x, s_A]))`. Residual: `a = tanh(b(s_A) + mlp([x, s_A]))`
+/// where `b` is the pilot's current action (the last 5 values of `s_A`) in the assistant's
+/// action units: `atanh` of its velocity and yaw rate (clipped to +-0.999), `+-RESIDUAL_SWITCH`
+/// for the photo (requested or not) and `-RESIDUAL_SWITCH` for both lights; the output layer
+/// starts at `RESIDUAL_INIT_SCALE` times the usual initialisation. A residual actor starts as
+/// an assistant that repeats the pilot (the blended command is then the pilot's own) and
+/// learns corrections to it.
 #[derive(Module, Debug)]
 pub struct Actor {
     pub mlp: Mlp,
+    #[module(skip)]
+    pub residual: bool,
 }
 
 impl ActorConfig {
     pub fn init(&self, device: &Device) -> Actor {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let mut mlp = Mlp::init(
+            self.d_encoding + self.d_state,
+            self.hidden,
+            self.d_action,
+            &mut rng,
+            device,
+        );
+        if self.residual {
+            // Scaled as data, so that the parameters stay leaves of the autodiff graph.
+            let scaled = |t: TensorData| {
+                let shape = t.shape().clone();
+                let v: Vec<f32> = t.iter::<f32>().map(|x| x * RESIDUAL_INIT_SCALE).collect();
+                TensorData::new(v, shape)
+            };
+            mlp.out.weight = Param::from_data(scaled(mlp.out.weight.val().into_data()), device);
+            mlp.out.bias = Param::from_data(scaled(mlp.out.bias.val().into_data()), device);
+        }
         Actor {
-            mlp: Mlp::init(
-                self.d_encoding + self.d_state,
-                self.hidden,
-                self.d_action,
-                &mut rng,
-                device,
-            ),
+            mlp,
+            residual: self.residual,
         }
     }
 }
@@ -271,8 +304,27 @@ impl ActorConfig {
 impl Actor {
     /// `x: [batch, d_encoding]`, `s_a: [batch, d_state]` -> `a: [batch, d_action]` in [-1, 1]
     pub fn forward(&self, x: Tensor<2>, s_a: Tensor<2>) -> Tensor<2> {
-        tanh(self.mlp.forward(Tensor::cat(vec![x, s_a], 1)))
+        let pre = self.mlp.forward(Tensor::cat(vec![x, s_a.clone()], 1));
+        if !self.residual {
+            return tanh(pre);
+        }
+        tanh(pre + residual_base(s_a))
     }
+}
+
+/// `b(s_A)` of the residual actor: `[batch, 7]` from the pilot's action, the last 5 values of
+/// `s_A` (`vx, vy, vz, yaw rate` in assistant units, `photo` as 0/1).
+fn residual_base(s_a: Tensor<2>) -> Tensor<2> {
+    let [batch, d] = s_a.dims();
+    let motion = s_a
+        .clone()
+        .slice([0..batch, d - 5..d - 1])
+        .clamp(-0.999, 0.999);
+    // atanh(v) = ln((1 + v) / (1 - v)) / 2
+    let motion = ((motion.clone() + 1.0) / (motion.neg() + 1.0)).log() * 0.5;
+    let photo = (s_a.slice([0..batch, d - 1..d]) * 2.0 - 1.0) * RESIDUAL_SWITCH;
+    let lights = Tensor::<2>::full([batch, 2], -RESIDUAL_SWITCH, &motion.device());
+    Tensor::cat(vec![motion, photo, lights], 1)
 }
 
 /// Configuration of the twin critics `Q_1, Q_2` (costs: lower is better).
@@ -320,5 +372,53 @@ impl TwinCritic {
     /// `Q_1` alone (the actor's objective): `[batch, 1]`
     pub fn forward_q1(&self, x: Tensor<2>, s_c: Tensor<2>, a: Tensor<2>) -> Tensor<2> {
         self.q1.forward(Tensor::cat(vec![x, s_c, a], 1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    /// A residual actor starts as an assistant that repeats the pilot: velocity and yaw rate
+    /// within a few hundredths, the photo on exactly when requested, the lights off; the plain
+    /// actor does not.
+    #[test]
+    fn residual_actor_starts_as_the_pilot() {
+        let device = Device::default();
+        let cfg = ActorConfig::new()
+            .with_d_encoding(16)
+            .with_d_state(29)
+            .with_hidden([32, 32]);
+        let residual = cfg.clone().with_residual(true).init(&device);
+        let plain = cfg.init(&device);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let batch = 32;
+        let x: Vec<f32> = uniform(&mut rng, batch * 16, 1.0);
+        let mut s_a: Vec<f32> = uniform(&mut rng, batch * 29, 0.9);
+        for b in 0..batch {
+            s_a[b * 29 + 28] = (b % 2) as f32;
+        }
+        let x = Tensor::<2>::from_data(TensorData::new(x, [batch, 16]), &device);
+        let s = Tensor::<2>::from_data(TensorData::new(s_a.clone(), [batch, 29]), &device);
+        let a = rows(residual.forward(x.clone(), s.clone()));
+        let p = rows(plain.forward(x, s));
+        let mut plain_off = 0.0f32;
+        for b in 0..batch {
+            for d in 0..4 {
+                let pilot = s_a[b * 29 + 24 + d];
+                assert!((a[b * 7 + d] - pilot).abs() < 0.05, "row {b} dim {d}");
+                plain_off = plain_off.max((p[b * 7 + d] - pilot).abs());
+            }
+            assert_eq!(a[b * 7 + 4] > 0.0, b % 2 == 1, "photo follows the request");
+            assert!(a[b * 7 + 5] < 0.0 && a[b * 7 + 6] < 0.0, "lights off");
+        }
+        assert!(
+            plain_off > 0.2,
+            "the plain actor ignores the pilot: {plain_off}"
+        );
     }
 }

@@ -228,16 +228,24 @@ impl Collector {
 
         // Exploration: one OU process per env and action output, reset at episode start.
         let (theta, dt) = (self.ou_cfg.theta, self.ou_cfg.dt);
-        let mut actions = vec![AssistantAction::default(); s.active.len()];
+        let envs = s.active.len();
+        let mut actions = vec![AssistantAction::default(); envs];
         for (row, &i) in active.iter().enumerate() {
             if s.episode_step[i] == 0 {
                 s.ou[i] = [0.0; ACT];
             }
+            let sigma = s.sigma * self.ou_cfg.env_scale(i, envs);
             let mut act = [0.0f32; ACT];
             for d in 0..ACT {
                 let z: f64 = StandardNormal.sample(&mut s.ou_rng);
                 let x = f64::from(s.ou[i][d]);
-                let x = x - theta * x * dt + s.sigma * dt.sqrt() * z;
+                // Outputs 0-3 move the UAV; 4-6 are the photo and the lights.
+                let sigma = if d < 4 {
+                    sigma
+                } else {
+                    sigma * self.ou_cfg.discrete_scale
+                };
+                let x = x - theta * x * dt + sigma * dt.sqrt() * z;
                 s.ou[i][d] = x as f32;
                 act[d] = (out[row * ACT + d] + x as f32).clamp(-1.0, 1.0);
             }

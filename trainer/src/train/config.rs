@@ -121,6 +121,13 @@ impl Default for ReplaySettings {
 /// `x += theta (0 - x) dt + sigma_e sqrt(dt) N(0, 1)`, reset at each episode start, with
 /// `sigma_e = max(sigma_min, sigma * decay^e)` in epoch `e`. The paper names the process and the
 /// per-epoch decay but not the constants; these are the usual DDPG values.
+///
+/// Two scales shape the noise **[ours]**, both 1 by default (the same noise everywhere):
+/// env `i` of `N` explores with `sigma_e * (env_scale_min + (1 - env_scale_min) i / (N - 1))`,
+/// so that with `env_scale_min < 1` some envs fly nearly the policy itself (a landing needs the
+/// UAV at rest, which strong noise on the velocity prevents); and the photo and light outputs
+/// get `discrete_scale` times the noise of the motion outputs (a noisy photo output fires
+/// captures nobody asked for, each a failed capture).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -129,6 +136,8 @@ pub struct OuConfig {
     pub dt: f64,
     pub decay: f64,
     pub sigma_min: f64,
+    pub env_scale_min: f64,
+    pub discrete_scale: f64,
 }
 
 impl Default for OuConfig {
@@ -139,6 +148,8 @@ impl Default for OuConfig {
             dt: 1.0,
             decay: 0.99,
             sigma_min: 0.02,
+            env_scale_min: 1.0,
+            discrete_scale: 1.0,
         }
     }
 }
@@ -148,6 +159,14 @@ impl OuConfig {
     pub fn sigma_at(&self, epoch: u64) -> f64 {
         let e = i32::try_from(epoch).unwrap_or(i32::MAX);
         (self.sigma * self.decay.powi(e)).max(self.sigma_min)
+    }
+
+    /// The factor on env `env`'s noise among `envs`.
+    pub fn env_scale(&self, env: usize, envs: usize) -> f64 {
+        if envs < 2 {
+            return 1.0;
+        }
+        self.env_scale_min + (1.0 - self.env_scale_min) * env as f64 / (envs - 1) as f64
     }
 }
 
@@ -266,10 +285,14 @@ impl TrainConfig {
             ("exploration.theta", o.theta),
             ("exploration.sigma", o.sigma),
             ("exploration.sigma_min", o.sigma_min),
+            ("exploration.discrete_scale", o.discrete_scale),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return err(name, "must be a number >= 0");
             }
+        }
+        if !(0.0..=1.0).contains(&o.env_scale_min) {
+            return err("exploration.env_scale_min", "must be in [0, 1]");
         }
         if !(o.dt.is_finite() && o.dt > 0.0) {
             return err("exploration.dt", "must be a positive number");

@@ -110,6 +110,9 @@ pub struct LearnerConfig {
     pub lr: f64,
     /// Use the fused LSTM op where the backend supports it (flex); elsewhere the composed path.
     pub fused_lstm: bool,
+    /// The actor as a residual on the pilot's action (`crate::rl::models::Actor`) **[ours]**;
+    /// the paper's actor when false.
+    pub residual_actor: bool,
 }
 
 impl Default for LearnerConfig {
@@ -127,6 +130,7 @@ impl Default for LearnerConfig {
             policy_delay: 2,
             lr: 1e-3,
             fused_lstm: true,
+            residual_actor: false,
         }
     }
 }

@@ -97,6 +97,7 @@ impl SharedTd3 {
             .with_d_state(c.d_actor)
             .with_hidden(l.hidden)
             .with_d_action(c.d_action)
+            .with_residual(l.residual_actor)
             .with_seed(c.network_seed(4))
             .init(device);
         let critic = TwinCriticConfig::new()

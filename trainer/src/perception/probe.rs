@@ -1,0 +1,535 @@
+//! The latent probe: how much of what the policy needs can be read linearly off the frozen
+//! encoder's mean latent.
+//!
+//! The actor sees the platforms only through the 24-dim mean latent (paper: Policy module,
+//! appendix B), and both success tests need the UAV placed within about a tenth of a metre of the
+//! goal platform and its yaw within 20 degrees of the platform's orientation. The probe renders
+//! held-out scenes (a seed apart from the training dataset's) with the UAV hovering over a
+//! platform, encodes the low-fidelity cameras the policy loop sees, and fits a ridge regression
+//! from the standardised latent to
+//! - the platform centre's position relative to the UAV in the body frame (x forward, y left) and
+//!   the UAV's height above the platform top, metres;
+//! - the platform's yaw relative to the UAV as `(cos, sin)` (the full turn, which only the
+//!   orientation marker tells) and as `(cos 4r, sin 4r)` (the yaw modulo 90 degrees, which the
+//!   platform's edges alone tell).
+//!
+//! The ridge penalty is chosen by k-fold cross-validation on the training scenes; errors are
+//! measured on held-out scenes, beside the same errors of a predictor that always answers the
+//! training mean (what a latent that knows nothing scores).
+
+use super::config::PerceptionConfig;
+use super::dataset::{appearance_seed, scene_and_poses};
+use super::encoder::FrozenEncoder;
+use super::error::{PerceptionError, Result};
+use envsim::math::{UavPose, Vec2, wrap_angle};
+use envsim::scene::{Platform, Scene};
+use renderer::{EnvView, Fidelity, ImageBatch, Renderer};
+use serde::{Deserialize, Serialize};
+
+/// `[probe]`: the held-out poses and the regression.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProbeConfig {
+    /// Scenes rendered for the probe (each with `[dataset] poses_per_scene` hovering poses).
+    pub scenes: usize,
+    /// Seed of the probe's scenes and poses; keep it apart from `[dataset] seed`.
+    pub seed: u64,
+    /// Fraction of the scenes held out for measuring (the rest fit the regression).
+    pub test_fraction: f64,
+    /// Folds of the cross-validation that picks the ridge penalty.
+    pub folds: usize,
+    /// Candidate ridge penalties (on standardised latents, per training pose).
+    pub penalties: Vec<f64>,
+}
+
+impl Default for ProbeConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 150,
+            seed: 0x5052_4f42,
+            test_fraction: 0.3,
+            folds: 5,
+            penalties: vec![1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0],
+        }
+    }
+}
+
+impl ProbeConfig {
+    pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
+        if self.scenes < 4 {
+            return Err(("probe.scenes", "must be at least 4".into()));
+        }
+        if !(self.test_fraction > 0.0 && self.test_fraction < 1.0) {
+            return Err(("probe.test_fraction", "must be in (0, 1)".into()));
+        }
+        if self.folds < 2 {
+            return Err(("probe.folds", "must be at least 2".into()));
+        }
+        if self.penalties.is_empty() || self.penalties.iter().any(|&p| !(p > 0.0)) {
+            return Err(("probe.penalties", "must be positive and non-empty".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Errors of one predictor on the held-out poses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProbeErrors {
+    /// Root-mean-square horizontal distance between predicted and true platform centre, metres.
+    pub position_rmse_m: f64,
+    /// Median of that distance, metres.
+    pub position_median_m: f64,
+    /// Root-mean-square error of the height above the platform top, metres.
+    pub height_rmse_m: f64,
+    /// Median absolute error of the full relative yaw, degrees.
+    pub yaw_median_deg: f64,
+    /// Fraction of poses whose full relative yaw is predicted within 20 degrees.
+    pub yaw_within_20deg: f64,
+    /// Median absolute error of the relative yaw modulo 90 degrees, degrees.
+    pub yaw_mod90_median_deg: f64,
+}
+
+/// What the probe measured for one encoder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProbeReport {
+    pub train_poses: usize,
+    pub test_poses: usize,
+    /// The cross-validated ridge penalty.
+    pub penalty: f64,
+    /// The probe from the latent.
+    pub latent: ProbeErrors,
+    /// The training mean, for reference.
+    pub mean_predictor: ProbeErrors,
+}
+
+/// Targets per pose: body-frame dx, dy, height, cos r, sin r, cos 4r, sin 4r.
+const TARGETS: usize = 7;
+
+/// The platform nearest below the UAV (its horizontal distance to the centre).
+fn nearest_platform<'a>(scene: &'a Scene, pose: &UavPose) -> Option<&'a Platform> {
+    let xy = Vec2::new(pose.position.x, pose.position.y);
+    scene.platforms.iter().min_by(|a, b| {
+        (a.center - xy)
+            .length()
+            .total_cmp(&(b.center - xy).length())
+    })
+}
+
+fn targets(p: &Platform, pose: &UavPose) -> [f64; TARGETS] {
+    let d = p.center - Vec2::new(pose.position.x, pose.position.y);
+    let (s, c) = (-pose.yaw).sin_cos();
+    let body = Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y);
+    let r = f64::from(wrap_angle(p.yaw - pose.yaw));
+    [
+        f64::from(body.x),
+        f64::from(body.y),
+        f64::from(pose.position.z - p.height),
+        r.cos(),
+        r.sin(),
+        (4.0 * r).cos(),
+        (4.0 * r).sin(),
+    ]
+}
+
+/// Held-out style poses: every pose hovers over a platform, from the probe's own seed.
+fn probe_config(cfg: &PerceptionConfig) -> PerceptionConfig {
+    let mut c = cfg.clone();
+    c.dataset.seed = cfg.probe.seed;
+    c.dataset.over_platform_fraction = 1.0;
+    c
+}
+
+/// Renders and encodes the probe's poses: per scene, the latents (`[poses, latent]`) and the
+/// targets.
+fn encode_scenes(
+    cfg: &PerceptionConfig,
+    encoder: &mut FrozenEncoder,
+    renderer: &mut Renderer,
+) -> Result<Vec<SceneRows>> {
+    let pc = probe_config(cfg);
+    let mut cams = ImageBatch::zeros(0, 0, 0);
+    let mut out = Vec::with_capacity(pc.probe.scenes);
+    let chunk = pc.dataset.scenes_per_batch.max(1);
+    let mut s0 = 0;
+    while s0 < pc.probe.scenes {
+        let s1 = (s0 + chunk).min(pc.probe.scenes);
+        let batch: Vec<(usize, Scene, Vec<UavPose>)> = (s0..s1)
+            .map(|s| {
+                let (scene, poses) = scene_and_poses(&pc, s);
+                (s, scene, poses)
+            })
+            .collect();
+        let views: Vec<EnvView> = batch
+            .iter()
+            .flat_map(|(s, scene, poses)| {
+                poses.iter().map(move |pose| EnvView {
+                    scene,
+                    pose: *pose,
+                    appearance_seed: appearance_seed(pc.dataset.seed, *s),
+                })
+            })
+            .collect();
+        renderer.render_cameras_into(&views, Fidelity::Low, &mut cams)?;
+        let latents = encoder.encode(&cams)?;
+        let l = encoder.latent();
+        let mut row = 0;
+        for (_, scene, poses) in &batch {
+            let mut xs = Vec::new();
+            let mut ys = Vec::new();
+            for pose in poses {
+                if let Some(p) = nearest_platform(scene, pose) {
+                    xs.push(
+                        latents[row * l..(row + 1) * l]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .collect(),
+                    );
+                    ys.push(targets(p, pose));
+                }
+                row += 1;
+            }
+            out.push((xs, ys));
+        }
+        s0 = s1;
+    }
+    Ok(out)
+}
+
+/// Solves `a x = b` for symmetric positive definite `a` (`n x n`, row-major) by Cholesky;
+/// `b` holds `m` right-hand sides column by column (`n x m`, row-major).
+fn solve_spd(a: &[f64], b: &[f64], n: usize, m: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if s <= 0.0 {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    let mut x = b.to_vec();
+    for c in 0..m {
+        for i in 0..n {
+            let mut s = x[i * m + c];
+            for k in 0..i {
+                s -= l[i * n + k] * x[k * m + c];
+            }
+            x[i * m + c] = s / l[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let mut s = x[i * m + c];
+            for k in i + 1..n {
+                s -= l[k * n + i] * x[k * m + c];
+            }
+            x[i * m + c] = s / l[i * n + i];
+        }
+    }
+    Some(x)
+}
+
+/// A fitted ridge regression on standardised inputs (intercept unpenalised).
+struct Ridge {
+    mean: Vec<f64>,
+    scale: Vec<f64>,
+    /// `(d + 1) x TARGETS`, the last row the intercept.
+    w: Vec<f64>,
+}
+
+impl Ridge {
+    fn fit(xs: &[&Vec<f64>], ys: &[&[f64; TARGETS]], penalty: f64) -> Option<Self> {
+        let n = xs.len();
+        let d = xs.first()?.len();
+        let mut mean = vec![0.0; d];
+        for x in xs {
+            for (m, v) in mean.iter_mut().zip(x.iter()) {
+                *m += v / n as f64;
+            }
+        }
+        let mut scale = vec![0.0; d];
+        for x in xs {
+            for ((s, v), m) in scale.iter_mut().zip(x.iter()).zip(&mean) {
+                *s += (v - m) * (v - m) / n as f64;
+            }
+        }
+        for s in &mut scale {
+            *s = s.sqrt().max(1e-9);
+        }
+        let p = d + 1;
+        let mut a = vec![0.0; p * p];
+        let mut b = vec![0.0; p * TARGETS];
+        let mut z = vec![0.0; p];
+        for (x, y) in xs.iter().zip(ys) {
+            for k in 0..d {
+                z[k] = (x[k] - mean[k]) / scale[k];
+            }
+            z[d] = 1.0;
+            for i in 0..p {
+                for j in 0..p {
+                    a[i * p + j] += z[i] * z[j];
+                }
+                for t in 0..TARGETS {
+                    b[i * TARGETS + t] += z[i] * y[t];
+                }
+            }
+        }
+        for i in 0..d {
+            a[i * p + i] += penalty * n as f64;
+        }
+        let w = solve_spd(&a, &b, p, TARGETS)?;
+        Some(Self { mean, scale, w })
+    }
+
+    fn predict(&self, x: &[f64]) -> [f64; TARGETS] {
+        let d = self.mean.len();
+        let mut y = [0.0; TARGETS];
+        for (t, yt) in y.iter_mut().enumerate() {
+            *yt = self.w[d * TARGETS + t];
+            for k in 0..d {
+                *yt += (x[k] - self.mean[k]) / self.scale[k] * self.w[k * TARGETS + t];
+            }
+        }
+        y
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    crate::stats::median(v).unwrap_or(0.0)
+}
+
+/// Errors of predictions `pred` against `truth`.
+fn errors(pred: &[[f64; TARGETS]], truth: &[&[f64; TARGETS]]) -> ProbeErrors {
+    let n = truth.len().max(1) as f64;
+    let mut dist: Vec<f64> = Vec::with_capacity(truth.len());
+    let mut yaw: Vec<f64> = Vec::with_capacity(truth.len());
+    let mut yaw90: Vec<f64> = Vec::with_capacity(truth.len());
+    let mut h2 = 0.0;
+    for (p, t) in pred.iter().zip(truth) {
+        dist.push(((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt());
+        h2 += (p[2] - t[2]).powi(2);
+        let angle = |c: f64, s: f64| s.atan2(c);
+        let e = wrap(angle(p[3], p[4]) - angle(t[3], t[4]));
+        yaw.push(e.abs().to_degrees());
+        let e4 = wrap(angle(p[5], p[6]) - angle(t[5], t[6])) / 4.0;
+        yaw90.push(e4.abs().to_degrees());
+    }
+    let rmse = (dist.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
+    let within = yaw.iter().filter(|&&e| e <= 20.0).count() as f64 / n;
+    ProbeErrors {
+        position_rmse_m: rmse,
+        position_median_m: median(&dist),
+        height_rmse_m: (h2 / n).sqrt(),
+        yaw_median_deg: median(&yaw),
+        yaw_within_20deg: within,
+        yaw_mod90_median_deg: median(&yaw90),
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI
+}
+
+type SceneRows = (Vec<Vec<f64>>, Vec<[f64; TARGETS]>);
+
+/// The poses of `part`'s scenes as input and target rows.
+fn flat(part: &[SceneRows]) -> (Vec<&Vec<f64>>, Vec<&[f64; TARGETS]>) {
+    let xs = part.iter().flat_map(|(x, _)| x.iter()).collect();
+    let ys = part.iter().flat_map(|(_, y)| y.iter()).collect();
+    (xs, ys)
+}
+
+/// Sum of squared prediction errors over all targets (what cross-validation minimises).
+fn sse(model: &Ridge, xs: &[&Vec<f64>], ys: &[&[f64; TARGETS]]) -> f64 {
+    xs.iter()
+        .zip(ys)
+        .map(|(x, y)| {
+            let p = model.predict(x);
+            p.iter()
+                .zip(y.iter())
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+        })
+        .sum()
+}
+
+/// Runs the probe of `cfg.probe` on `encoder`, rendering with `renderer` (the rig of the
+/// encoder's cameras).
+pub fn probe(
+    cfg: &PerceptionConfig,
+    encoder: &mut FrozenEncoder,
+    renderer: &mut Renderer,
+) -> Result<ProbeReport> {
+    let pc = &cfg.probe;
+    let per_scene = encode_scenes(cfg, encoder, renderer)?;
+    let test_scenes = ((per_scene.len() as f64 * pc.test_fraction).round() as usize)
+        .clamp(1, per_scene.len() - 1);
+    let (train, test) = per_scene.split_at(per_scene.len() - test_scenes);
+    let fail = |what: &str| PerceptionError::Input(format!("probe: {what}"));
+
+    // The penalty by k-fold cross-validation over the training scenes.
+    let folds = pc.folds.min(train.len());
+    let mut best: Option<(f64, f64)> = None;
+    for &penalty in &pc.penalties {
+        let mut total = 0.0;
+        for f in 0..folds {
+            let fit_part: Vec<_> = train
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| i % folds != f)
+                .map(|(_, s)| s.clone())
+                .collect();
+            let val_part: Vec<_> = train
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| i % folds == f)
+                .map(|(_, s)| s.clone())
+                .collect();
+            let (fx, fy) = flat(&fit_part);
+            let (vx, vy) = flat(&val_part);
+            let model = Ridge::fit(&fx, &fy, penalty).ok_or_else(|| fail("singular fit"))?;
+            total += sse(&model, &vx, &vy);
+        }
+        if best.is_none_or(|(_, b)| total < b) {
+            best = Some((penalty, total));
+        }
+    }
+    let penalty = best.map(|(p, _)| p).ok_or_else(|| fail("no penalty"))?;
+    let (tx, ty) = flat(train);
+    let (ex, ey) = flat(test);
+    if tx.is_empty() || ex.is_empty() {
+        return Err(fail("no poses over a platform"));
+    }
+    let model = Ridge::fit(&tx, &ty, penalty).ok_or_else(|| fail("singular fit"))?;
+    let pred: Vec<[f64; TARGETS]> = ex.iter().map(|x| model.predict(x)).collect();
+    let mut mean = [0.0; TARGETS];
+    for y in &ty {
+        for (m, v) in mean.iter_mut().zip(y.iter()) {
+            *m += v / ty.len() as f64;
+        }
+    }
+    let mean_pred = vec![mean; ex.len()];
+    Ok(ProbeReport {
+        train_poses: tx.len(),
+        test_poses: ex.len(),
+        penalty,
+        latent: errors(&pred, &ey),
+        mean_predictor: errors(&mean_pred, &ey),
+    })
+}
+
+/// The report as two lines of text: the latent's errors and the mean predictor's.
+pub fn describe(r: &ProbeReport) -> String {
+    let line = |name: &str, e: &ProbeErrors| {
+        format!(
+            "  {name:<14} position rmse {:.3} m (median {:.3}), height rmse {:.3} m, yaw median {:.1} deg ({:.0} % within 20), yaw mod 90 median {:.1} deg",
+            e.position_rmse_m,
+            e.position_median_m,
+            e.height_rmse_m,
+            e.yaw_median_deg,
+            100.0 * e.yaw_within_20deg,
+            e.yaw_mod90_median_deg
+        )
+    };
+    format!(
+        "probe ({} training poses, {} held-out, ridge penalty {}):\n{}\n{}",
+        r.train_poses,
+        r.test_poses,
+        r.penalty,
+        line("latent", &r.latent),
+        line("mean predictor", &r.mean_predictor)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_solves_a_known_system() {
+        // [[4, 2], [2, 3]] x = [[2, 1], [1, 2]] column-wise.
+        let a = [4.0, 2.0, 2.0, 3.0];
+        let b = [2.0, 1.0, 1.0, 2.0];
+        let x = solve_spd(&a, &b, 2, 2).unwrap();
+        // First column: solution of 4x + 2y = 2, 2x + 3y = 1 -> x = 0.5, y = 0.
+        assert!((x[0] - 0.5).abs() < 1e-12 && x[2].abs() < 1e-12);
+        // Second column: 4x + 2y = 1, 2x + 3y = 2 -> x = -0.125, y = 0.75.
+        assert!((x[1] + 0.125).abs() < 1e-12 && (x[3] - 0.75).abs() < 1e-12);
+        assert!(solve_spd(&[0.0], &[1.0], 1, 1).is_none());
+    }
+
+    #[test]
+    fn ridge_recovers_a_linear_map_and_beats_the_mean() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let xs: Vec<Vec<f64>> = (0..400)
+            .map(|_| (0..5).map(|_| rng.random_range(-1.0..1.0)).collect())
+            .collect();
+        let ys: Vec<[f64; TARGETS]> = xs
+            .iter()
+            .map(|x| {
+                let mut y = [0.0; TARGETS];
+                for (t, yt) in y.iter_mut().enumerate() {
+                    *yt = 0.5 + x[t % 5] * (t as f64 + 1.0) - 0.3 * x[(t + 1) % 5];
+                }
+                y
+            })
+            .collect();
+        let xr: Vec<&Vec<f64>> = xs.iter().collect();
+        let yr: Vec<&[f64; TARGETS]> = ys.iter().collect();
+        let model = Ridge::fit(&xr, &yr, 1e-9).unwrap();
+        for (x, y) in xs.iter().zip(&ys).take(20) {
+            let p = model.predict(x);
+            for t in 0..TARGETS {
+                assert!(
+                    (p[t] - y[t]).abs() < 1e-6,
+                    "target {t}: {} vs {}",
+                    p[t],
+                    y[t]
+                );
+            }
+        }
+        // A strong penalty shrinks the fit towards the mean.
+        let strong = Ridge::fit(&xr, &yr, 1e6).unwrap();
+        assert!(sse(&strong, &xr, &yr) > 100.0 * sse(&model, &xr, &yr).max(1e-12));
+    }
+
+    #[test]
+    fn errors_are_zero_for_the_truth_and_yaw_wraps() {
+        let p = Platform {
+            center: Vec2::new(1.0, 0.0),
+            yaw: 3.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.12,
+        };
+        let pose = UavPose {
+            position: envsim::math::Vec3::new(0.0, 0.0, 1.12),
+            yaw: -3.0,
+        };
+        let t = targets(&p, &pose);
+        // The platform lies 1 m ahead along the world x axis; the UAV faces about -x.
+        assert!((t[0] + 0.98999).abs() < 1e-3, "{t:?}");
+        assert!((t[2] - 1.0).abs() < 1e-6);
+        let e = errors(&[t], &[&t]);
+        assert!(e.position_rmse_m < 1e-9 && e.yaw_median_deg < 1e-6);
+        assert_eq!(e.yaw_within_20deg, 1.0);
+        // A yaw 90 degrees off is wrong in full but right modulo 90 degrees.
+        let r = f64::from(wrap_angle(p.yaw - pose.yaw)) + std::f64::consts::FRAC_PI_2;
+        let mut off = t;
+        off[3] = r.cos();
+        off[4] = r.sin();
+        off[5] = (4.0 * r).cos();
+        off[6] = (4.0 * r).sin();
+        let e = errors(&[off], &[&t]);
+        assert!((e.yaw_median_deg - 90.0).abs() < 1e-6);
+        assert!(e.yaw_mod90_median_deg < 1e-6);
+    }
+}
