@@ -12,7 +12,9 @@
 //!   capture and `1` for a failed or unrequested one (and for a request the pilot gave up on),
 //!   `R_IVel = V^2` and `R_IA = omega^2` at the moment of a capture;
 //! - `R_Cooperation = k8 |v_a - v_u|^2 + k9 (w_a - w_u)^2 + k10 [red on] + k11 [green on]`,
-//!   velocities in m/s and yaw rates in rad/s (zero when no assistant flies).
+//!   velocities in m/s and yaw rates in rad/s (zero when no assistant flies);
+//! - **[ours]** `k12` on every step with a task in progress (`task_time`, 0 by default: the
+//!   paper's reward has no such term).
 
 use crate::math::Vec3;
 use crate::obs::TaskKind;
@@ -34,6 +36,9 @@ pub struct CostWeights {
     pub cooperation_yaw: f32,
     pub red_light: f32,
     pub green_light: f32,
+    /// Cost of every step with a task in progress **[ours]** (0 in the paper): makes a task
+    /// that never ends dearer than a failed one.
+    pub task_time: f32,
     /// Threshold height H_T of the landing velocity penalties, metres **[ours]**.
     pub landing_threshold_height_m: f32,
     /// Base of the pending-time penalty `base^T` (paper: 1.07).
@@ -55,6 +60,7 @@ impl Default for CostWeights {
             cooperation_yaw: 0.3,
             red_light: 0.07,
             green_light: 0.07,
+            task_time: 0.0,
             landing_threshold_height_m: 1.0,
             inspection_time_base: 1.07,
         }
@@ -82,6 +88,7 @@ impl CostWeights {
             self.cooperation_yaw,
             self.red_light,
             self.green_light,
+            self.task_time,
         ];
         if all.iter().any(|w| !w.is_finite()) {
             return Err(("landing_success", "every weight must be finite".into()));
@@ -105,11 +112,12 @@ pub struct CostTerms {
     pub cooperation_yaw: f32,
     pub red_light: f32,
     pub green_light: f32,
+    pub task_time: f32,
 }
 
 impl CostTerms {
     /// Names of the terms, in `to_array` order (for logs and CSV headers).
-    pub const NAMES: [&'static str; 12] = [
+    pub const NAMES: [&'static str; 13] = [
         "landing_success",
         "landing_horizontal_velocity",
         "landing_vertical_velocity",
@@ -122,9 +130,10 @@ impl CostTerms {
         "cooperation_yaw",
         "red_light",
         "green_light",
+        "task_time",
     ];
 
-    pub fn to_array(&self) -> [f32; 12] {
+    pub fn to_array(&self) -> [f32; 13] {
         [
             self.landing_success,
             self.landing_horizontal_velocity,
@@ -138,6 +147,7 @@ impl CostTerms {
             self.cooperation_yaw,
             self.red_light,
             self.green_light,
+            self.task_time,
         ]
     }
 
@@ -154,7 +164,7 @@ impl CostTerms {
         *self = Self::from_array(a);
     }
 
-    pub fn from_array(a: [f32; 12]) -> Self {
+    pub fn from_array(a: [f32; 13]) -> Self {
         Self {
             landing_success: a[0],
             landing_horizontal_velocity: a[1],
@@ -168,6 +178,7 @@ impl CostTerms {
             cooperation_yaw: a[9],
             red_light: a[10],
             green_light: a[11],
+            task_time: a[12],
         }
     }
 }
@@ -244,6 +255,9 @@ pub fn step_costs(w: &CostWeights, x: &CostInputs) -> CostTerms {
         // bound); ours gives up after `pilot.photo_timeout_steps`, and the inspection is
         // charged as the failed capture it is, so that outwaiting the pilot never pays.
         t.inspection_success = w.inspection_success;
+    }
+    if x.task.is_some() {
+        t.task_time = w.task_time;
     }
     if let Some(a) = x.assistant {
         t.cooperation_xyz = w.cooperation_xyz * (a.velocity - x.pilot_velocity).length_squared();

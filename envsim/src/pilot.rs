@@ -811,4 +811,52 @@ mod tests {
         assert!(rb.velocity.x > 0.0);
         assert!((ra.velocity.x - 0.25 * rb.velocity.x).abs() < 1e-6);
     }
+
+    /// Green is "do the essential action now": on the way to an inspection the pilot requests
+    /// the photo at once, on the way to a landing it descends; without green it keeps flying.
+    #[test]
+    fn green_on_the_way_requests_the_photo_or_descends() {
+        let cfg = PilotConfig {
+            stick_jitter_std: 0.0,
+            patience_decay: 0.0,
+            ..PilotConfig::default()
+        };
+        let goal = Platform {
+            center: Vec2::new(2.0, 0.0),
+            yaw: 0.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.1,
+        };
+        let view = |green: bool| PilotView {
+            position: Vec3::new(0.0, 0.0, 1.4),
+            yaw: 0.0,
+            velocity: Vec3::new(0.5, 0.0, 0.0),
+            height_above_goal: 1.2,
+            assistant: None,
+            red_shown: false,
+            green_shown: green,
+            request_pending: false,
+        };
+        for kind in [TaskKind::Inspect, TaskKind::Land] {
+            for green in [false, true] {
+                let mut p = pilot(FeedbackType::MayReact, 1, 1, 0.5);
+                p.task = Some((kind, goal));
+                p.estimate = GoalEstimate {
+                    position: goal.center,
+                    yaw: 0.0,
+                };
+                p.phase = Phase::Approach;
+                let a = p.act(&cfg, 0.2, &view(green));
+                let expected = match (green, kind) {
+                    (false, _) => Phase::Approach,
+                    (true, TaskKind::Inspect) => Phase::AwaitCapture,
+                    (true, TaskKind::Land) => Phase::Descent,
+                };
+                assert_eq!(p.phase, expected, "{kind:?}, green {green}");
+                assert_eq!(a.photo, green && kind == TaskKind::Inspect);
+                assert_eq!(p.intends_to_land(), kind == TaskKind::Land);
+            }
+        }
+    }
 }

@@ -61,8 +61,8 @@ impl Panel {
     }
 }
 
-/// Line colours (tab10 and two more), in series order.
-const COLORS: [RGBColor; 12] = [
+/// Line colours (tab10 and three more), in series order.
+const COLORS: [RGBColor; 13] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -75,6 +75,7 @@ const COLORS: [RGBColor; 12] = [
     RGBColor(23, 190, 207),
     RGBColor(0, 0, 0),
     RGBColor(0, 0, 128),
+    RGBColor(128, 0, 0),
 ];
 
 /// The range of `values`, widened by `pad` of its span (or around a single value).

@@ -65,7 +65,7 @@ impl ProbeConfig {
         if self.folds < 2 {
             return Err(("probe.folds", "must be at least 2".into()));
         }
-        if self.penalties.is_empty() || self.penalties.iter().any(|&p| !(p > 0.0)) {
+        if self.penalties.is_empty() || self.penalties.iter().any(|&p| p.is_nan() || p <= 0.0) {
             return Err(("probe.penalties", "must be positive and non-empty".into()));
         }
         Ok(())
@@ -292,8 +292,8 @@ impl Ridge {
         let mut y = [0.0; TARGETS];
         for (t, yt) in y.iter_mut().enumerate() {
             *yt = self.w[d * TARGETS + t];
-            for k in 0..d {
-                *yt += (x[k] - self.mean[k]) / self.scale[k] * self.w[k * TARGETS + t];
+            for (k, xk) in x.iter().enumerate().take(d) {
+                *yt += (xk - self.mean[k]) / self.scale[k] * self.w[k * TARGETS + t];
             }
         }
         y

@@ -335,6 +335,29 @@ fn training_reduces_losses_and_aligns_latents() {
         after.cos_matched,
         after.cos_mismatched
     );
+
+    // The probe: the trained latent tells where the platform below is, far better than the
+    // training mean and than an untrained encoder's latent.
+    let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
+    let mut renderer = renderer::Renderer::new(&cfg.renderer, &rig).unwrap();
+    let meta = super::EncoderMeta {
+        model: cfg.model.clone(),
+        dims: dims(&cfg),
+        steps,
+        dataset_seed: cfg.dataset.seed,
+    };
+    let mut trained = super::FrozenEncoder::new(trainer.model.encoder.clone(), meta);
+    let plain = crate::rl::device::plain_device(Default::default()).unwrap();
+    let mut untrained = super::FrozenEncoder::untrained(&cfg.model, dims(&cfg), &plain);
+    let p_trained = super::probe::probe(&cfg, &mut trained, &mut renderer).unwrap();
+    let p_untrained = super::probe::probe(&cfg, &mut untrained, &mut renderer).unwrap();
+    eprintln!("probe trained {p_trained:?}\nprobe untrained {p_untrained:?}");
+    let rmse = |p: &super::probe::ProbeReport| p.latent.position_rmse_m;
+    assert!(
+        rmse(&p_trained) < 0.8 * p_trained.mean_predictor.position_rmse_m,
+        "{p_trained:?}"
+    );
+    assert!(rmse(&p_trained) < rmse(&p_untrained), "{p_untrained:?}");
 }
 
 #[test]

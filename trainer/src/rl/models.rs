@@ -312,6 +312,12 @@ impl Actor {
     }
 }
 
+/// The action that repeats the pilot, `tanh(b(s_A))`: `[batch, 7]` (the pilot prior of the
+/// actor step, `learner.pilot_prior`).
+pub fn pilot_action(s_a: Tensor<2>) -> Tensor<2> {
+    tanh(residual_base(s_a))
+}
+
 /// `b(s_A)` of the residual actor: `[batch, 7]` from the pilot's action, the last 5 values of
 /// `s_A` (`vx, vy, vz, yaw rate` in assistant units, `photo` as 0/1).
 fn residual_base(s_a: Tensor<2>) -> Tensor<2> {

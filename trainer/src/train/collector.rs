@@ -22,7 +22,7 @@ use envsim::env::EpisodeSummary;
 use envsim::obs::{AssistantAction, DecoderTargets, LATENT_DIM, Observation};
 use envsim::vector::env_seed;
 use envsim::{AutoReset, VecEnv};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -248,6 +248,14 @@ impl Collector {
                 let x = x - theta * x * dt + sigma * dt.sqrt() * z;
                 s.ou[i][d] = x as f32;
                 act[d] = (out[row * ACT + d] + x as f32).clamp(-1.0, 1.0);
+            }
+            let flip = self.ou_cfg.discrete_flip;
+            if flip > 0.0 {
+                for a in &mut act[4..] {
+                    if s.ou_rng.random::<f64>() < flip {
+                        *a = if *a > 0.0 { -1.0 } else { 1.0 };
+                    }
+                }
             }
             actions[i] = AssistantAction::from_slice(&act);
         }

@@ -127,7 +127,9 @@ impl Default for ReplaySettings {
 /// so that with `env_scale_min < 1` some envs fly nearly the policy itself (a landing needs the
 /// UAV at rest, which strong noise on the velocity prevents); and the photo and light outputs
 /// get `discrete_scale` times the noise of the motion outputs (a noisy photo output fires
-/// captures nobody asked for, each a failed capture).
+/// captures nobody asked for, each a failed capture). Instead, with `discrete_flip` > 0, each
+/// of the photo and light outputs is switched to its opposite on a step with that probability,
+/// so that the critics see what a capture or a light does where the policy would not show one.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -138,6 +140,7 @@ pub struct OuConfig {
     pub sigma_min: f64,
     pub env_scale_min: f64,
     pub discrete_scale: f64,
+    pub discrete_flip: f64,
 }
 
 impl Default for OuConfig {
@@ -150,6 +153,7 @@ impl Default for OuConfig {
             sigma_min: 0.02,
             env_scale_min: 1.0,
             discrete_scale: 1.0,
+            discrete_flip: 0.0,
         }
     }
 }
@@ -293,6 +297,12 @@ impl TrainConfig {
         }
         if !(0.0..=1.0).contains(&o.env_scale_min) {
             return err("exploration.env_scale_min", "must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&o.discrete_flip) {
+            return err(
+                "exploration.discrete_flip",
+                "must be a probability in [0, 1]",
+            );
         }
         if !(o.dt.is_finite() && o.dt > 0.0) {
             return err("exploration.dt", "must be a positive number");

@@ -113,6 +113,11 @@ pub struct LearnerConfig {
     /// The actor as a residual on the pilot's action (`crate::rl::models::Actor`) **[ours]**;
     /// the paper's actor when false.
     pub residual_actor: bool,
+    /// Weight of the pilot prior in the actor step **[ours]**: with `w > 0` the actor minimises
+    /// `mean(Q_1) / mean(|Q_1|) + w mean((a - a_pilot)^2)`, `a_pilot` the action that repeats
+    /// the pilot (the TD3+BC form, with the pilot as the behaviour to stay near); 0 is the
+    /// paper's `mean(Q_1)`.
+    pub pilot_prior: f64,
 }
 
 impl Default for LearnerConfig {
@@ -131,6 +136,7 @@ impl Default for LearnerConfig {
             lr: 1e-3,
             fused_lstm: true,
             residual_actor: false,
+            pilot_prior: 0.0,
         }
     }
 }
@@ -162,6 +168,9 @@ impl LearnerConfig {
         }
         if self.policy_delay == 0 {
             return err("policy_delay", "must be at least 1");
+        }
+        if !(self.pilot_prior.is_finite() && self.pilot_prior >= 0.0) {
+            return err("pilot_prior", "must be a number >= 0");
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return err("lr", "must be a positive number");

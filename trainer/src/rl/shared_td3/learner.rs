@@ -359,8 +359,17 @@ impl SharedTd3 {
             }
         };
         let a = self.actor.forward(x_actor, batch.s_a.clone()); // [B, A]
-        let q1 = self.critic.forward_q1(x_critic, batch.s_c.clone(), a); // [B, 1]
-        let loss = q1.mean();
+        let q1 = self
+            .critic
+            .forward_q1(x_critic, batch.s_c.clone(), a.clone()); // [B, 1]
+        let w = self.config.learner.pilot_prior;
+        let loss = if w > 0.0 {
+            let scale = q1.clone().abs().mean().detach() + 1e-6;
+            let prior = crate::rl::models::pilot_action(batch.s_a.clone()).detach();
+            q1.mean() / scale + (a - prior).powi_scalar(2).mean() * w
+        } else {
+            q1.mean()
+        };
         let grads = loss.backward();
         ActorGradients { loss, grads }
     }
@@ -616,6 +625,38 @@ pub(crate) mod tests {
                 assert_eq!(values(&l.encoder), critic_enc_before, "critic LSTM changed");
             }
         }
+    }
+
+    /// With a dominant pilot prior the actor step pulls the actor onto the action that repeats
+    /// the pilot; the residual actor starts there already.
+    #[test]
+    fn pilot_prior_pulls_the_actor_to_the_pilot() {
+        let gap = |l: &SharedTd3, b: &Batch| {
+            let a = l.act(b.s_t.clone(), b.mask.clone(), b.s_a.clone());
+            let p = crate::rl::models::pilot_action(b.s_a.clone().inner());
+            scalar((a - p).abs().mean())
+        };
+        let base = SharedTd3Config::new()
+            .with_learner(LearnerConfig {
+                d_hidden: 8,
+                hidden: [16, 16],
+                seq_len: 4,
+                pilot_prior: 50.0,
+                ..LearnerConfig::default()
+            })
+            .with_seed(5);
+        let b = batch(&base, 3);
+        let mut plain = SharedTd3::new(base.clone(), &device());
+        let before = gap(&plain, &b);
+        for _ in 0..150 {
+            plain.actor_step(&b);
+        }
+        let after = gap(&plain, &b);
+        assert!(after < 0.5 * before, "gap {before} -> {after}");
+        let mut residual_cfg = base;
+        residual_cfg.learner.residual_actor = true;
+        let residual = SharedTd3::new(residual_cfg, &device());
+        assert!(gap(&residual, &b) < 0.05, "{}", gap(&residual, &b));
     }
 
     #[test]
