@@ -16,12 +16,14 @@
 //! Tolerances: both sides compute in f32, but the GPU kernels sum in another order (tiled
 //! matmuls, tree reductions) and use their own `exp`/`tanh`, so results agree to rounding, not
 //! bit for bit; the flex-composed run beside the flex-fused one shows the size of such
-//! differences on one backend. Rounding of ~1e-7 relative per op grows through the LSTM's lags,
-//! the backward pass and Adam (whose first steps move each weight by about `lr` times the sign
-//! of its gradient, so a gradient within rounding of zero may step either way). Losses must
-//! agree to 1e-4 relative and parameters to 1e-4 absolute (weights are O(0.1), Adam steps
-//! 1e-3): two orders of magnitude above the differences measured on lavapipe, and an order
-//! below one Adam step, so a wrong op, a missed update or a dropped gradient fails.
+//! differences on one backend. Rounding of ~1e-7 relative per op grows through the LSTM's lags
+//! and the backward pass, and Adam divides each gradient by its RMS plus epsilon (burn's 1e-5),
+//! so a gradient error `d` moves a weight by at most `lr d / 1e-5 = 100 d` per step: for
+//! gradients of order 1 and a few ulps of error, up to ~1e-5 per step. Losses must agree to
+//! 1e-4 relative (absolute below 1) and parameters to 1e-4 absolute: above that worst case,
+//! two to three orders above the differences measured on lavapipe, and an order below one Adam
+//! step (lr 1e-3), so a wrong op, a missed update or a dropped gradient fails (a 5 % change of
+//! the learning rate on one side fails by about 10x).
 
 use std::io::Write as _;
 use std::time::Instant;

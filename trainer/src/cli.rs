@@ -307,8 +307,8 @@ pub struct UpdateBenchArgs {
     /// Sequence lengths (lags) to measure, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "50,10")]
     pub seq_lens: Vec<usize>,
-    /// LSTM implementation: `fused` (one op per sequence, hand-written backward) or `composed`
-    /// (burn tensor ops step by step).
+    /// LSTM implementation: `fused` (one op per sequence, hand-written backward; flex only,
+    /// other devices compose) or `composed` (burn tensor ops step by step).
     #[arg(long, default_value = "fused")]
     pub lstm: String,
     /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).

@@ -27,6 +27,7 @@ struct SeqResult {
 struct Report {
     batch: usize,
     iters: usize,
+    /// The LSTM that ran (`composed` on backends without the fused op).
     lstm: String,
     device: String,
     threads: usize,
@@ -92,7 +93,7 @@ pub struct UpdateBench {
     pub warmup: usize,
     pub batch: usize,
     pub seq_lens: Vec<usize>,
-    /// `fused` or `composed`.
+    /// `fused` or `composed` (asked for; the report names the one that ran).
     pub lstm: String,
     /// `flex`, `wgpu` or `cuda`.
     pub device: String,
@@ -122,10 +123,16 @@ pub fn run(args: &UpdateBench) -> anyhow::Result<()> {
         .parse()
         .map_err(|e: String| bad_input(format!("--device: {e}")))?;
     let device = training_device(kind, 0).map_err(|e| bad_input(format!("--device: {e}")))?;
+    // The LSTM that runs: the fused op exists for flex only, other backends compose it.
+    let lstm = if fused && !crate::rl::fused_lstm::supported(&device) {
+        "composed"
+    } else {
+        args.lstm.as_str()
+    };
     let threads = rayon::current_num_threads();
     eprintln!(
-        "Shared-TD3 update: batch {}, LSTM 128 ({}), MLPs 256x256, {} timed iterations, {} device, {threads} threads",
-        args.batch, args.lstm, args.iters, args.device
+        "Shared-TD3 update: batch {}, LSTM 128 ({lstm}), MLPs 256x256, {} timed iterations, {} device, {threads} threads",
+        args.batch, args.iters, args.device
     );
     eprintln!(
         "{:>4}  {:>12}  {:>12}  {:>12}  {:>15}  {:>19}",
@@ -169,7 +176,7 @@ pub fn run(args: &UpdateBench) -> anyhow::Result<()> {
     let report = Report {
         batch: args.batch,
         iters: args.iters,
-        lstm: args.lstm.clone(),
+        lstm: lstm.to_string(),
         device: args.device.clone(),
         threads,
         shared_ms: first.shared_ms,
