@@ -347,6 +347,35 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
+    /// Every training and perception config the repository ships loads and validates.
+    #[test]
+    fn shipped_configs_are_valid() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut checked = 0;
+        for dir in [root.clone(), root.join("cpu")] {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.extension().is_none_or(|e| e != "toml") {
+                    continue;
+                }
+                let name = path.file_name().unwrap().to_string_lossy().to_string();
+                if name.starts_with("perception") {
+                    crate::config::load_valid(
+                        Some(&path),
+                        &[],
+                        crate::perception::PerceptionConfig::validate,
+                    )
+                    .map(|_| ())
+                } else {
+                    crate::config::load_valid(Some(&path), &[], TrainConfig::validate).map(|_| ())
+                }
+                .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 9, "{checked} configs");
+    }
+
     #[test]
     fn defaults_are_valid_and_the_papers() {
         let c = TrainConfig::default();
