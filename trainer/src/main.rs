@@ -1,5 +1,6 @@
 //! The `trainer` binary: parses the command line, dispatches, maps errors to exit codes
-//! (0 success, 2 bad input, 1 internal failure). All logic lives in the `trainer` library.
+//! (0 success, 2 bad input, 1 internal failure, 75 a training run stopped for requeue). All
+//! logic lives in the `trainer` library.
 
 use clap::Parser;
 use trainer::cli::Cli;
@@ -14,7 +15,11 @@ fn main() {
         Ok(Ok(())) => {}
         Ok(Err(err)) => {
             let code = trainer::error::exit_code(&err);
-            eprintln!("error: {err:#}");
+            if code == trainer::error::EXIT_REQUEUE {
+                eprintln!("{err:#}");
+            } else {
+                eprintln!("error: {err:#}");
+            }
             std::process::exit(code);
         }
         Err(_) => {

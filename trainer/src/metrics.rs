@@ -18,6 +18,8 @@ pub const EPOCH_TOPIC: &str = "train/epoch";
 pub const UPDATE_TOPIC: &str = "train/update";
 /// Topic of [`RunRecord`].
 pub const RUN_TOPIC: &str = "train/run";
+/// Topic of [`CheckpointRecord`].
+pub const CHECKPOINT_TOPIC: &str = "train/checkpoint";
 /// Topic of [`EvalRecord`]: evaluation during training.
 pub const EVAL_TOPIC: &str = "eval/protocol";
 /// Topic of [`EvalBetaRecord`] in `trainer eval`'s `eval.mcap`.
@@ -102,6 +104,17 @@ impl<'a> EvalSummaryRecord<'a> {
             unassisted,
         }
     }
+}
+
+/// `train/checkpoint`: one written checkpoint (step: its step), how big it was and how long
+/// it took to write (files, fsyncs and renames); `trainer sweep --emit slurm` sizes the
+/// warning before a job's time limit from these.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CheckpointRecord {
+    pub iteration: u64,
+    pub bytes: u64,
+    pub seconds: f64,
 }
 
 /// `train/run`: one per run segment, at its start (step: the learner iteration).

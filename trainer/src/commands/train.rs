@@ -1,5 +1,6 @@
 //! `trainer train` and `trainer resume`: the training server ([`crate::train`]) on a run
 //! directory, its end-of-segment summary on stderr and, with `--json`, as the last stdout line.
+//! A run stopped for requeue (SIGUSR1, or its batch job's end near) exits with code 75.
 
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::{Invocation, RunDir};
@@ -37,5 +38,5 @@ fn report(summary: &Summary, json: bool) -> anyhow::Result<()> {
     if json {
         crate::output::print_json_line(summary)?;
     }
-    Ok(())
+    summary.requeue_as_error()
 }

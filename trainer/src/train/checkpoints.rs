@@ -112,27 +112,42 @@ impl Checkpoints {
         step: u64,
         iteration: u64,
         files: &[(String, Vec<u8>)],
-    ) -> anyhow::Result<PathBuf> {
+    ) -> anyhow::Result<Written> {
         let t = Instant::now();
         let refs: Vec<(&str, &[u8])> = files
             .iter()
             .map(|(n, b)| (n.as_str(), b.as_slice()))
             .collect();
         let dir = self.store.write(step, &refs)?;
+        let seconds = t.elapsed();
         let pruned = self.store.prune(self.cfg.keep_last)?;
         self.last = Some((step, dir.clone()));
         self.attempted(iteration);
+        let bytes = files.iter().map(|(_, b)| b.len() as u64).sum::<u64>();
         tracing::info!(
             "checkpoint {} ({:.1} MB, {:.2} s{})",
             dir.display(),
-            files.iter().map(|(_, b)| b.len()).sum::<usize>() as f64 / 1e6,
-            t.elapsed().as_secs_f64(),
+            bytes as f64 / 1e6,
+            seconds.as_secs_f64(),
             if pruned.is_empty() {
                 String::new()
             } else {
                 format!(", pruned {pruned:?}")
             }
         );
-        Ok(dir)
+        Ok(Written {
+            dir,
+            bytes,
+            seconds,
+        })
     }
+}
+
+/// A checkpoint just written: where, how many bytes, and how long the write took (files,
+/// fsyncs, renames; pruning apart).
+#[derive(Clone, Debug)]
+pub struct Written {
+    pub dir: PathBuf,
+    pub bytes: u64,
+    pub seconds: std::time::Duration,
 }

@@ -26,8 +26,11 @@
 //!
 //! # Stopping
 //! SIGINT or SIGTERM: the step in progress finishes, a checkpoint is written, exit 0 (a second
-//! SIGINT exits at once). NaN or inf in a loss or a parameter stops training with a diagnostic
-//! and writes no checkpoint, so the last good one stays the newest ([`health`]).
+//! SIGINT exits at once). SIGUSR1, a batch system's warning before a job's time limit, does
+//! the same but ends with status `requeue` and exit code 75 (stopped for requeue), and so does
+//! the batch job's end coming near ([`deadline`]). NaN or inf in a loss or a parameter stops
+//! training with a diagnostic and writes no checkpoint, so the last good one stays the newest
+//! ([`health`]).
 
 pub mod acting;
 pub mod background;
@@ -35,6 +38,7 @@ pub mod bars;
 pub mod checkpoints;
 pub mod collector;
 pub mod config;
+pub mod deadline;
 pub mod health;
 pub mod periodic;
 pub mod run_dir;
@@ -43,7 +47,7 @@ pub mod state;
 pub mod summary;
 
 use self::config::TrainConfig;
-use self::run_dir::{Invocation, RunDir};
+use self::run_dir::{Invocation, RunDir, RunLock};
 use self::schedule::Segment;
 use self::summary::Summary;
 use crate::error::bad_input;
@@ -54,6 +58,25 @@ use std::path::Path;
 /// A new run in `run` (which must not hold one), configured by `cfg` as `invocation` records,
 /// trained to its end or until stopped.
 pub fn start(run: &RunDir, cfg: TrainConfig, invocation: &Invocation) -> anyhow::Result<Summary> {
+    begin(run, None, cfg, invocation)
+}
+
+/// [`start`] in an existing directory whose lock the caller holds.
+pub fn start_locked(
+    run: &RunDir,
+    lock: RunLock,
+    cfg: TrainConfig,
+    invocation: &Invocation,
+) -> anyhow::Result<Summary> {
+    begin(run, Some(lock), cfg, invocation)
+}
+
+fn begin(
+    run: &RunDir,
+    lock: Option<RunLock>,
+    cfg: TrainConfig,
+    invocation: &Invocation,
+) -> anyhow::Result<Summary> {
     let origin = invocation
         .config_file
         .as_ref()
@@ -78,7 +101,10 @@ pub fn start(run: &RunDir, cfg: TrainConfig, invocation: &Invocation) -> anyhow:
     let existed = root.exists();
     std::fs::create_dir_all(root)
         .with_context(|| format!("creating the run directory {}", root.display()))?;
-    let lock = run.lock()?;
+    let lock = match lock {
+        Some(lock) => lock,
+        None => run.lock()?,
+    };
     encoder
         .save(&run.encoder())
         .context("copying the encoder into the run directory")?;
@@ -104,7 +130,16 @@ pub fn start(run: &RunDir, cfg: TrainConfig, invocation: &Invocation) -> anyhow:
 /// Continues the run in `run` from its newest valid checkpoint. `cfg` is its config with
 /// `overrides` applied ([`RunDir::resumed_config`]); they are saved into the run directory.
 pub fn resume(run: &RunDir, cfg: TrainConfig, overrides: &[String]) -> anyhow::Result<Summary> {
-    let lock = run.lock()?;
+    resume_locked(run, run.lock()?, cfg, overrides)
+}
+
+/// [`resume`] with the run directory's lock, which the caller holds.
+pub fn resume_locked(
+    run: &RunDir,
+    lock: RunLock,
+    cfg: TrainConfig,
+    overrides: &[String],
+) -> anyhow::Result<Summary> {
     if !overrides.is_empty() {
         run.write_config(&cfg)?;
         let mut inv = run.read_invocation().unwrap_or(Invocation {

@@ -6,17 +6,25 @@
 //! - `encoder/`: a copy of the frozen encoder, so the run never depends on files outside it;
 //! - `checkpoints/<step>/`: [`crate::checkpoint`]'s store of the whole training state;
 //! - `logs/seg-NNNN.mcap`: the curves, one MCAP file per run segment ([`crate::metrics`]);
-//! - `eval/<step>.csv`: `trainer eval`'s per-beta results; `report/`: `trainer report`'s output.
+//! - `summary.json`: the last segment's end-of-segment summary (status `finished`, `stopped`
+//!   or `requeue`, the CRCs), written after its final checkpoint;
+//! - `eval/<name>/`: `trainer eval`'s outputs (`eval/final/`: a sweep's final evaluation);
+//!   `report/`: `trainer report`'s output;
+//! - `run.log`: the output of the processes a sweep ran on this run, appended.
 
 use super::config::TrainConfig;
+use super::summary::Summary;
 use crate::checkpoint::Store;
 use crate::error::bad_input;
+use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 const CONFIG_FILE: &str = "config.toml";
 const INVOCATION_FILE: &str = "invocation.json";
 const LOCK_FILE: &str = ".lock";
+const SUMMARY_FILE: &str = "summary.json";
+const RUN_LOG_FILE: &str = "run.log";
 
 /// A run directory (it need not exist yet).
 #[derive(Clone, Debug)]
@@ -124,6 +132,33 @@ impl RunDir {
         self.root.join("eval").join(name)
     }
 
+    /// The last segment's summary, `summary.json`.
+    pub fn summary(&self) -> PathBuf {
+        self.root.join(SUMMARY_FILE)
+    }
+
+    /// The log of the processes a sweep ran on this run.
+    pub fn run_log(&self) -> PathBuf {
+        self.root.join(RUN_LOG_FILE)
+    }
+
+    /// Writes `summary.json`.
+    pub fn write_summary(&self, summary: &Summary) -> anyhow::Result<()> {
+        crate::fsio::write_atomic(
+            &self.summary(),
+            serde_json::to_string_pretty(summary)?.as_bytes(),
+        )
+    }
+
+    /// `summary.json`, if there is one that reads (a damaged one is warned about).
+    pub fn read_summary(&self) -> Option<Summary> {
+        let path = self.summary();
+        let bytes = std::fs::read(&path).ok()?;
+        serde_json::from_slice(&bytes)
+            .inspect_err(|e| tracing::warn!("{}: unreadable ({e})", path.display()))
+            .ok()
+    }
+
     /// `trainer report`'s default output directory.
     pub fn report(&self) -> PathBuf {
         self.root.join("report")
@@ -132,9 +167,7 @@ impl RunDir {
     /// Takes the directory's lock (the directory must exist); bad input while another process
     /// holds it.
     pub fn lock(&self) -> anyhow::Result<RunLock> {
-        let path = self.root.join(LOCK_FILE);
-        let file = std::fs::File::create(&path)
-            .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        let (path, file) = self.lock_file()?;
         match file.try_lock() {
             Ok(()) => Ok(RunLock { _file: file }),
             Err(std::fs::TryLockError::WouldBlock) => Err(bad_input(format!(
@@ -145,6 +178,28 @@ impl RunDir {
                 Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
             }
         }
+    }
+
+    /// Takes the directory's lock, waiting (with a message) while another process holds it:
+    /// for a process that takes over a run from one that is stopping.
+    pub fn lock_waiting(&self) -> anyhow::Result<RunLock> {
+        let (path, file) = self.lock_file()?;
+        if file.try_lock().is_err() {
+            tracing::info!(
+                "waiting for the trainer process using {} to end",
+                self.root.display()
+            );
+            file.lock()
+                .with_context(|| format!("locking {}", path.display()))?;
+        }
+        Ok(RunLock { _file: file })
+    }
+
+    fn lock_file(&self) -> anyhow::Result<(PathBuf, std::fs::File)> {
+        let path = self.root.join(LOCK_FILE);
+        let file = std::fs::File::create(&path)
+            .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        Ok((path, file))
     }
 
     /// The run's config as `trainer resume` continues it: `overrides` may change only how long

@@ -4,13 +4,15 @@
 //! Each turn of the loop does one thing: a collection step, closing an epoch, or one learner
 //! iteration ([`Mode::Synchronous`]); in [`Mode::Overlapped`] the collector steps on its own
 //! thread while the learner iterates, and the turn polls it. Between turns the loop checks for
-//! a stop request and writes the periodic checkpoints.
+//! a stop request (SIGINT or SIGTERM: stop; SIGUSR1, or the batch job's end near: stop for
+//! requeue, see [`super::deadline`]) and writes the periodic checkpoints.
 
 use super::background::{CollectorHandle, Polled};
 use super::bars::Bars;
 use super::checkpoints::Checkpoints;
 use super::collector::{Collector, EpochStats};
 use super::config::{Mode, TrainConfig};
+use super::deadline::{self, Deadline};
 use super::health::{self, HealthError};
 use super::periodic::Periodic;
 use super::run_dir::{RunDir, RunLock};
@@ -20,7 +22,8 @@ use crate::checkpoint::Loaded;
 use crate::error::bad_input;
 use crate::mcaplog::Logger;
 use crate::metrics::{
-    EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord,
+    CHECKPOINT_TOPIC, CheckpointRecord, EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, RUN_TOPIC,
+    RunRecord, UPDATE_TOPIC, UpdateRecord,
 };
 use crate::rl::shared_td3::UpdateStats;
 use anyhow::Context;
@@ -41,6 +44,14 @@ pub struct Segment {
     checkpoints: Checkpoints,
     log: Logger,
     stop: Arc<AtomicBool>,
+    /// Set with `stop` by SIGUSR1: the stop is for requeue.
+    requeue: Arc<AtomicBool>,
+    /// The batch job's end, if the run is in one.
+    deadline: Option<Deadline>,
+    /// The slowest checkpoint read (at resume) or write of this process.
+    slowest_io: Duration,
+    /// The longest turn of the loop so far.
+    longest_turn: Duration,
     resumed_from: Option<u64>,
     window: UpdateWindow,
     collect_rates: Vec<f64>,
@@ -143,6 +154,20 @@ impl Segment {
             signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
             signal_hook::flag::register(sig, stop.clone())?;
         }
+        // SIGUSR1 is SIGTERM for requeue; `requeue` is set first, so a stop seen set by it
+        // always sees it too.
+        let requeue = Arc::new(AtomicBool::new(false));
+        signal_hook::flag::register(signal_hook::consts::SIGUSR1, requeue.clone())?;
+        signal_hook::flag::register(signal_hook::consts::SIGUSR1, stop.clone())?;
+        let deadline = Deadline::from_environment();
+        if let Some(d) = &deadline {
+            let left = d.remaining(std::time::SystemTime::now());
+            tracing::info!(
+                "the batch job ends in {:.0} s (from {}): the run stops for requeue before then",
+                left.as_secs_f64(),
+                d.source
+            );
+        }
         let checkpoints = Checkpoints::open(run, cfg.checkpoint.clone())?;
         let log = Logger::new(&run.next_segment()?)?;
         Ok(Self {
@@ -154,6 +179,10 @@ impl Segment {
             checkpoints,
             log,
             stop,
+            requeue,
+            deadline,
+            slowest_io: Duration::ZERO,
+            longest_turn: Duration::ZERO,
             resumed_from: None,
             window: UpdateWindow::default(),
             collect_rates: Vec::new(),
@@ -167,7 +196,10 @@ impl Segment {
 
     /// Continues from the run's newest valid checkpoint, if it has one.
     pub fn resume_newest(&mut self) -> anyhow::Result<()> {
-        let Some(loaded) = self.checkpoints.newest_valid()? else {
+        let t = Instant::now();
+        let newest = self.checkpoints.newest_valid()?;
+        self.slowest_io = self.slowest_io.max(t.elapsed());
+        let Some(loaded) = newest else {
             tracing::info!("no checkpoint yet: starting the run from its beginning");
             return Ok(());
         };
@@ -204,16 +236,29 @@ impl Segment {
         let ending = loop {
             self.collecting.raise()?;
             if self.stop.load(Ordering::SeqCst) {
+                if self.requeue.load(Ordering::SeqCst) {
+                    tracing::info!("SIGUSR1: writing a checkpoint, then stopping for requeue");
+                    break Ending::Requeue;
+                }
                 tracing::info!("stop requested: writing a checkpoint");
                 break Ending::Stopped;
+            }
+            if let Some(left) = self.deadline_near() {
+                tracing::info!(
+                    "the batch job ends in {:.0} s: writing a checkpoint, then stopping for requeue",
+                    left.as_secs_f64()
+                );
+                break Ending::Requeue;
             }
             if self.iteration_limit_reached() {
                 break Ending::Finished;
             }
+            let t = Instant::now();
             let more = match self.cfg.run.mode {
                 Mode::Synchronous => self.synchronous_turn()?,
                 Mode::Overlapped => self.overlapped_turn()?,
             };
+            self.longest_turn = self.longest_turn.max(t.elapsed());
             if !more {
                 break Ending::Finished;
             }
@@ -510,6 +555,16 @@ impl Segment {
         Ok(())
     }
 
+    /// The time left when the batch job's end is within [`deadline::margin`] of the figures
+    /// measured so far.
+    fn deadline_near(&self) -> Option<Duration> {
+        let left = self
+            .deadline
+            .as_ref()?
+            .remaining(std::time::SystemTime::now());
+        (left <= deadline::margin(self.slowest_io, self.longest_turn)).then_some(left)
+    }
+
     fn iteration_limit_reached(&self) -> bool {
         let m = self.cfg.run.max_iterations;
         m > 0 && self.state.learner.iteration() >= m
@@ -548,7 +603,15 @@ impl Segment {
         self.log.flush()?;
         let files = self.state.checkpoint_files(&c)?;
         drop(c);
-        self.checkpoints.write(step, it, &files)
+        let written = self.checkpoints.write(step, it, &files)?;
+        self.slowest_io = self.slowest_io.max(written.seconds);
+        let record = CheckpointRecord {
+            iteration: it,
+            bytes: written.bytes,
+            seconds: written.seconds.as_secs_f64(),
+        };
+        self.log.log(CHECKPOINT_TOPIC, step, &record)?;
+        Ok(written.dir)
     }
 
     /// A periodic checkpoint: a failure (e.g. a full disk) is reported and training goes on;
@@ -579,8 +642,8 @@ impl Segment {
             status: ending,
             run_dir: self.run.root().display().to_string(),
             checkpoint: dir.display().to_string(),
-            variant: self.cfg.learner.variant.name(),
-            mode: self.cfg.run.mode.name(),
+            variant: self.cfg.learner.variant.name().into(),
+            mode: self.cfg.run.mode.name().into(),
             epochs_collected: self.state.counters.epochs_collected(),
             iterations: self.state.learner.iteration(),
             transitions: self.state.counters.total_transitions,
@@ -598,6 +661,7 @@ impl Segment {
         self.log
             .finish()
             .with_context(|| format!("closing {}", path.display()))?;
+        self.run.write_summary(&summary)?;
         Ok(summary)
     }
 }
