@@ -6,14 +6,20 @@
 //! The assistants: a trained policy ([`PolicyAssistant`]: the actor of a checkpoint or of an
 //! exported assistant, acting deterministically on the training perception: low-fidelity
 //! cameras, the frozen encoder, `n`-lag windows), or a reference that checks the assisted
-//! path itself ([`Reference`]). An exported assistant ([`AssistantDir`]) is what a trained
+//! path itself ([`Reference`]). [`evaluate_checkpoint`] flies a run directory's checkpoint and
+//! writes the outputs ([`write_outputs`], [`EvalSummary`]) that `trainer eval` writes and a
+//! sweep's final evaluation. An exported assistant ([`AssistantDir`]) is what a trained
 //! policy needs to fly and nothing else: the acting networks, the frozen encoder and the
 //! resolved training config.
 
 use crate::fsio::write_atomic;
+use crate::metrics::{EVAL_BETA_TOPIC, EVAL_SUMMARY_TOPIC, EvalBetaRecord, EvalSummaryRecord};
+use crate::plot::{Line, Panel, write_plot};
+use crate::protocol::{self, Figures, PaperFigures};
 use crate::rl::shared_td3::{Policy, SharedTd3};
 use crate::train::acting::{ACT, Acting, EnvInput, push_lag};
 use crate::train::config::TrainConfig;
+use crate::train::run_dir::RunDir;
 use anyhow::Context;
 use envsim::EnvConfig;
 use envsim::EpisodeSpec;
@@ -325,4 +331,263 @@ impl AssistantDir {
             .map_err(|e| crate::error::bad_input(format!("{}: {e}", self.root.display())))?;
         Ok(policy)
     }
+}
+
+/// Where a trained policy came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PolicyOrigin {
+    pub variant: String,
+    pub iteration: u64,
+    pub checkpoint: u64,
+}
+
+/// An evaluation's figures and what was flown: `trainer eval`'s `--json` line and
+/// `summary.json`, which a sweep's final evaluation writes too and `trainer compare` reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalSummary {
+    /// The assisted flight's figures, averaged over betas.
+    pub landing_success: f32,
+    pub inspection_success: f32,
+    pub capture_request_ratio: Option<f32>,
+    pub request_to_capture_steps: Option<f32>,
+    /// The pilot alone on the same env config and seeds, measured in the same command.
+    pub unassisted_landing_success: f32,
+    pub unassisted_inspection_success: f32,
+    /// The paper's unassisted pilot.
+    pub paper_unassisted_landing_success: f32,
+    pub paper_unassisted_inspection_success: f32,
+    /// The paper's figures for the policy's variant (policies only).
+    #[serde(flatten)]
+    pub paper: Option<PaperFigures>,
+    pub assistant: String,
+    pub target: Option<String>,
+    pub variant: Option<String>,
+    pub iteration: Option<u64>,
+    pub checkpoint: Option<u64>,
+    /// How many betas were flown, and which.
+    pub betas: usize,
+    #[serde(default)]
+    pub beta_values: Vec<f32>,
+    pub episodes: u32,
+    pub seconds: f64,
+    pub assisted_seconds: f64,
+    pub unassisted_seconds: f64,
+    pub out: String,
+    pub assisted: Figures,
+    pub unassisted: Figures,
+}
+
+impl EvalSummary {
+    /// The figures of `e`, flown on `protocol` by `assistant` (`policy` or a reference's
+    /// name) of `target`; `trained` for a policy.
+    pub fn new(
+        assistant: &str,
+        target: Option<String>,
+        trained: Option<&PolicyOrigin>,
+        protocol: &Protocol,
+        e: &Evaluation,
+        out: &Path,
+    ) -> Self {
+        let (assisted, unassisted) = (Figures::of(&e.assisted), Figures::of(&e.unassisted));
+        let (episodes, seconds) = e.flown();
+        Self {
+            landing_success: assisted.landing.success,
+            inspection_success: assisted.inspection.success,
+            capture_request_ratio: assisted.capture_request_ratio,
+            request_to_capture_steps: assisted.request_to_capture_steps,
+            unassisted_landing_success: unassisted.landing.success,
+            unassisted_inspection_success: unassisted.inspection.success,
+            paper_unassisted_landing_success: protocol::PAPER_LANDING_SUCCESS,
+            paper_unassisted_inspection_success: protocol::PAPER_INSPECTION_SUCCESS,
+            paper: trained.and_then(|t| protocol::paper_figures(&t.variant)),
+            assistant: assistant.into(),
+            target,
+            variant: trained.map(|t| t.variant.clone()),
+            iteration: trained.map(|t| t.iteration),
+            checkpoint: trained.map(|t| t.checkpoint),
+            betas: protocol.betas.len(),
+            beta_values: protocol.betas.clone(),
+            episodes,
+            seconds,
+            assisted_seconds: e.assisted_seconds,
+            unassisted_seconds: e.unassisted_seconds,
+            out: out.display().to_string(),
+            assisted,
+            unassisted,
+        }
+    }
+
+    /// Reads a `summary.json` of [`write_outputs`]; bad input naming the file otherwise.
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| crate::error::bad_input(format!("{}: {e}", path.display())))?;
+        serde_json::from_str(&text)
+            .map_err(|e| crate::error::bad_input(format!("{}: {e}", path.display())))
+    }
+}
+
+/// The summary's file name in an evaluation's output directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// A checkpoint's acting policy (the learner's current actor) and where it came from
+/// (default: the newest valid checkpoint).
+pub fn checkpoint_policy(
+    run: &RunDir,
+    cfg: &TrainConfig,
+    step: Option<u64>,
+) -> anyhow::Result<(Policy, PolicyOrigin)> {
+    let store = run.store();
+    let loaded = match step {
+        Some(step) => store
+            .load(step)
+            .map_err(|e| crate::error::bad_input(e.to_string()))?,
+        None => {
+            let (l, skipped) = store.load_newest_valid();
+            for e in &skipped {
+                tracing::warn!("skipping checkpoint: {e}");
+            }
+            l.ok_or_else(|| {
+                crate::error::bad_input(format!(
+                    "{}: no valid checkpoint to evaluate",
+                    run.checkpoints().display()
+                ))
+            })?
+        }
+    };
+    let device = crate::rl::device::training_device(cfg.run.device, cfg.run.seed)
+        .map_err(crate::error::bad_input)?;
+    let mut learner = SharedTd3::new(cfg.learner_config(), &device);
+    learner
+        .load_state_files(|name| loaded.file(name))
+        .with_context(|| format!("loading the learner of {}", loaded.dir.display()))
+        .map_err(|e| crate::error::bad_input(format!("{e:#}")))?;
+    let origin = PolicyOrigin {
+        variant: cfg.learner.variant.name().to_string(),
+        iteration: learner.iteration(),
+        checkpoint: loaded.step,
+    };
+    Ok((learner.policy(), origin))
+}
+
+/// The label of a trained policy in logs and plots.
+pub fn policy_label(t: &PolicyOrigin) -> String {
+    format!("{} after {} iterations", t.variant, t.iteration)
+}
+
+/// Flies `protocol` on the env of `cfg` (the run's config) with the policy of checkpoint
+/// `step` of `run` beside the pilot, and by the pilot alone, and writes the outputs to `out`
+/// ([`write_outputs`]).
+pub fn evaluate_checkpoint(
+    run: &RunDir,
+    cfg: &TrainConfig,
+    step: Option<u64>,
+    protocol: &Protocol,
+    out: &Path,
+) -> anyhow::Result<EvalSummary> {
+    let (policy, origin) = checkpoint_policy(run, cfg, step)?;
+    let acting = crate::train::open_acting(&run.encoder(), &run.config(), cfg)?;
+    let mut assistant = PolicyAssistant::new(acting, policy, cfg.env.num_envs);
+    let label = policy_label(&origin);
+    tracing::info!(
+        "validation protocol, {label} and the pilot alone: {} missions x {} betas on {} envs",
+        EpisodeSpec::validation_count(),
+        protocol.betas.len(),
+        cfg.env.num_envs
+    );
+    let flier = Flier::Policy(&mut assistant);
+    let total = (flights(&flier) * protocol.episodes()) as u64;
+    let mut progress = crate::progress::Progress::new("eval episodes", total);
+    let e = evaluate(&cfg.env, protocol, flier, |done, _| progress.set(done as u64))?;
+    progress.finish();
+    std::fs::create_dir_all(out)
+        .map_err(|err| crate::error::bad_input(format!("{}: {err}", out.display())))?;
+    let target = Some(run.root().display().to_string());
+    let summary = EvalSummary::new("policy", target, Some(&origin), protocol, &e, out);
+    write_outputs(out, &e, &summary, &label)?;
+    Ok(summary)
+}
+
+/// The outputs of an evaluation in `out`: `assisted.csv` and `unassisted.csv`, `eval.mcap`,
+/// `success.png` and `summary.json`.
+pub fn write_outputs(
+    out: &Path,
+    e: &Evaluation,
+    summary: &EvalSummary,
+    label: &str,
+) -> anyhow::Result<()> {
+    let write = |name: &str, bytes: &[u8]| {
+        let path = out.join(name);
+        write_atomic(&path, bytes)
+            .map_err(|err| crate::error::bad_input(format!("{}: {err:#}", path.display())))
+    };
+    write("assisted.csv", protocol::csv(&e.assisted).as_bytes())?;
+    write("unassisted.csv", protocol::csv(&e.unassisted).as_bytes())?;
+    let mut log = crate::mcaplog::Logger::new(&out.join("eval.mcap"))?;
+    for (flight, report) in [("assisted", &e.assisted), ("unassisted", &e.unassisted)] {
+        for (i, b) in report.per_beta.iter().enumerate() {
+            let record = EvalBetaRecord::of(flight, b);
+            log.log(EVAL_BETA_TOPIC, i as u64, &record)?;
+        }
+    }
+    log.log(
+        EVAL_SUMMARY_TOPIC,
+        0,
+        &EvalSummaryRecord::of(&summary.assisted, &summary.unassisted),
+    )?;
+    log.finish()?;
+    write_plot(&out.join("success.png"), &success_panels(e, summary, label))?;
+    // Last: its presence marks a complete evaluation.
+    write(
+        SUMMARY_FILE,
+        serde_json::to_string_pretty(summary)?.as_bytes(),
+    )
+}
+
+/// Success against beta, as the paper's ablation figure: the assisted and unassisted flights,
+/// the paper's averages as flat reference lines.
+fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
+    let curve = |r: &ValidationReport, f: fn(&validation::BetaResult) -> f32| {
+        r.per_beta
+            .iter()
+            .map(|b| (b.beta as f64, 100.0 * f(b) as f64))
+            .collect::<Vec<_>>()
+    };
+    let flat = |y: f32| vec![(0.0, 100.0 * y as f64), (1.0, 100.0 * y as f64)];
+    let panel = |title: &'static str,
+                 f: fn(&validation::BetaResult) -> f32,
+                 paper: Option<f32>,
+                 paper_alone: f32| {
+        let mut lines: Vec<Line> = vec![
+            (format!("assisted ({label})"), curve(&e.assisted, f)),
+            ("pilot alone".into(), curve(&e.unassisted, f)),
+        ];
+        if let Some(p) = paper {
+            lines.push((
+                format!("paper: assisted average {:.1} %", 100.0 * p),
+                flat(p),
+            ));
+        }
+        lines.push((
+            format!("paper: pilot alone average {:.1} %", 100.0 * paper_alone),
+            flat(paper_alone),
+        ));
+        Panel {
+            y_range: Some((0.0, 100.0)),
+            ..Panel::new(title, "beta (pilot skill)", "success rate, %", lines)
+        }
+    };
+    vec![
+        panel(
+            "landing success",
+            |b| b.landing_rate(),
+            s.paper.map(|p| p.paper_landing_success),
+            protocol::PAPER_LANDING_SUCCESS,
+        ),
+        panel(
+            "inspection success",
+            |b| b.inspection_rate(),
+            s.paper.map(|p| p.paper_inspection_success),
+            protocol::PAPER_INSPECTION_SUCCESS,
+        ),
+    ]
 }

@@ -4,7 +4,7 @@
 //! The protocol itself, and the definition of every figure, is envsim's `validation` module.
 
 use envsim::validation::{BetaResult, TaskFigures, ValidationReport};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
 /// The paper's unassisted simulated pilot, averaged over betas.
@@ -12,7 +12,7 @@ pub const PAPER_LANDING_SUCCESS: f32 = 0.488;
 pub const PAPER_INSPECTION_SUCCESS: f32 = 0.226;
 
 /// The paper's figures for one trained model in simulated validation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PaperFigures {
     pub paper_landing_success: f32,
     pub paper_inspection_success: f32,
@@ -49,7 +49,7 @@ pub fn betas(step: f32) -> Result<Vec<f32>, String> {
 
 /// One task kind's figures averaged over betas (success rate, errors and efficiency; `None`
 /// where a figure is undefined at every beta), and its task counts summed over betas.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct KindSummary {
     pub success: f32,
     pub position_error_m: Option<f32>,
@@ -64,7 +64,7 @@ pub struct KindSummary {
 }
 
 /// The figures of one flight of the protocol (assisted, or the pilot alone).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Figures {
     pub landing: KindSummary,
     pub inspection: KindSummary,

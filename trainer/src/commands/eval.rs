@@ -13,17 +13,15 @@
 
 use crate::error::bad_input;
 use crate::evaluation::{
-    AssistantDir, AssistantMeta, Evaluation, Flier, PolicyAssistant, Reference, evaluate,
+    AssistantDir, AssistantMeta, EvalSummary, Flier, PolicyAssistant, PolicyOrigin, Reference,
+    checkpoint_policy, evaluate, policy_label, write_outputs,
 };
-use crate::metrics::{EVAL_BETA_TOPIC, EVAL_SUMMARY_TOPIC, EvalBetaRecord, EvalSummaryRecord};
-use crate::plot::{Line, Panel, write_plot};
-use crate::protocol::{self, Figures, PaperFigures};
-use crate::rl::shared_td3::{Policy, SharedTd3};
+use crate::protocol;
+use crate::rl::shared_td3::Policy;
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
-use anyhow::Context;
 use envsim::EnvConfig;
-use envsim::validation::{Protocol, ValidationReport};
+use envsim::validation::Protocol;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -51,44 +49,10 @@ pub struct EvalRequest {
     pub json: bool,
 }
 
-/// The `--json` line (and `summary.json`).
-#[derive(Serialize)]
-struct Summary {
-    /// The assisted flight's figures, averaged over betas.
-    landing_success: f32,
-    inspection_success: f32,
-    capture_request_ratio: Option<f32>,
-    request_to_capture_steps: Option<f32>,
-    /// The pilot alone on the same env config and seeds, measured in the same command.
-    unassisted_landing_success: f32,
-    unassisted_inspection_success: f32,
-    /// The paper's unassisted pilot.
-    paper_unassisted_landing_success: f32,
-    paper_unassisted_inspection_success: f32,
-    /// The paper's figures for the policy's variant (policies only).
-    #[serde(flatten)]
-    paper: Option<PaperFigures>,
-    assistant: String,
-    target: Option<String>,
-    variant: Option<String>,
-    iteration: Option<u64>,
-    checkpoint: Option<u64>,
-    betas: usize,
-    episodes: u32,
-    seconds: f64,
-    assisted_seconds: f64,
-    unassisted_seconds: f64,
-    out: String,
-    assisted: Figures,
-    unassisted: Figures,
-}
-
 /// A trained policy and where it came from.
 struct Trained {
     policy: Policy,
-    variant: String,
-    iteration: u64,
-    checkpoint: u64,
+    origin: PolicyOrigin,
     encoder: PathBuf,
 }
 
@@ -99,38 +63,6 @@ struct Resolved {
     env: EnvConfig,
     trained: Option<Trained>,
     default_out: PathBuf,
-}
-
-/// A checkpoint's acting policy (the learner's current actor) and its step.
-pub fn checkpoint_policy(
-    run: &RunDir,
-    cfg: &TrainConfig,
-    step: Option<u64>,
-) -> anyhow::Result<(Policy, u64, u64)> {
-    let store = run.store();
-    let loaded = match step {
-        Some(step) => store.load(step).map_err(|e| bad_input(e.to_string()))?,
-        None => {
-            let (l, skipped) = store.load_newest_valid();
-            for e in &skipped {
-                tracing::warn!("skipping checkpoint: {e}");
-            }
-            l.ok_or_else(|| {
-                bad_input(format!(
-                    "{}: no valid checkpoint to evaluate",
-                    run.checkpoints().display()
-                ))
-            })?
-        }
-    };
-    let device =
-        crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
-    let mut learner = SharedTd3::new(cfg.learner_config(), &device);
-    learner
-        .load_state_files(|name| loaded.file(name))
-        .with_context(|| format!("loading the learner of {}", loaded.dir.display()))
-        .map_err(|e| bad_input(format!("{e:#}")))?;
-    Ok((learner.policy(), learner.iteration(), loaded.step))
 }
 
 fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
@@ -171,9 +103,11 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
         let trained = if policy {
             Some(Trained {
                 policy: dir.policy(&cfg)?,
-                variant: meta.variant.clone(),
-                iteration: meta.iteration,
-                checkpoint: meta.checkpoint,
+                origin: PolicyOrigin {
+                    variant: meta.variant.clone(),
+                    iteration: meta.iteration,
+                    checkpoint: meta.checkpoint,
+                },
                 encoder: dir.encoder(),
             })
         } else {
@@ -193,12 +127,11 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
     let cfg: TrainConfig =
         crate::config::load_valid(Some(&run.config()), &req.overrides, TrainConfig::validate)?;
     let (trained, tag) = if policy {
-        let (policy, iteration, step) = checkpoint_policy(&run, &cfg, req.checkpoint)?;
+        let (policy, origin) = checkpoint_policy(&run, &cfg, req.checkpoint)?;
+        let step = origin.checkpoint;
         let trained = Trained {
             policy,
-            variant: cfg.learner.variant.name().to_string(),
-            iteration,
-            checkpoint: step,
+            origin,
             encoder: run.encoder(),
         };
         (Some(trained), step.to_string())
@@ -234,10 +167,7 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         None => None,
     };
     let (flier, label) = match (policy.as_mut(), &resolved.trained, req.assistant) {
-        (Some(p), Some(t), _) => (
-            Flier::Policy(p),
-            format!("{} after {} iterations", t.variant, t.iteration),
-        ),
+        (Some(p), Some(t), _) => (Flier::Policy(p), policy_label(&t.origin)),
         (None, None, AssistantChoice::Reference(r)) => (
             Flier::Reference(r),
             format!("reference assistant `{}`", r.name()),
@@ -254,7 +184,13 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let mut progress = crate::progress::Progress::new("eval episodes", total);
     let evaluation = evaluate(env, &protocol, flier, |done, _| progress.set(done as u64))?;
     progress.finish();
-    let summary = Summary::new(req, &resolved, &protocol, &evaluation, &out);
+    let assistant = match req.assistant {
+        AssistantChoice::Policy => "policy",
+        AssistantChoice::Reference(r) => r.name(),
+    };
+    let target = req.target.as_ref().map(|p| p.display().to_string());
+    let origin = resolved.trained.as_ref().map(|t| &t.origin);
+    let summary = EvalSummary::new(assistant, target, origin, &protocol, &evaluation, &out);
     write_outputs(&out, &evaluation, &summary, &label)?;
     eprintln!(
         "assisted ({label}): landing {:.1} %, inspection {:.1} %; the pilot alone: landing {:.1} %, inspection {:.1} % (paper: 48.8 % and 22.6 %); {} episodes in {:.1} s; in {}",
@@ -277,125 +213,6 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     Ok(())
 }
 
-impl Summary {
-    fn new(
-        req: &EvalRequest,
-        resolved: &Resolved,
-        protocol: &Protocol,
-        e: &Evaluation,
-        out: &Path,
-    ) -> Self {
-        let (assisted, unassisted) = (Figures::of(&e.assisted), Figures::of(&e.unassisted));
-        let t = resolved.trained.as_ref();
-        let (episodes, seconds) = e.flown();
-        Self {
-            landing_success: assisted.landing.success,
-            inspection_success: assisted.inspection.success,
-            capture_request_ratio: assisted.capture_request_ratio,
-            request_to_capture_steps: assisted.request_to_capture_steps,
-            unassisted_landing_success: unassisted.landing.success,
-            unassisted_inspection_success: unassisted.inspection.success,
-            paper_unassisted_landing_success: protocol::PAPER_LANDING_SUCCESS,
-            paper_unassisted_inspection_success: protocol::PAPER_INSPECTION_SUCCESS,
-            paper: t.and_then(|t| protocol::paper_figures(&t.variant)),
-            assistant: match req.assistant {
-                AssistantChoice::Policy => "policy".into(),
-                AssistantChoice::Reference(r) => r.name().into(),
-            },
-            target: req.target.as_ref().map(|p| p.display().to_string()),
-            variant: t.map(|t| t.variant.clone()),
-            iteration: t.map(|t| t.iteration),
-            checkpoint: t.map(|t| t.checkpoint),
-            betas: protocol.betas.len(),
-            episodes,
-            seconds,
-            assisted_seconds: e.assisted_seconds,
-            unassisted_seconds: e.unassisted_seconds,
-            out: out.display().to_string(),
-            assisted,
-            unassisted,
-        }
-    }
-}
-
-/// The CSVs, the MCAP file, the plot and `summary.json`.
-fn write_outputs(out: &Path, e: &Evaluation, summary: &Summary, label: &str) -> anyhow::Result<()> {
-    let write = |name: &str, bytes: &[u8]| {
-        let path = out.join(name);
-        crate::fsio::write_atomic(&path, bytes)
-            .map_err(|err| bad_input(format!("{}: {err:#}", path.display())))
-    };
-    write("assisted.csv", protocol::csv(&e.assisted).as_bytes())?;
-    write("unassisted.csv", protocol::csv(&e.unassisted).as_bytes())?;
-    write(
-        "summary.json",
-        serde_json::to_string_pretty(summary)?.as_bytes(),
-    )?;
-    let mut log = crate::mcaplog::Logger::new(&out.join("eval.mcap"))?;
-    for (flight, report) in [("assisted", &e.assisted), ("unassisted", &e.unassisted)] {
-        for (i, b) in report.per_beta.iter().enumerate() {
-            let record = EvalBetaRecord::of(flight, b);
-            log.log(EVAL_BETA_TOPIC, i as u64, &record)?;
-        }
-    }
-    log.log(
-        EVAL_SUMMARY_TOPIC,
-        0,
-        &EvalSummaryRecord::of(&summary.assisted, &summary.unassisted),
-    )?;
-    log.finish()?;
-    write_plot(&out.join("success.png"), &success_panels(e, summary, label))
-}
-
-/// Success against beta, as the paper's ablation figure: the assisted and unassisted flights,
-/// the paper's averages as flat reference lines.
-fn success_panels(e: &Evaluation, s: &Summary, label: &str) -> Vec<Panel> {
-    let curve = |r: &ValidationReport, f: fn(&envsim::validation::BetaResult) -> f32| {
-        r.per_beta
-            .iter()
-            .map(|b| (b.beta as f64, 100.0 * f(b) as f64))
-            .collect::<Vec<_>>()
-    };
-    let flat = |y: f32| vec![(0.0, 100.0 * y as f64), (1.0, 100.0 * y as f64)];
-    let panel = |title: &'static str,
-                 f: fn(&envsim::validation::BetaResult) -> f32,
-                 paper: Option<f32>,
-                 paper_alone: f32| {
-        let mut lines: Vec<Line> = vec![
-            (format!("assisted ({label})"), curve(&e.assisted, f)),
-            ("pilot alone".into(), curve(&e.unassisted, f)),
-        ];
-        if let Some(p) = paper {
-            lines.push((
-                format!("paper: assisted average {:.1} %", 100.0 * p),
-                flat(p),
-            ));
-        }
-        lines.push((
-            format!("paper: pilot alone average {:.1} %", 100.0 * paper_alone),
-            flat(paper_alone),
-        ));
-        Panel {
-            y_range: Some((0.0, 100.0)),
-            ..Panel::new(title, "beta (pilot skill)", "success rate, %", lines)
-        }
-    };
-    vec![
-        panel(
-            "landing success",
-            |b| b.landing_rate(),
-            s.paper.map(|p| p.paper_landing_success),
-            protocol::PAPER_LANDING_SUCCESS,
-        ),
-        panel(
-            "inspection success",
-            |b| b.inspection_rate(),
-            s.paper.map(|p| p.paper_inspection_success),
-            protocol::PAPER_INSPECTION_SUCCESS,
-        ),
-    ]
-}
-
 /// `trainer export RUN_DIR --out DIR`: the acting policy of a checkpoint (default the newest
 /// valid one) with the run's frozen encoder and resolved config, as an exported assistant.
 pub fn export(
@@ -407,7 +224,8 @@ pub fn export(
     let run = RunDir::existing(run_dir)?;
     let cfg: TrainConfig =
         crate::config::load_valid(Some(&run.config()), &[], TrainConfig::validate)?;
-    let (policy, iteration, step) = checkpoint_policy(&run, &cfg, checkpoint)?;
+    let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
+    let (iteration, step) = (origin.iteration, origin.checkpoint);
     let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
     let encoder = crate::perception::FrozenEncoder::load(&run.encoder(), &plain)
         .map_err(|e| bad_input(format!("{}: {e:#}", run.encoder().display())))?;
