@@ -4,8 +4,8 @@
 //! 1. foundation: `fsio`, `stats`, `checkpoint`, `modbytes`: no other module of the crate;
 //! 2. learning libraries: `rl`, `perception`: the foundation only, typed errors (no `anyhow`);
 //! 3. application: the training server `train`, `protocol`, `evaluation`, `config`, `records`,
-//!    `mcaplog`, `metrics`, `plot`, `error`, `output`, `progress`, `logging`: anything below, no
-//!    command;
+//!    `mcaplog`, `metrics`, `curves`, `plot`, `error`, `output`, `progress`, `logging`, `sweep`:
+//!    anything below, no command;
 //! 4. commands (`commands::*`): anything below; no command imports another command;
 //! 5. the CLI layer (`cli`, `main`): everything, and the only place that knows clap.
 
@@ -20,6 +20,8 @@ const APPLICATION: &[&str] = &[
     "records",
     "mcaplog",
     "metrics",
+    "curves",
+    "sweep",
     "error",
     "output",
     "progress",

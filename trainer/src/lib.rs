@@ -6,7 +6,7 @@
 //!   CM-SVAE, its dataset, the frozen encoder), with [`checkpoint`], [`fsio`], [`stats`]
 //!   and [`records`] below them;
 //! - the training server [`train`] and the evaluation [`protocol`], on top of them, with
-//!   [`config`], [`mcaplog`], [`metrics`], [`progress`] and [`output`];
+//!   [`config`], [`mcaplog`], [`metrics`], [`curves`], [`progress`] and [`output`];
 //! - the commands ([`commands`]), and the CLI layer ([`cli`]) that alone knows clap.
 //!
 //! Only this crate knows burn.
@@ -15,6 +15,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod curves;
 pub mod error;
 pub mod evaluation;
 pub mod fsio;

@@ -1,89 +1,24 @@
 //! `trainer report RUN_DIR`: plots a run's MCAP curves (`RUN_DIR/logs/seg-NNNN.mcap`) to PNGs
 //! and writes a one-page `summary.txt`, by default into `RUN_DIR/report`.
 //!
-//! Segments are read in name order and merged per topic by step: when the same (topic, step)
-//! appears in several segments the later segment wins (a resumed run repeats the steps between
-//! its checkpoint and the crash), and each series is ordered by step. A segment cut short by a
-//! crash yields the messages before the cut (everything up to the logger's last flush); one that
-//! yields nothing is skipped. Both are warned about and listed in the summary. Messages are
-//! read as [`crate::metrics`]' records (older segments' missing figures read as absent);
-//! unknown topics and fields are ignored.
+//! The segments are read and merged by [`crate::curves`] (the later segment wins a repeated
+//! step; segments cut short by a crash are warned about, and the warnings are listed in the
+//! summary).
 //!
-//! Merging and summarising ([`merge`], [`summarise`], [`summary_text`], [`plots`]) are pure;
-//! only [`run`], [`read_segment`](crate::mcaplog::read_segment) and [`write_plot`] touch files.
+//! Summarising ([`summarise`], [`summary_text`], [`plots`]) is pure; only [`run`],
+//! [`crate::curves::read`] and [`write_plot`] touch files.
 //! The plots need a TrueType font at run time (see [`crate::plot`]).
 
+use crate::curves::{Curves, rates, series};
 use crate::error::bad_input;
-use crate::mcaplog::read_segment;
-use crate::metrics::{
-    EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, EvalRecord, RUN_TOPIC, RunRecord, UPDATE_TOPIC,
-    UpdateRecord,
-};
+use crate::metrics::{EPOCH_TOPIC, EpochRecord, EvalRecord, UpdateRecord};
 use crate::plot::{Line, Panel, num_text, write_plot};
 use crate::train::run_dir::RunDir;
 use anyhow::Context;
 use serde::Serialize;
-use serde::de::DeserializeOwned;
-use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::Path;
-
-/// The merged curves of a run.
-#[derive(Debug, Default)]
-pub struct Curves {
-    /// Segments merged.
-    pub segments: usize,
-    /// `train/epoch` by epoch.
-    pub epochs: BTreeMap<u64, EpochRecord>,
-    /// `train/update` by learner iteration.
-    pub updates: BTreeMap<u64, UpdateRecord>,
-    /// `train/run`, in segment order.
-    pub runs: Vec<RunRecord>,
-    /// `eval/protocol` (evaluation during training) by epoch.
-    pub evals: BTreeMap<u64, EvalRecord>,
-}
-
-/// A message's step and record, if it is an object with an integer `step` that reads as `T`.
-fn record<T: DeserializeOwned>(value: Value) -> Option<(u64, T)> {
-    let step = value.get("step")?.as_u64()?;
-    Some((step, serde_json::from_value(value).ok()?))
-}
-
-/// Merges segments (in order; the later wins for a repeated topic and step). Messages that are
-/// not records of their topic with an integer `step`, and unknown topics, are ignored.
-pub fn merge(segments: Vec<Vec<(String, Value)>>) -> Curves {
-    let mut c = Curves {
-        segments: segments.len(),
-        ..Curves::default()
-    };
-    for (topic, value) in segments.into_iter().flatten() {
-        match topic.as_str() {
-            EPOCH_TOPIC => c.epochs.extend(record(value)),
-            UPDATE_TOPIC => c.updates.extend(record(value)),
-            RUN_TOPIC => c.runs.extend(record(value).map(|(_, r)| r)),
-            EVAL_TOPIC => c.evals.extend(record(value)),
-            _ => {}
-        }
-    }
-    c
-}
-
-/// `(step, figure)` for the records whose `figure` is finite, by step.
-pub fn series<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
-    records
-        .iter()
-        .map(|(&s, r)| (s as f64, figure(r)))
-        .filter(|p| p.1.is_finite())
-        .collect()
-}
-
-/// A rate series: the training loop logs 0 where it measured nothing.
-fn rates<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
-    let mut v = series(records, figure);
-    v.retain(|p| p.1 > 0.0);
-    v
-}
 
 /// The cost terms of any epoch, in `CostTerms::NAMES` order, unknown terms last.
 fn cost_names(c: &Curves) -> Vec<String> {
@@ -479,31 +414,7 @@ struct ReportJson<'a> {
 pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
     let run = RunDir::new(run_dir);
     let logs = run.logs();
-    let mut segments = Vec::new();
-    let mut warnings = Vec::new();
-    for path in run.segments()? {
-        let name = path.display();
-        let warning = match read_segment(&path) {
-            Err(e) => Some(format!("{name}: skipped: {e:#}")),
-            Ok(seg) => {
-                let n = seg.messages.len();
-                let warning = match &seg.error {
-                    Some(e) if n == 0 => Some(format!("{name}: skipped, nothing readable: {e}")),
-                    Some(e) => Some(format!("{name}: read {n} messages, then: {e}")),
-                    None => None,
-                };
-                if n > 0 || seg.error.is_none() {
-                    segments.push(seg.messages);
-                }
-                warning
-            }
-        };
-        if let Some(w) = warning {
-            tracing::warn!("{w}");
-            warnings.push(w);
-        }
-    }
-    let curves = merge(segments);
+    let (curves, warnings) = crate::curves::read(&run)?;
     if curves.epochs.is_empty() {
         return Err(bad_input(format!(
             "{}: no {EPOCH_TOPIC} messages in {} readable segment(s)",
@@ -544,7 +455,10 @@ pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mcaplog::Logger;
+    use crate::curves::merge;
+    use crate::mcaplog::{Logger, read_segment};
+    use crate::metrics::{EPOCH_TOPIC, RUN_TOPIC, RunRecord, UPDATE_TOPIC};
+    use serde_json::Value;
     use serde_json::json;
     use std::path::PathBuf;
 

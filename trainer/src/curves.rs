@@ -1,0 +1,110 @@
+//! A run's curves: its MCAP segments (`logs/seg-NNNN.mcap`) read and merged into
+//! [`crate::metrics`]' records by step, for `trainer report` (one run) and `trainer compare`
+//! (several).
+//!
+//! Segments are read in name order and merged per topic by step: when the same (topic, step)
+//! appears in several segments the later segment wins (a resumed run repeats the steps between
+//! its checkpoint and the crash), and each series is ordered by step. A segment cut short by a
+//! crash yields the messages before the cut (everything up to the logger's last flush); one that
+//! yields nothing is skipped; both are warned about. Messages are read as records (older
+//! segments' missing figures read as absent); unknown topics and fields are ignored. Merging
+//! ([`merge`]) is pure; [`read`] reads the files.
+
+use crate::mcaplog::read_segment;
+use crate::metrics::{
+    CHECKPOINT_TOPIC, CheckpointRecord, EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, EvalRecord,
+    RUN_TOPIC, RunRecord, UPDATE_TOPIC, UpdateRecord,
+};
+use crate::train::run_dir::RunDir;
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// The merged curves of a run.
+#[derive(Debug, Default)]
+pub struct Curves {
+    /// Segments merged.
+    pub segments: usize,
+    /// `train/epoch` by epoch.
+    pub epochs: BTreeMap<u64, EpochRecord>,
+    /// `train/update` by learner iteration.
+    pub updates: BTreeMap<u64, UpdateRecord>,
+    /// `train/run`, in segment order.
+    pub runs: Vec<RunRecord>,
+    /// `eval/protocol` (evaluation during training) by epoch.
+    pub evals: BTreeMap<u64, EvalRecord>,
+    /// `train/checkpoint` by checkpoint step.
+    pub checkpoints: BTreeMap<u64, CheckpointRecord>,
+}
+
+/// A message's step and record, if it is an object with an integer `step` that reads as `T`.
+fn record<T: DeserializeOwned>(value: Value) -> Option<(u64, T)> {
+    let step = value.get("step")?.as_u64()?;
+    Some((step, serde_json::from_value(value).ok()?))
+}
+
+/// Merges segments (in order; the later wins for a repeated topic and step). Messages that are
+/// not records of their topic with an integer `step`, and unknown topics, are ignored.
+pub fn merge(segments: Vec<Vec<(String, Value)>>) -> Curves {
+    let mut c = Curves {
+        segments: segments.len(),
+        ..Curves::default()
+    };
+    for (topic, value) in segments.into_iter().flatten() {
+        match topic.as_str() {
+            EPOCH_TOPIC => c.epochs.extend(record(value)),
+            UPDATE_TOPIC => c.updates.extend(record(value)),
+            RUN_TOPIC => c.runs.extend(record(value).map(|(_, r)| r)),
+            EVAL_TOPIC => c.evals.extend(record(value)),
+            CHECKPOINT_TOPIC => c.checkpoints.extend(record(value)),
+            _ => {}
+        }
+    }
+    c
+}
+
+/// `(step, figure)` for the records whose `figure` is finite, by step.
+pub fn series<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
+    records
+        .iter()
+        .map(|(&s, r)| (s as f64, figure(r)))
+        .filter(|p| p.1.is_finite())
+        .collect()
+}
+
+/// A rate series: the training loop logs 0 where it measured nothing.
+pub fn rates<R>(records: &BTreeMap<u64, R>, figure: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
+    let mut v = series(records, figure);
+    v.retain(|p| p.1 > 0.0);
+    v
+}
+
+/// Reads and merges the MCAP segments of `run`, with a warning for each segment cut short or
+/// skipped (also logged). Bad input when the run has no segment.
+pub fn read(run: &RunDir) -> anyhow::Result<(Curves, Vec<String>)> {
+    let mut segments = Vec::new();
+    let mut warnings = Vec::new();
+    for path in run.segments()? {
+        let name = path.display();
+        let warning = match read_segment(&path) {
+            Err(e) => Some(format!("{name}: skipped: {e:#}")),
+            Ok(seg) => {
+                let n = seg.messages.len();
+                let warning = match &seg.error {
+                    Some(e) if n == 0 => Some(format!("{name}: skipped, nothing readable: {e}")),
+                    Some(e) => Some(format!("{name}: read {n} messages, then: {e}")),
+                    None => None,
+                };
+                if n > 0 || seg.error.is_none() {
+                    segments.push(seg.messages);
+                }
+                warning
+            }
+        };
+        if let Some(w) = warning {
+            tracing::warn!("{w}");
+            warnings.push(w);
+        }
+    }
+    Ok((merge(segments), warnings))
+}
