@@ -71,7 +71,22 @@ pub enum Command {
     Render(RenderArgs),
     /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
     Perception(PerceptionArgs),
+    /// Run an ablation sweep (variants x seeds of a sweep file): here, N runs at a time, or as
+    /// a Slurm job array (`--emit slurm`); finished runs are skipped, interrupted ones resumed.
+    #[command(after_long_help = SWEEP_HELP)]
+    Sweep(SweepArgs),
+    /// Overlay the curves of several runs (mean and standard deviation over seeds) and
+    /// tabulate their final evaluations per variant.
+    Compare(CompareArgs),
 }
+
+/// `trainer sweep --help`'s account of the sweep directory.
+const SWEEP_HELP: &str = "\
+Each run lives in DIR/<variant>/seed-<k>/ (a run directory of `trainer train`, plus run.log and
+its final evaluation in eval/final/); DIR/sweep.json holds each run's resolved config and its
+SHA-256. A run whose config changed is refused unless --force, which moves its old directory
+aside to seed-<k>.config-<hash>. Exit codes: 0 when every run finished, 1 when any failed or is
+unfinished, 2 for a bad sweep file; a --run process exits 75 when stopped for requeue.";
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
@@ -247,6 +262,53 @@ pub struct PerceptionArgs {
     pub json: JsonArg,
 }
 
+/// Where `trainer sweep` sends its runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EmitArg {
+    /// A Slurm job array script (`DIR/slurm/sweep.sbatch`), one task per unfinished run.
+    Slurm,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// The sweep file (TOML: base config, variants, seeds, overrides; see configs/sweeps/).
+    pub file: PathBuf,
+    /// The sweep directory [default: the file's `dir`, else runs/sweeps/<file stem>].
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
+    /// Runs at a time, each in its own process (each with the sweep file's `threads`).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Train the runs whose resolved config changed afresh (their old directories are moved
+    /// aside, never deleted).
+    #[arg(long)]
+    pub force: bool,
+    /// Write a job script for the unfinished runs instead of running them here.
+    #[arg(long, value_enum, value_name = "SYSTEM")]
+    pub emit: Option<EmitArg>,
+    /// Run only this run (`<variant>/seed-<k>`) in this process: what each of --jobs'
+    /// processes and each Slurm array task does.
+    #[arg(long, value_name = "NAME")]
+    pub run: Option<String>,
+    /// With --run: the sweep process that started this one (stop when it is gone).
+    #[arg(long, value_name = "PID", hide = true)]
+    pub parent: Option<u32>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Sweep directories (with sweep.json) and run directories, in any mix.
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Output directory [default: DIR/compare for one sweep directory, else runs/compare].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
 #[derive(Debug, Args)]
 pub struct EnvBenchArgs {
     #[command(flatten)]
@@ -341,6 +403,7 @@ impl ConfigArgs {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    let verbose = cli.global.verbose;
     if let Some(threads) = cli.global.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -436,6 +499,18 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let (run, data, export) = (a.run.as_deref(), a.dataset.as_deref(), a.export.as_deref());
             commands::perception::run(&cfg, run, data, export, a.json.json)
         }
+        Command::Sweep(a) => commands::sweep::run(&commands::sweep::SweepRequest {
+            file: a.file,
+            dir: a.dir,
+            jobs: a.jobs,
+            force: a.force,
+            emit_slurm: a.emit == Some(EmitArg::Slurm),
+            run: a.run,
+            parent: a.parent,
+            verbose,
+            json: a.json.json,
+        }),
+        Command::Compare(a) => commands::compare::run(&a.paths, a.out.as_deref(), a.json.json),
         Command::Render(a) => commands::render::run(&commands::render::RenderRequest {
             seed: a.seed,
             out: a.out,

@@ -497,7 +497,9 @@ pub fn evaluate_checkpoint(
     let flier = Flier::Policy(&mut assistant);
     let total = (flights(&flier) * protocol.episodes()) as u64;
     let mut progress = crate::progress::Progress::new("eval episodes", total);
-    let e = evaluate(&cfg.env, protocol, flier, |done, _| progress.set(done as u64))?;
+    let e = evaluate(&cfg.env, protocol, flier, |done, _| {
+        progress.set(done as u64)
+    })?;
     progress.finish();
     std::fs::create_dir_all(out)
         .map_err(|err| crate::error::bad_input(format!("{}: {err}", out.display())))?;

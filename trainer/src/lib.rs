@@ -31,4 +31,5 @@ pub mod protocol;
 pub mod records;
 pub mod rl;
 pub mod stats;
+pub mod sweep;
 pub mod train;

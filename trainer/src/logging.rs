@@ -1,4 +1,5 @@
-//! Tracing setup: human-readable lines on stderr, so stdout stays free for `--json` output.
+//! Tracing setup: human-readable lines on stderr, so stdout stays free for `--json` output;
+//! coloured only on a terminal (a sweep's `run.log`, a batch job's output file stay plain).
 
 /// Installs the global subscriber. `RUST_LOG` overrides the level chosen by `-v`.
 pub fn init(verbose: u8) {
@@ -12,6 +13,7 @@ pub fn init(verbose: u8) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
 }

@@ -107,8 +107,8 @@ impl<'a> EvalSummaryRecord<'a> {
 }
 
 /// `train/checkpoint`: one written checkpoint (step: its step), how big it was and how long
-/// it took to write (files, fsyncs and renames); `trainer sweep --emit slurm` sizes the
-/// warning before a job's time limit from these.
+/// it took (serialising the state, writing, fsyncing and renaming the files);
+/// `trainer sweep --emit slurm` sizes the warning before a job's time limit from these.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct CheckpointRecord {

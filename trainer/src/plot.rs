@@ -1,7 +1,8 @@
-//! Plots as PNGs (plotters): a column of panels, each named lines over one x axis, drawn with
-//! a TrueType font found at run time (plotters' `ab_glyph`): `$WINGMAN_REPORT_FONT`, else DejaVu
-//! Sans (Debian package `fonts-dejavu-core`) or one of a few other system fonts. Used by
-//! `trainer report` (training curves) and `trainer eval` (success against beta).
+//! Plots as PNGs (plotters): a column of panels, each named lines (and shaded bands around
+//! them) over one x axis, drawn with a TrueType font found at run time (plotters' `ab_glyph`):
+//! `$WINGMAN_REPORT_FONT`, else DejaVu Sans (Debian package `fonts-dejavu-core`) or one of a
+//! few other system fonts. Used by `trainer report` (training curves), `trainer eval` (success
+//! against beta) and `trainer compare` (curves of several runs, bands over seeds).
 
 use anyhow::Context;
 use plotters::coord::Shift;
@@ -28,6 +29,14 @@ const FONT_PATHS: [&str; 6] = [
 /// A named series of `(x, y)` points.
 pub type Line = (String, Vec<(f64, f64)>);
 
+/// A named shaded band `(x, low, high)` in the colour of the panel's line `line`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Band {
+    pub line: usize,
+    pub name: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
 /// One chart of a plot: named lines over one x axis.
 #[derive(Debug)]
 pub struct Panel {
@@ -35,6 +44,8 @@ pub struct Panel {
     pub x_label: &'static str,
     pub y_label: &'static str,
     pub lines: Vec<Line>,
+    /// Bands drawn under the lines.
+    pub bands: Vec<Band>,
     /// Log-scale y when every value is positive.
     pub log_y: bool,
     /// Fixed y range instead of the data's.
@@ -48,6 +59,7 @@ impl Panel {
             x_label: x,
             y_label: y,
             lines,
+            bands: Vec::new(),
             log_y: false,
             y_range: None,
         }
@@ -96,22 +108,42 @@ fn span(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 /// Draws `p` on `area`; a log y axis plots `log10(y)` with tick labels in `y`.
 fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow::Result<()> {
     let points = || p.lines.iter().flat_map(|l| l.1.iter());
+    let band_points = || p.bands.iter().flat_map(|b| b.points.iter());
     let empty = points().next().is_none();
-    let log = p.log_y && !empty && points().all(|&(_, y)| y > 0.0);
+    let log = p.log_y
+        && !empty
+        && points().all(|&(_, y)| y > 0.0)
+        && band_points().all(|&(_, lo, _)| lo > 0.0);
+    let ty = |y: f64| if log { y.log10() } else { y };
     let lines: Vec<(&str, Vec<(f64, f64)>)> = p
         .lines
         .iter()
         .map(|(name, pts)| {
-            let pts = pts
-                .iter()
-                .map(|&(x, y)| (x, if log { y.log10() } else { y }));
-            (name.as_str(), pts.collect())
+            (
+                name.as_str(),
+                pts.iter().map(|&(x, y)| (x, ty(y))).collect(),
+            )
+        })
+        .collect();
+    let bands: Vec<(&Band, Vec<(f64, f64)>)> = p
+        .bands
+        .iter()
+        .filter(|b| !b.points.is_empty())
+        .map(|b| {
+            // The outline: along the top, then back along the bottom.
+            let top = b.points.iter().map(|&(x, _, hi)| (x, ty(hi)));
+            let bottom = b.points.iter().rev().map(|&(x, lo, _)| (x, ty(lo)));
+            (b, top.chain(bottom).collect())
         })
         .collect();
     let (x0, x1) = span(points().map(|q| q.0), 0.0);
-    let (y0, y1) = p
-        .y_range
-        .unwrap_or_else(|| span(lines.iter().flat_map(|l| l.1.iter().map(|q| q.1)), 0.05));
+    let (y0, y1) = p.y_range.unwrap_or_else(|| {
+        let ys = lines.iter().flat_map(|l| l.1.iter().map(|q| q.1));
+        span(
+            ys.chain(bands.iter().flat_map(|b| b.1.iter().map(|q| q.1))),
+            0.05,
+        )
+    });
     let title = match (empty, log) {
         (true, _) => format!("{} (no data)", p.title),
         (false, true) => format!("{} (log scale)", p.title),
@@ -136,6 +168,13 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
         .draw()?;
+    for (band, outline) in bands {
+        let fill = COLORS[band.line % COLORS.len()].mix(0.2).filled();
+        chart
+            .draw_series(std::iter::once(Polygon::new(outline, fill)))?
+            .label(band.name.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+    }
     for (i, (name, pts)) in lines.into_iter().enumerate() {
         let style = COLORS[i % COLORS.len()].stroke_width(2);
         let dots = if pts.len() <= 40 { 3 } else { 0 };

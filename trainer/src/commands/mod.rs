@@ -4,8 +4,10 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod compare;
 pub mod eval;
 pub mod perception;
 pub mod render;
 pub mod report;
+pub mod sweep;
 pub mod train;

@@ -142,7 +142,14 @@ mod tests {
         assert_eq!(parse_utc("1970-01-01T00:00:00"), Some(0));
         assert_eq!(parse_utc("2000-03-01T00:00:01"), Some(951_868_801));
         assert_eq!(parse_utc("2026-12-16T09:41:57"), Some(1_797_414_117));
-        for bad in ["Unknown", "N/A", "NONE", "", "2026-13-01T00:00:00", "2026-01-01 00:00"] {
+        for bad in [
+            "Unknown",
+            "N/A",
+            "NONE",
+            "",
+            "2026-13-01T00:00:00",
+            "2026-01-01 00:00",
+        ] {
             assert_eq!(parse_utc(bad), None, "{bad}");
         }
     }
@@ -151,7 +158,10 @@ mod tests {
     fn the_end_time_variable_wins_over_squeue() {
         let never = |_: &str| -> Option<String> { panic!("squeue asked") };
         let d = Deadline::learn(Some("1797414117"), Some("12"), never).unwrap();
-        assert_eq!((d.end_unix_s, d.source), (1_797_414_117, "SLURM_JOB_END_TIME"));
+        assert_eq!(
+            (d.end_unix_s, d.source),
+            (1_797_414_117, "SLURM_JOB_END_TIME")
+        );
         assert_eq!(Deadline::learn(Some("soon"), Some("12"), never), None);
         assert_eq!(Deadline::learn(None, None, never), None, "not in a job");
         let asked = |job: &str| {

@@ -22,8 +22,8 @@ use crate::checkpoint::Loaded;
 use crate::error::bad_input;
 use crate::mcaplog::Logger;
 use crate::metrics::{
-    CHECKPOINT_TOPIC, CheckpointRecord, EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, RUN_TOPIC,
-    RunRecord, UPDATE_TOPIC, UpdateRecord,
+    CHECKPOINT_TOPIC, CheckpointRecord, EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, RUN_TOPIC, RunRecord,
+    UPDATE_TOPIC, UpdateRecord,
 };
 use crate::rl::shared_td3::UpdateStats;
 use anyhow::Context;
@@ -600,15 +600,17 @@ impl Segment {
             anyhow::bail!("the collector failed ({e:#}); no checkpoint of its state is written");
         }
         // The curves reach the disk first, so a log always covers its newest checkpoint.
+        let t = Instant::now();
         self.log.flush()?;
         let files = self.state.checkpoint_files(&c)?;
         drop(c);
         let written = self.checkpoints.write(step, it, &files)?;
-        self.slowest_io = self.slowest_io.max(written.seconds);
+        let seconds = t.elapsed();
+        self.slowest_io = self.slowest_io.max(seconds);
         let record = CheckpointRecord {
             iteration: it,
             bytes: written.bytes,
-            seconds: written.seconds.as_secs_f64(),
+            seconds: seconds.as_secs_f64(),
         };
         self.log.log(CHECKPOINT_TOPIC, step, &record)?;
         Ok(written.dir)

@@ -40,10 +40,12 @@ impl Summary {
     /// after its summary is reported; `Ok` for every other ending.
     pub fn requeue_as_error(&self) -> anyhow::Result<()> {
         if self.status == Ending::Requeue {
-            return Err(anyhow::Error::new(crate::error::StoppedForRequeue(format!(
-                "stopped for requeue: continue with `trainer resume {}`",
-                self.run_dir
-            ))));
+            return Err(anyhow::Error::new(crate::error::StoppedForRequeue(
+                format!(
+                    "stopped for requeue: continue with `trainer resume {}`",
+                    self.run_dir
+                ),
+            )));
         }
         Ok(())
     }
