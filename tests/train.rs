@@ -5,87 +5,15 @@
 //! several times) run only with `WINGMAN_SLOW=1` (CI sets it); without it they say that they
 //! were skipped and pass.
 
-use std::io::{BufRead, Write as _};
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant};
+use std::sync::OnceLock;
+use support::*;
 use trainer::metrics::{
     EPOCH_TOPIC, EVAL_TOPIC, EpochRecord, EvalRecord, RUN_TOPIC, UPDATE_TOPIC, UpdateRecord,
 };
 use trainer::train::state::Counters;
-
-/// Whether the slow tests run (`WINGMAN_SLOW=1`). Otherwise `test` says on the terminal that it
-/// was skipped (written past the test harness's output capture).
-fn slow(test: &str) -> bool {
-    let on = std::env::var("WINGMAN_SLOW").is_ok_and(|v| v == "1");
-    if !on {
-        let _ = writeln!(
-            std::io::stderr(),
-            "skipped {test}: a slow test, run with WINGMAN_SLOW=1"
-        );
-    }
-    on
-}
-
-/// The workspace root: configs and the committed encoder are named relative to it.
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn command<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_trainer"));
-    c.args(args)
-        .current_dir(root())
-        .env("RUST_LOG", "info")
-        .arg("--threads")
-        .arg("2");
-    c
-}
-
-fn trainer<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
-    command(args).output().expect("trainer runs")
-}
-
-fn spawn<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Child {
-    command(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("trainer starts")
-}
-
-/// Sends SIGTERM, as a service manager would.
-fn sigterm(child: &Child) {
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// The last stdout line, parsed as JSON.
-fn last_json(out: &Output) -> serde_json::Value {
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
-        .lines()
-        .last()
-        .unwrap_or_else(|| panic!("no stdout; stderr: {}", stderr(out)));
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {line}"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wingman-train-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
 
 fn smoke(run_dir: &Path, extra: &[&str]) -> Vec<String> {
     let mut a: Vec<String> = [
@@ -105,12 +33,6 @@ fn smoke(run_dir: &Path, extra: &[&str]) -> Vec<String> {
     a
 }
 
-fn run_ok(args: &[String]) -> serde_json::Value {
-    let out = trainer(args);
-    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
-    last_json(&out)
-}
-
 /// The uninterrupted smoke run, computed once per test binary.
 fn reference() -> &'static (PathBuf, serde_json::Value) {
     static REF: OnceLock<(PathBuf, serde_json::Value)> = OnceLock::new();
@@ -122,83 +44,6 @@ fn reference() -> &'static (PathBuf, serde_json::Value) {
         assert!(j["iterations"].as_u64().unwrap() > 0);
         (dir, j)
     })
-}
-
-fn checkpoint_steps(run_dir: &Path) -> Vec<u64> {
-    let mut v: Vec<u64> = std::fs::read_dir(run_dir.join("checkpoints"))
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| e.file_name().to_str()?.parse().ok())
-        .collect();
-    v.sort_unstable();
-    v
-}
-
-fn wait_until(what: &str, child: &mut Child, mut ready: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !ready() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "trainer exited before {what}"
-        );
-        assert!(
-            start.elapsed() < Duration::from_secs(300),
-            "timeout: {what}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// A trainer whose stderr is read as it runs, so a test can wait for a log line.
-struct Watched {
-    child: Child,
-    stderr: Arc<Mutex<String>>,
-    reader: std::thread::JoinHandle<()>,
-}
-
-impl Watched {
-    fn spawn(args: &[String]) -> Self {
-        let mut child = spawn(args);
-        let pipe = child.stderr.take().expect("piped stderr");
-        let stderr = Arc::new(Mutex::new(String::new()));
-        let sink = stderr.clone();
-        let reader = std::thread::spawn(move || {
-            for line in std::io::BufReader::new(pipe).lines() {
-                let Ok(line) = line else { break };
-                let mut s = sink.lock().unwrap();
-                s.push_str(&line);
-                s.push('\n');
-            }
-        });
-        Self {
-            child,
-            stderr,
-            reader,
-        }
-    }
-
-    /// Waits until a stderr line contains `needle`.
-    fn wait_for_line(&mut self, needle: &str) {
-        let stderr = self.stderr.clone();
-        wait_until(
-            &format!("a log line with {needle:?}"),
-            &mut self.child,
-            || stderr.lock().unwrap().contains(needle),
-        );
-    }
-
-    /// Waits for the exit; the output with all of stderr.
-    fn finish(self) -> Output {
-        let mut out = self.child.wait_with_output().unwrap();
-        self.reader.join().unwrap();
-        out.stderr = Arc::try_unwrap(self.stderr)
-            .unwrap()
-            .into_inner()
-            .unwrap()
-            .into_bytes();
-        out
-    }
 }
 
 /// The schedule's counters of a checkpoint (its `state.json`), if readable.
@@ -389,6 +234,75 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
 
     let j = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
     assert_same_result(&j, ref_json);
+}
+
+#[test]
+fn sigusr1_stops_for_requeue_with_exit_75_and_the_resume_equals_the_reference() {
+    if !slow("sigusr1_stops_for_requeue_with_exit_75_and_the_resume_equals_the_reference") {
+        return;
+    }
+    let (_, ref_json) = reference();
+    let dir = scratch("sigusr1");
+    let args = smoke(&dir, &["checkpoint.every_iterations=0"]);
+    let mut child = Watched::spawn(&args);
+    child.wait_for_line("epoch 0: ");
+    // A batch system's warning before the time limit, then (as Slurm does to every process
+    // of a job) SIGTERM while the stop is under way: the second signal changes nothing.
+    assert!(signal(child.child.id(), "USR1"));
+    child.wait_for_line("stopping for requeue");
+    signal(child.child.id(), "TERM");
+    let out = child.finish();
+    assert_eq!(out.status.code(), Some(75), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["status"], "requeue", "{j}");
+    assert!(
+        stderr(&out).contains("stopped for requeue"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        checkpoint_steps(&dir).len(),
+        1,
+        "one checkpoint, for the stop"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "requeue");
+    assert_eq!(summary["parameters_crc32"], j["parameters_crc32"]);
+
+    let j = run_ok(&["resume", dir.to_str().unwrap(), "--json"].map(String::from));
+    assert_eq!(j["status"], "finished");
+    assert_same_result(&j, ref_json);
+}
+
+#[test]
+fn a_batch_jobs_end_time_stops_the_run_for_requeue_before_it() {
+    let dir = scratch("deadline");
+    // The job ends 65 s from now: within the 60 s floor of the margin plus the measured
+    // figures a few seconds in, long before the 40 epochs are done.
+    let end = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs()
+        + 65;
+    let mut cmd = command(&smoke(&dir, &["run.epochs=40"]));
+    cmd.env("SLURM_JOB_END_TIME", end.to_string());
+    let out = cmd.output().unwrap();
+    assert_eq!(out.status.code(), Some(75), "{}", stderr(&out));
+    let log = stderr(&out);
+    assert!(log.contains("(from SLURM_JOB_END_TIME)"), "{log}");
+    assert!(
+        log.contains("writing a checkpoint, then stopping for requeue"),
+        "{log}"
+    );
+    let j = last_json(&out);
+    assert_eq!(j["status"], "requeue", "{j}");
+    assert!(j["epochs_collected"].as_u64().unwrap() < 40, "{j}");
+    assert!(
+        Path::new(j["checkpoint"].as_str().unwrap())
+            .join("manifest.json")
+            .exists()
+    );
 }
 
 #[test]

@@ -149,9 +149,15 @@ impl Segment {
         )?;
         // Signals are caught before the segment exists: once it does, a signal means a checkpoint.
         let stop = Arc::new(AtomicBool::new(false));
+        // A second SIGINT while the first is being handled exits at once (someone pressing
+        // Ctrl-C again). A repeated SIGTERM changes nothing: Slurm signals every process of a
+        // job and its batch script forwards the signal too.
+        signal_hook::flag::register_conditional_shutdown(
+            signal_hook::consts::SIGINT,
+            130,
+            stop.clone(),
+        )?;
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            // A second signal while the first is being handled exits at once.
-            signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone())?;
             signal_hook::flag::register(sig, stop.clone())?;
         }
         // SIGUSR1 is SIGTERM for requeue; `requeue` is set first, so a stop seen set by it

@@ -1,0 +1,301 @@
+//! End-to-end tests of `trainer sweep` and `trainer compare` on `configs/sweeps/smoke.toml`
+//! (two variants x two seeds of the smoke config): the real binary, its sweep killed with
+//! SIGKILL and run again, bad sweep files, changed configs, the Slurm script. The Slurm job
+//! array itself runs on a real one-node cluster in `scripts/slurm-test`.
+
+mod support;
+
+use serde_json::Value;
+use std::path::Path;
+use support::*;
+
+const SMOKE: &str = "configs/sweeps/smoke.toml";
+const RUNS: [&str; 4] = [
+    "shared-td3/seed-1",
+    "shared-td3/seed-2",
+    "standard-td3/seed-1",
+    "standard-td3/seed-2",
+];
+
+fn sweep(file: &str, dir: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["sweep", file, "--dir", dir.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    trainer(&args)
+}
+
+/// The sweep's `--json` row of `run`.
+fn row<'a>(j: &'a Value, run: &str) -> &'a Value {
+    j["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["run"] == run)
+        .unwrap_or_else(|| panic!("{run} in {j}"))
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn bad_sweep_files_exit_2_naming_the_file_and_the_field() {
+    let dir = scratch("sweep-bad");
+    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    for (name, text, needles) in [
+        (
+            "typo.toml",
+            smoke.replace("seeds = [1, 2]", "seedz = [1, 2]"),
+            &["typo.toml", "seedz"][..],
+        ),
+        (
+            "twice.toml",
+            smoke.replace("name = \"standard-td3\"", "name = \"shared-td3\""),
+            &["twice.toml", "variant[1].name"][..],
+        ),
+        (
+            "variant.toml",
+            smoke.replace("learner.variant=standard-td3", "learner.variant=td4"),
+            &[
+                "variant.toml",
+                "standard-td3/seed-1",
+                "learner.variant",
+                "td4",
+            ][..],
+        ),
+    ] {
+        let file = write(&dir, name, &text);
+        let out = sweep(&file, &dir.join("runs"), &[]);
+        assert_eq!(out.status.code(), Some(2), "{name}: {}", stderr(&out));
+        for n in needles {
+            assert!(
+                stderr(&out).contains(n),
+                "{name}: {n:?} in {}",
+                stderr(&out)
+            );
+        }
+    }
+    assert!(
+        !dir.join("runs").exists(),
+        "nothing is written for a bad sweep file"
+    );
+}
+
+#[test]
+fn the_slurm_array_covers_the_unfinished_runs_and_a_changed_config_is_refused() {
+    let dir = scratch("sweep-emit");
+    let out = sweep(SMOKE, &dir, &["--emit", "slurm"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["array"], "0-3%2", "{j}");
+    assert_eq!(j["runs"].as_array().unwrap().len(), 4);
+    assert!(j["signal_seconds"].as_u64().unwrap() >= 60, "{j}");
+    let script = std::fs::read_to_string(j["script"].as_str().unwrap()).unwrap();
+    for want in [
+        "#SBATCH --array=0-3%2\n",
+        "#SBATCH --requeue\n",
+        "#SBATCH --open-mode=append\n",
+        "#SBATCH --cpus-per-task=2\n",
+        "#SBATCH --time=00:30:00\n",
+        "#SBATCH --mem=2G\n",
+        "  'standard-td3/seed-2'\n",
+        "--threads 2 sweep \"$sweep\" --dir \"$dir\" --run \"$run\"",
+        "trap 'forward USR1' USR1\n",
+        "scontrol requeue \"$task\"",
+    ] {
+        assert!(script.contains(want), "{want:?} missing from\n{script}");
+    }
+    let signal = format!("#SBATCH --signal=B:USR1@{}\n", j["signal_seconds"]);
+    assert!(script.contains(&signal), "{signal:?} in\n{script}");
+    let manifest: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
+    let runs = manifest["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    assert_eq!(runs[2]["name"], "standard-td3/seed-1");
+    assert_eq!(
+        runs[2]["overrides"],
+        serde_json::json!(["learner.variant=standard-td3", "run.seed=1"])
+    );
+    let hash = runs[2]["config_sha256"].as_str().unwrap();
+    assert!(hash.len() == 64 && hash.bytes().all(|b| b.is_ascii_hexdigit()));
+    assert!(
+        runs[2]["config"]
+            .as_str()
+            .unwrap()
+            .contains("variant = \"standard-td3\"")
+    );
+
+    // The same sweep with another run length: every run was made with another config.
+    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let longer = write(
+        &scratch("sweep-emit-file"),
+        "smoke.toml",
+        &smoke.replace("overrides = []", "overrides = [\"run.epochs=4\"]"),
+    );
+    let out = sweep(&longer, &dir, &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    for want in [
+        "standard-td3/seed-2",
+        "sweep.json",
+        "run.epochs: 3 -> 4",
+        "--force",
+    ] {
+        assert!(stderr(&out).contains(want), "{want:?} in {}", stderr(&out));
+    }
+    let out = sweep(&longer, &dir, &["--emit", "slurm", "--force"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let manifest: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
+    assert_ne!(manifest["runs"][2]["config_sha256"].as_str().unwrap(), hash);
+
+    let out = sweep(SMOKE, &dir, &["--run", "shared-td3/seed-9"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("shared-td3/seed-1"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_the_uninterrupted_one()
+ {
+    if !slow("an_interrupted_sweep_...") {
+        return;
+    }
+    // The uninterrupted sweep, two runs at a time.
+    let whole = scratch("sweep-whole");
+    let out = sweep(SMOKE, &whole, &["--jobs", "2"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let reference = last_json(&out);
+    assert_eq!(reference["finished"], 4, "{reference}");
+
+    // The same sweep, one run at a time, its process killed with SIGKILL while the second run
+    // trains: the run's process sees its sweep gone and stops with a checkpoint.
+    let cut = scratch("sweep-cut");
+    let mut child = spawn(&["sweep", SMOKE, "--dir", cut.to_str().unwrap(), "--json"]);
+    let second = cut.join(RUNS[1]);
+    wait_until("the second run's first checkpoint", &mut child, || {
+        !checkpoint_steps(&second).is_empty()
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let stopped = || {
+        std::fs::read(second.join("summary.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+            .is_some_and(|s| s["status"] == "stopped")
+    };
+    let start = std::time::Instant::now();
+    while !stopped() {
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "the orphaned run did not stop"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+
+    // Compared now, the unfinished runs are marked, not dropped.
+    let out = trainer(&["compare", cut.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(
+        (j["runs"].as_u64(), j["finished"].as_u64()),
+        (Some(4), Some(1)),
+        "{j}"
+    );
+    let md = std::fs::read_to_string(j["markdown"].as_str().unwrap()).unwrap();
+    assert!(md.contains("| unfinished |"), "{md}");
+    assert!(
+        md.contains("seed 2 (training unfinished (stopped))"),
+        "{md}"
+    );
+    assert!(md.contains("seed 1 (not started)"), "{md}");
+
+    // Run again: the finished run is skipped, the killed one resumed, the others trained.
+    let out = sweep(SMOKE, &cut, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let again = last_json(&out);
+    for (run, action) in RUNS.iter().zip(["skip", "resume", "train", "train"]) {
+        let (r, w) = (row(&again, run), row(&reference, run));
+        assert_eq!(
+            (r["action"].as_str(), r["status"].as_str()),
+            (Some(action), Some("finished")),
+            "{r}"
+        );
+        for key in ["parameters_crc32", "replay_crc32", "landing_success"] {
+            assert_eq!(r[key], w[key], "{run} {key}: {r} vs {w}");
+        }
+    }
+    let log = std::fs::read_to_string(second.join("run.log")).unwrap();
+    for want in [
+        "is gone: stopping this run",
+        "resuming from",
+        "final evaluation",
+    ] {
+        assert!(log.contains(want), "{want:?} in {log}");
+    }
+
+    // A sweep's run is the command line's run: the same resolved config, bit for bit.
+    let cli = scratch("sweep-cli");
+    let j = run_ok(
+        &[
+            "train",
+            "--config",
+            "configs/smoke.toml",
+            "--set",
+            "learner.variant=standard-td3",
+            "--set",
+            "run.seed=1",
+            "--run-dir",
+            cli.to_str().unwrap(),
+            "--json",
+        ]
+        .map(String::from),
+    );
+    assert_eq!(
+        j["parameters_crc32"],
+        row(&reference, RUNS[2])["parameters_crc32"]
+    );
+    let config = |d: &Path| std::fs::read_to_string(d.join("config.toml")).unwrap();
+    assert_eq!(config(&cli), config(&whole.join(RUNS[2])));
+
+    // Everything finished: nothing runs, and no job array is left to submit.
+    let out = sweep(SMOKE, &whole, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert!(RUNS.iter().all(|r| row(&j, r)["action"] == "skip"), "{j}");
+    let out = sweep(SMOKE, &whole, &["--emit", "slurm"]);
+    assert!(last_json(&out)["script"].is_null());
+
+    // The comparison of the finished sweep: both variants, every figure, the plots.
+    let out = trainer(&["compare", whole.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["finished"], 4, "{j}");
+    let md = std::fs::read_to_string(j["markdown"].as_str().unwrap()).unwrap();
+    for want in [
+        "## shared-td3\n",
+        "## standard-td3\n",
+        "| metric | mean | sd | n | seed 1 | seed 2 |",
+        "| landing success |",
+        "the validation protocol at betas 0, 0.25, 0.5, 0.75, 1",
+    ] {
+        assert!(md.contains(want), "{want:?} in {md}");
+    }
+    let csv = std::fs::read_to_string(j["results_csv"].as_str().unwrap()).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 2 * 8, "{csv}");
+    assert!(csv.contains("\nshared-td3,landing_success,"), "{csv}");
+    let plots = j["plots"].as_array().unwrap();
+    assert_eq!(
+        plots.len(),
+        4,
+        "success, cost, losses, eval during training"
+    );
+    for p in plots {
+        let img = renderer::image_io::read_png(Path::new(p.as_str().unwrap())).unwrap();
+        assert_eq!(img.width, 1000);
+    }
+}
