@@ -548,4 +548,35 @@ mod tests {
         };
         assert_eq!((a.out, a.json.json), (Some("o".into()), true));
     }
+
+    #[test]
+    fn parses_sweep_and_compare_command_lines() {
+        let cli = Cli::try_parse_from([
+            "trainer", "sweep", "s.toml", "--jobs", "2", "--emit", "slurm", "--force",
+        ])
+        .unwrap();
+        let Command::Sweep(a) = cli.command else {
+            panic!("not sweep")
+        };
+        assert_eq!(
+            (a.file, a.jobs, a.emit, a.force),
+            ("s.toml".into(), 2, Some(EmitArg::Slurm), true)
+        );
+        assert_eq!((a.dir, a.run, a.parent), (None, None, None));
+        let cli = Cli::try_parse_from(["trainer", "sweep", "s.toml", "--run", "a/seed-1"]).unwrap();
+        let Command::Sweep(a) = cli.command else {
+            panic!("not sweep")
+        };
+        assert_eq!((a.jobs, a.run.as_deref()), (1, Some("a/seed-1")));
+        assert!(Cli::try_parse_from(["trainer", "sweep", "s.toml", "--emit", "pbs"]).is_err());
+        assert!(
+            Cli::try_parse_from(["trainer", "compare"]).is_err(),
+            "a path is required"
+        );
+        let cli = Cli::try_parse_from(["trainer", "compare", "a", "b", "--json"]).unwrap();
+        let Command::Compare(a) = cli.command else {
+            panic!("not compare")
+        };
+        assert_eq!((a.paths.len(), a.out, a.json.json), (2, None, true));
+    }
 }
