@@ -92,8 +92,22 @@ pub struct Row {
     pub sd: Option<f64>,
     /// Seeds with a value.
     pub n: usize,
-    /// Each seed's value (`None`: unfinished, or the figure undefined for that run).
-    pub values: Vec<(u64, Option<f64>)>,
+    /// Each seed's value.
+    pub values: Vec<SeedValue>,
+}
+
+/// A run without a final evaluation, and why.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Unfinished {
+    pub seed: u64,
+    pub why: String,
+}
+
+/// One seed's value of a figure (`None`: unfinished, or the figure undefined for that run).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SeedValue {
+    pub seed: u64,
+    pub value: Option<f64>,
 }
 
 /// A variant's runs and figures.
@@ -101,8 +115,8 @@ pub struct Row {
 pub struct VariantResults {
     pub variant: String,
     pub seeds: Vec<u64>,
-    /// `seed: why` of the unfinished runs.
-    pub unfinished: Vec<(u64, String)>,
+    /// The runs without a final evaluation.
+    pub unfinished: Vec<Unfinished>,
     pub rows: Vec<Row>,
 }
 
@@ -239,11 +253,14 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
             let rows = METRICS
                 .iter()
                 .map(|&(metric, _, f)| {
-                    let values: Vec<(u64, Option<f64>)> = ms
+                    let values: Vec<SeedValue> = ms
                         .iter()
-                        .map(|m| (m.seed, m.eval.as_ref().and_then(f).map(f64::from)))
+                        .map(|m| SeedValue {
+                            seed: m.seed,
+                            value: m.eval.as_ref().and_then(f).map(f64::from),
+                        })
                         .collect();
-                    let present: Vec<f64> = values.iter().filter_map(|v| v.1).collect();
+                    let present: Vec<f64> = values.iter().filter_map(|v| v.value).collect();
                     let stats = crate::stats::mean_sd(&present);
                     Row {
                         metric,
@@ -259,7 +276,10 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
                 seeds: ms.iter().map(|m| m.seed).collect(),
                 unfinished: ms
                     .iter()
-                    .filter_map(|m| Some((m.seed, m.unfinished.clone()?)))
+                    .filter_map(|m| {
+                        let why = m.unfinished.clone()?;
+                        Some(Unfinished { seed: m.seed, why })
+                    })
                     .collect(),
                 rows,
             }
@@ -340,9 +360,9 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
             let cells: Vec<String> = r
                 .values
                 .iter()
-                .map(|(seed, x)| match x {
+                .map(|x| match x.value {
                     Some(x) => format!("{x:.3}"),
-                    None if v.unfinished.iter().any(|u| u.0 == *seed) => "unfinished".into(),
+                    None if v.unfinished.iter().any(|u| u.seed == x.seed) => "unfinished".into(),
                     None => "-".into(),
                 })
                 .collect();
@@ -360,7 +380,7 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
             let u: Vec<String> = v
                 .unfinished
                 .iter()
-                .map(|(s, why)| format!("seed {s} ({why})"))
+                .map(|u| format!("seed {} ({})", u.seed, u.why))
                 .collect();
             let _ = writeln!(t, "\nUnfinished: {}.", u.join(", "));
         }
@@ -718,7 +738,8 @@ mod tests {
         assert_eq!(r.len(), 2);
         let a = &r[0];
         assert_eq!(a.seeds, [1, 2, 3]);
-        assert_eq!(a.unfinished, [(3, "training unfinished".to_string())]);
+        let why = "training unfinished".to_string();
+        assert_eq!(a.unfinished, [Unfinished { seed: 3, why }]);
         let landing = &a.rows[0];
         assert_eq!(landing.n, 2);
         assert_eq!(landing.mean, Some(0.375));
@@ -728,7 +749,9 @@ mod tests {
             "n - 1: {:?}",
             landing.sd
         );
-        assert_eq!(landing.values, [(1, Some(0.25)), (2, Some(0.5)), (3, None)]);
+        let values: Vec<(u64, Option<f64>)> =
+            landing.values.iter().map(|v| (v.seed, v.value)).collect();
+        assert_eq!(values, [(1, Some(0.25)), (2, Some(0.5)), (3, None)]);
         let b = &r[1];
         assert_eq!(
             (b.rows[0].mean, b.rows[0].sd, b.rows[0].n),
