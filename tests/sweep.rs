@@ -214,6 +214,18 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     );
     assert!(md.contains("seed 1 (not started)"), "{md}");
 
+    // Emitted now, the job array leaves out the finished run.
+    let out = sweep(SMOKE, &cut, &["--emit", "slurm"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["runs"], serde_json::json!(RUNS[1..]), "{j}");
+    assert_eq!(j["array"], "0-2%2");
+    let measured = j["measured_from"].as_str().unwrap();
+    assert!(
+        measured.contains("checkpoints the sweep's runs wrote"),
+        "{measured}"
+    );
+
     // Run again: the finished run is skipped, the killed one resumed, the others trained.
     let out = sweep(SMOKE, &cut, &[]);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -297,5 +309,54 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     for p in plots {
         let img = renderer::image_io::read_png(Path::new(p.as_str().unwrap())).unwrap();
         assert_eq!(img.width, 1000);
+    }
+    // Run directories compare too, grouped by their config's variant.
+    let out_dir = scratch("sweep-compare-runs");
+    let (a, b) = (whole.join(RUNS[0]), whole.join(RUNS[1]));
+    let args = ["compare", a.to_str().unwrap(), b.to_str().unwrap()];
+    let out = trainer(&[&args[..], &["--out", out_dir.to_str().unwrap(), "--json"]].concat());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(j["variants"].as_array().unwrap().len(), 1, "{j}");
+    assert_eq!(j["variants"][0]["variant"], "shared-td3");
+    assert_eq!(j["variants"][0]["rows"][0]["n"], 2);
+}
+
+#[test]
+fn a_failed_run_does_not_stop_the_others() {
+    if !slow("a_failed_run_does_not_stop_the_others") {
+        return;
+    }
+    // One seed, two variants: the second diverges (its learning rate) and fails.
+    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let file = write(
+        &scratch("sweep-fail-file"),
+        "fail.toml",
+        &smoke.replace("seeds = [1, 2]", "seeds = [1]").replace(
+            "overrides = [\"learner.variant=standard-td3\"]",
+            "overrides = [\"learner.variant=standard-td3\", \"learner.lr=1e30\"]",
+        ),
+    );
+    let dir = scratch("sweep-fail");
+    let out = sweep(&file, &dir, &[]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let j = last_json(&out);
+    assert_eq!(
+        (j["finished"].as_u64(), j["failed"].as_u64()),
+        (Some(1), Some(1)),
+        "{j}"
+    );
+    let ok = row(&j, "shared-td3/seed-1");
+    assert_eq!(ok["status"], "finished", "{ok}");
+    let bad = row(&j, "standard-td3/seed-1");
+    assert_eq!(
+        (bad["status"].as_str(), bad["exit_code"].as_u64()),
+        (Some("failed"), Some(1)),
+        "{bad}"
+    );
+    let log = std::fs::read_to_string(bad["log"].as_str().unwrap()).unwrap();
+    assert!(log.contains("training diverged"), "{log}");
+    for want in ["1 of 2 runs failed: standard-td3/seed-1", "log: "] {
+        assert!(stderr(&out).contains(want), "{want:?} in {}", stderr(&out));
     }
 }
