@@ -407,9 +407,11 @@ impl Pilot {
         }
     }
 
-    /// Whether the pilot currently intends to land (is descending on a landing task).
+    /// Whether the pilot intends to land: its task is a landing (paper: a landing succeeds
+    /// when "the user intends to land"), whatever phase of it the pilot is in, so that an
+    /// assistant that sets the UAV down on the goal before the pilot's own descent succeeds.
     pub fn intends_to_land(&self) -> bool {
-        self.phase == Phase::Descent
+        matches!(self.task, Some((TaskKind::Land, _)))
     }
 
     pub fn red_state(&self) -> bool {
@@ -527,7 +529,9 @@ impl Pilot {
                 let horizontal_speed = Vec2::new(view.velocity.x, view.velocity.y).length();
                 let arrived =
                     to_goal.length() < cfg.approach_tolerance_m && horizontal_speed < 0.25;
-                if arrived || (k == TaskKind::Land && green) {
+                // Green means "do the essential action now" (paper: Simulating Users):
+                // descend on a landing, request the photo on an inspection.
+                if arrived || green {
                     self.phase = if k == TaskKind::Land {
                         Phase::Descent
                     } else {
@@ -806,5 +810,53 @@ mod tests {
         assert_eq!(a.light, LightState::Red);
         assert!(rb.velocity.x > 0.0);
         assert!((ra.velocity.x - 0.25 * rb.velocity.x).abs() < 1e-6);
+    }
+
+    /// Green is "do the essential action now": on the way to an inspection the pilot requests
+    /// the photo at once, on the way to a landing it descends; without green it keeps flying.
+    #[test]
+    fn green_on_the_way_requests_the_photo_or_descends() {
+        let cfg = PilotConfig {
+            stick_jitter_std: 0.0,
+            patience_decay: 0.0,
+            ..PilotConfig::default()
+        };
+        let goal = Platform {
+            center: Vec2::new(2.0, 0.0),
+            yaw: 0.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.1,
+        };
+        let view = |green: bool| PilotView {
+            position: Vec3::new(0.0, 0.0, 1.4),
+            yaw: 0.0,
+            velocity: Vec3::new(0.5, 0.0, 0.0),
+            height_above_goal: 1.2,
+            assistant: None,
+            red_shown: false,
+            green_shown: green,
+            request_pending: false,
+        };
+        for kind in [TaskKind::Inspect, TaskKind::Land] {
+            for green in [false, true] {
+                let mut p = pilot(FeedbackType::MayReact, 1, 1, 0.5);
+                p.task = Some((kind, goal));
+                p.estimate = GoalEstimate {
+                    position: goal.center,
+                    yaw: 0.0,
+                };
+                p.phase = Phase::Approach;
+                let a = p.act(&cfg, 0.2, &view(green));
+                let expected = match (green, kind) {
+                    (false, _) => Phase::Approach,
+                    (true, TaskKind::Inspect) => Phase::AwaitCapture,
+                    (true, TaskKind::Land) => Phase::Descent,
+                };
+                assert_eq!(p.phase, expected, "{kind:?}, green {green}");
+                assert_eq!(a.photo, green && kind == TaskKind::Inspect);
+                assert_eq!(p.intends_to_land(), kind == TaskKind::Land);
+            }
+        }
     }
 }

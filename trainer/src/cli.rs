@@ -71,6 +71,9 @@ pub enum Command {
     Render(RenderArgs),
     /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
     Perception(PerceptionArgs),
+    /// Probe exported encoders: how well a ridge regression reads the platform below (position,
+    /// height, yaw) off the mean latent, on held-out scenes.
+    Probe(ProbeArgs),
     /// Run an ablation sweep (variants x seeds of a sweep file): here, N runs at a time, or as
     /// a Slurm job array (`--emit slurm`); finished runs are skipped, interrupted ones resumed.
     #[command(after_long_help = SWEEP_HELP)]
@@ -310,6 +313,19 @@ pub struct CompareArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct ProbeArgs {
+    /// Exported encoder directories (`encoder.bpk`, `encoder.json`), each probed on the same
+    /// poses.
+    #[arg(required = true, value_name = "ENCODER_DIR")]
+    pub encoders: Vec<PathBuf>,
+    /// Perception config whose `[probe]`, `[env]` and `[renderer]` sections are used.
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+#[derive(Debug, Args)]
 pub struct EnvBenchArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
@@ -353,8 +369,8 @@ pub struct UpdateBenchArgs {
     /// Sequence lengths (lags) to measure, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "50,10")]
     pub seq_lens: Vec<usize>,
-    /// LSTM implementation: `fused` (one op per sequence, hand-written backward) or `composed`
-    /// (burn tensor ops step by step).
+    /// LSTM implementation: `fused` (one op per sequence, hand-written backward; flex only,
+    /// other devices compose) or `composed` (burn tensor ops step by step).
     #[arg(long, default_value = "fused")]
     pub lstm: String,
     /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).
@@ -498,6 +514,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .resolve(crate::perception::PerceptionConfig::validate)?;
             let (run, data, export) = (a.run.as_deref(), a.dataset.as_deref(), a.export.as_deref());
             commands::perception::run(&cfg, run, data, export, a.json.json)
+        }
+        Command::Probe(a) => {
+            let cfg = a
+                .config
+                .resolve(crate::perception::PerceptionConfig::validate)?;
+            commands::perception::probe_encoders(&cfg, &a.encoders, a.json.json)
         }
         Command::Sweep(a) => commands::sweep::run(&commands::sweep::SweepRequest {
             file: a.file,
