@@ -172,6 +172,8 @@ mod tests {
         assert_eq!((d.end_unix_s, d.source), (1_797_414_117, "squeue"));
         let unlimited = |_: &str| Some("Unknown\n".to_string());
         assert_eq!(Deadline::learn(None, Some("12"), unlimited), None);
+        let no_squeue = |_: &str| None;
+        assert_eq!(Deadline::learn(None, Some("12"), no_squeue), None);
     }
 
     #[test]
