@@ -1,4 +1,4 @@
-//! Helpers of the end-to-end tests that run the real `trainer` binary (`mod support;`).
+//! What the end-to-end tests that run the real `trainer` binary share (`mod support;`).
 #![allow(dead_code)]
 
 use std::io::{BufRead, Write as _};
