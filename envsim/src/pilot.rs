@@ -662,6 +662,29 @@ mod tests {
         Pilot::new(params, 1, 2)
     }
 
+    /// A 0.5 m platform 2 m ahead of a UAV at the origin.
+    fn goal_ahead() -> Platform {
+        Platform {
+            center: Vec2::new(2.0, 0.0),
+            yaw: 0.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.1,
+        }
+    }
+
+    /// A pilot on its way to `goal`, its estimate exact.
+    fn approaching(feedback: FeedbackType, kind: TaskKind, goal: Platform) -> Pilot {
+        let mut p = pilot(feedback, 1, 1, 0.5);
+        p.task = Some((kind, goal));
+        p.estimate = GoalEstimate {
+            position: goal.center,
+            yaw: 0.0,
+        };
+        p.phase = Phase::Approach;
+        p
+    }
+
     #[test]
     fn enters_red_after_n_lone_steps_and_leaves_after_m() {
         let cfg = PilotConfig {
@@ -778,13 +801,7 @@ mod tests {
             patience_decay: 0.0,
             ..PilotConfig::default()
         };
-        let goal = Platform {
-            center: Vec2::new(2.0, 0.0),
-            yaw: 0.0,
-            width: 0.5,
-            length: 0.5,
-            height: 0.1,
-        };
+        let goal = goal_ahead();
         let view = PilotView {
             position: Vec3::new(0.0, 0.0, 1.4),
             yaw: 0.0,
@@ -795,16 +812,8 @@ mod tests {
             green_shown: false,
             request_pending: false,
         };
-        let mut a = pilot(FeedbackType::MayReact, 1, 1, 0.5);
-        let mut b = pilot(FeedbackType::Ignores, 1, 1, 0.5);
-        for p in [&mut a, &mut b] {
-            p.task = Some((TaskKind::Land, goal));
-            p.estimate = GoalEstimate {
-                position: goal.center,
-                yaw: 0.0,
-            };
-            p.phase = Phase::Approach;
-        }
+        let mut a = approaching(FeedbackType::MayReact, TaskKind::Land, goal);
+        let mut b = approaching(FeedbackType::Ignores, TaskKind::Land, goal);
         let ra = a.act(&cfg, 0.2, &view);
         let rb = b.act(&cfg, 0.2, &view);
         assert_eq!(a.light, LightState::Red);
@@ -821,13 +830,7 @@ mod tests {
             patience_decay: 0.0,
             ..PilotConfig::default()
         };
-        let goal = Platform {
-            center: Vec2::new(2.0, 0.0),
-            yaw: 0.0,
-            width: 0.5,
-            length: 0.5,
-            height: 0.1,
-        };
+        let goal = goal_ahead();
         let view = |green: bool| PilotView {
             position: Vec3::new(0.0, 0.0, 1.4),
             yaw: 0.0,
@@ -840,13 +843,7 @@ mod tests {
         };
         for kind in [TaskKind::Inspect, TaskKind::Land] {
             for green in [false, true] {
-                let mut p = pilot(FeedbackType::MayReact, 1, 1, 0.5);
-                p.task = Some((kind, goal));
-                p.estimate = GoalEstimate {
-                    position: goal.center,
-                    yaw: 0.0,
-                };
-                p.phase = Phase::Approach;
+                let mut p = approaching(FeedbackType::MayReact, kind, goal);
                 let a = p.act(&cfg, 0.2, &view(green));
                 let expected = match (green, kind) {
                     (false, _) => Phase::Approach,

@@ -213,6 +213,36 @@ pub fn scene_and_poses(cfg: &PerceptionConfig, s: usize) -> (Scene, Vec<UavPose>
     (scene, poses)
 }
 
+/// Scenes `range` of the dataset `cfg` describes, each with its index and poses.
+pub(crate) fn scene_batch(
+    cfg: &PerceptionConfig,
+    range: std::ops::Range<usize>,
+) -> Vec<(usize, Scene, Vec<UavPose>)> {
+    range
+        .map(|s| {
+            let (scene, poses) = scene_and_poses(cfg, s);
+            (s, scene, poses)
+        })
+        .collect()
+}
+
+/// The renderer's views of a scene batch, pose by pose, with each scene's appearance seed.
+pub(crate) fn batch_views(
+    batch: &[(usize, Scene, Vec<UavPose>)],
+    dataset_seed: u64,
+) -> Vec<EnvView<'_>> {
+    batch
+        .iter()
+        .flat_map(|(s, scene, poses)| {
+            poses.iter().map(move |pose| EnvView {
+                scene,
+                pose: *pose,
+                appearance_seed: appearance_seed(dataset_seed, *s),
+            })
+        })
+        .collect()
+}
+
 /// Seed of scene `s`'s high-fidelity lighting and materials.
 pub fn appearance_seed(dataset_seed: u64, s: usize) -> u64 {
     dataset_seed
@@ -254,22 +284,8 @@ pub fn generate(
     let mut s0 = 0;
     while s0 < d.scenes {
         let s1 = (s0 + d.scenes_per_batch).min(d.scenes);
-        let batch: Vec<(usize, Scene, Vec<UavPose>)> = (s0..s1)
-            .map(|s| {
-                let (scene, poses) = scene_and_poses(cfg, s);
-                (s, scene, poses)
-            })
-            .collect();
-        let views: Vec<EnvView> = batch
-            .iter()
-            .flat_map(|(s, scene, poses)| {
-                poses.iter().map(move |pose| EnvView {
-                    scene,
-                    pose: *pose,
-                    appearance_seed: appearance_seed(d.seed, *s),
-                })
-            })
-            .collect();
+        let batch = scene_batch(cfg, s0..s1);
+        let views = batch_views(&batch, d.seed);
         renderer.render_cameras_into(&views, Fidelity::Low, &mut cams_low)?;
         renderer.render_cameras_into(&views, Fidelity::High, &mut cams_high)?;
         renderer.render_combined_into(&views, Fidelity::Low, &mut combined)?;

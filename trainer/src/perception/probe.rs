@@ -18,12 +18,12 @@
 //! training mean (what a latent that knows nothing scores).
 
 use super::config::PerceptionConfig;
-use super::dataset::{appearance_seed, scene_and_poses};
+use super::dataset::{batch_views, scene_batch};
 use super::encoder::FrozenEncoder;
 use super::error::{PerceptionError, Result};
 use envsim::math::{UavPose, Vec2, wrap_angle};
 use envsim::scene::{Platform, Scene};
-use renderer::{EnvView, Fidelity, ImageBatch, Renderer};
+use renderer::{Fidelity, ImageBatch, Renderer};
 use serde::{Deserialize, Serialize};
 
 /// `[probe]`: the held-out poses and the regression.
@@ -153,22 +153,8 @@ fn encode_scenes(
     let mut s0 = 0;
     while s0 < pc.probe.scenes {
         let s1 = (s0 + chunk).min(pc.probe.scenes);
-        let batch: Vec<(usize, Scene, Vec<UavPose>)> = (s0..s1)
-            .map(|s| {
-                let (scene, poses) = scene_and_poses(&pc, s);
-                (s, scene, poses)
-            })
-            .collect();
-        let views: Vec<EnvView> = batch
-            .iter()
-            .flat_map(|(s, scene, poses)| {
-                poses.iter().map(move |pose| EnvView {
-                    scene,
-                    pose: *pose,
-                    appearance_seed: appearance_seed(pc.dataset.seed, *s),
-                })
-            })
-            .collect();
+        let batch = scene_batch(&pc, s0..s1);
+        let views = batch_views(&batch, pc.dataset.seed);
         renderer.render_cameras_into(&views, Fidelity::Low, &mut cams)?;
         let latents = encoder.encode(&cams)?;
         let l = encoder.latent();
@@ -340,9 +326,15 @@ fn wrap(a: f64) -> f64 {
 type SceneRows = (Vec<Vec<f64>>, Vec<[f64; TARGETS]>);
 
 /// The poses of `part`'s scenes as input and target rows.
-fn flat(part: &[SceneRows]) -> (Vec<&Vec<f64>>, Vec<&[f64; TARGETS]>) {
-    let xs = part.iter().flat_map(|(x, _)| x.iter()).collect();
-    let ys = part.iter().flat_map(|(_, y)| y.iter()).collect();
+fn flat<'a>(
+    part: impl IntoIterator<Item = &'a SceneRows> + Clone,
+) -> (Vec<&'a Vec<f64>>, Vec<&'a [f64; TARGETS]>) {
+    let xs = part
+        .clone()
+        .into_iter()
+        .flat_map(|(x, _)| x.iter())
+        .collect();
+    let ys = part.into_iter().flat_map(|(_, y)| y.iter()).collect();
     (xs, ys)
 }
 
@@ -380,20 +372,15 @@ pub fn probe(
     for &penalty in &pc.penalties {
         let mut total = 0.0;
         for f in 0..folds {
-            let fit_part: Vec<_> = train
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| i % folds != f)
-                .map(|(_, s)| s.clone())
-                .collect();
-            let val_part: Vec<_> = train
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| i % folds == f)
-                .map(|(_, s)| s.clone())
-                .collect();
-            let (fx, fy) = flat(&fit_part);
-            let (vx, vy) = flat(&val_part);
+            let fold = |keep: bool| {
+                train
+                    .iter()
+                    .enumerate()
+                    .filter(move |(i, _)| (i % folds == f) == keep)
+                    .map(|(_, s)| s)
+            };
+            let (fx, fy) = flat(fold(false));
+            let (vx, vy) = flat(fold(true));
             let model = Ridge::fit(&fx, &fy, penalty).ok_or_else(|| fail("singular fit"))?;
             total += sse(&model, &vx, &vy);
         }
