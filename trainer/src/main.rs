@@ -7,6 +7,7 @@ use trainer::cli::Cli;
 
 fn main() {
     runtime_dir();
+    keep_freed_memory();
     let cli = Cli::parse();
     trainer::logging::init(cli.global.verbose);
     // A panic is an internal failure like any other: its message is printed by the default
@@ -25,6 +26,25 @@ fn main() {
         Err(_) => {
             eprintln!("error: internal failure (panic, see above)");
             std::process::exit(1);
+        }
+    }
+}
+
+/// The learner allocates and frees the same few-hundred-kB tensors every iteration. glibc
+/// serves blocks of that size with fresh `mmap`s by default and returns them on free, so every
+/// iteration paid for page faults and zeroed pages (a fifth of the update iteration's time in a
+/// profile). Serving them from the heap and keeping up to 256 MiB of freed memory removes
+/// that; `GLIBC_TUNABLES` with a `glibc.malloc` setting keeps the user's choice instead.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        if std::env::var("GLIBC_TUNABLES").is_ok_and(|t| t.contains("glibc.malloc")) {
+            return;
+        }
+        // SAFETY: mallopt only changes allocator parameters; called before any thread starts.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
         }
     }
 }

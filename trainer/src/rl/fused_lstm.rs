@@ -201,13 +201,17 @@ fn exp_fast(x: f32) -> f32 {
     const LN2_LO: f32 = 1.428_606_8e-6;
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting rounds to nearest
     let x = x.clamp(-87.0, 88.0);
-    let k = (x * LOG2E + ROUND) - ROUND;
+    let kr = x * LOG2E + ROUND;
+    let k = kr - ROUND;
     let r = x - k * LN2_HI - k * LN2_LO;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((k as i32 + 127) as u32) << 23)
+    // `kr`'s low mantissa bits hold `2^22 + k`; shifting `bits + 127` into the exponent field
+    // drops everything above it and leaves `2^k` (|k| <= 126 after the clamp). Integer ops
+    // only: a float-to-int cast would be a saturating conversion that does not vectorise.
+    p * f32::from_bits(kr.to_bits().wrapping_add(127) << 23)
 }
 
 #[inline(always)]
@@ -293,53 +297,78 @@ fn cell_backward_body(
     }
 }
 
-/// The same bodies compiled for AVX2 + FMA (8 lanes), chosen at run time.
+/// The same bodies compiled for wider vectors, chosen once at run time ([`isa`]).
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn cell_forward(
-        z: &mut [f32],
-        m: f32,
-        cp: &[f32],
-        tc: &mut [f32],
-        c: &mut [f32],
-        h: &mut [f32],
-    ) {
-        super::cell_forward_body(z, m, cp, tc, c, h)
-    }
+macro_rules! simd_cells {
+    ($name:ident, $features:literal) => {
+        mod $name {
+            #[target_feature(enable = $features)]
+            pub(super) fn cell_forward(
+                z: &mut [f32],
+                m: f32,
+                cp: &[f32],
+                tc: &mut [f32],
+                c: &mut [f32],
+                h: &mut [f32],
+            ) {
+                super::cell_forward_body(z, m, cp, tc, c, h)
+            }
 
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn cell_backward(
-        a: &[f32],
-        cp: &[f32],
-        tc: &[f32],
-        m: f32,
-        dh: &[f32],
-        dc: &mut [f32],
-        d: &mut [f32],
-    ) {
-        super::cell_backward_body(a, cp, tc, m, dh, dc, d)
-    }
+            #[target_feature(enable = $features)]
+            pub(super) fn cell_backward(
+                a: &[f32],
+                cp: &[f32],
+                tc: &[f32],
+                m: f32,
+                dh: &[f32],
+                dc: &mut [f32],
+                d: &mut [f32],
+            ) {
+                super::cell_backward_body(a, cp, tc, m, dh, dc, d)
+            }
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+simd_cells!(avx2, "avx2,fma");
+#[cfg(target_arch = "x86_64")]
+simd_cells!(avx512, "avx512f,avx2,fma");
+
+/// The widest instruction set the cell bodies are compiled for that this CPU has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Avx512,
+    Avx2,
+    Portable,
 }
 
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+fn isa() -> Isa {
+    static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") {
+                return if has!("avx512f") {
+                    Isa::Avx512
+                } else {
+                    Isa::Avx2
+                };
+            }
+        }
+        Isa::Portable
+    })
 }
 
 fn cell_forward(z: &mut [f32], m: f32, cp: &[f32], tc: &mut [f32], c: &mut [f32], h: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 and FMA (checked above).
-        return unsafe { avx2::cell_forward(z, m, cp, tc, c, h) };
+    match isa() {
+        // SAFETY: `isa` checked that the CPU has the module's features.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { avx512::cell_forward(z, m, cp, tc, c, h) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { avx2::cell_forward(z, m, cp, tc, c, h) },
+        _ => cell_forward_body(z, m, cp, tc, c, h),
     }
-    cell_forward_body(z, m, cp, tc, c, h)
 }
 
 fn cell_backward(
@@ -351,12 +380,14 @@ fn cell_backward(
     dc: &mut [f32],
     d: &mut [f32],
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 and FMA (checked above).
-        return unsafe { avx2::cell_backward(a, cp, tc, m, dh, dc, d) };
+    match isa() {
+        // SAFETY: `isa` checked that the CPU has the module's features.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { avx512::cell_backward(a, cp, tc, m, dh, dc, d) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { avx2::cell_backward(a, cp, tc, m, dh, dc, d) },
+        _ => cell_backward_body(a, cp, tc, m, dh, dc, d),
     }
-    cell_backward_body(a, cp, tc, m, dh, dc, d)
 }
 
 /// `dst[m x n] (+)= lhs[m x k] * rhs[k x n]` with explicit row/column strides, single-threaded.

@@ -118,6 +118,13 @@ pub struct LearnerConfig {
     /// the pilot (the TD3+BC form, with the pilot as the behaviour to stay near); 0 is the
     /// paper's `mean(Q_1)`.
     pub pilot_prior: f64,
+    /// The pilot prior's weight at the end of its anneal **[ours]**; unset keeps `pilot_prior`
+    /// for the whole run.
+    pub pilot_prior_final: Option<f64>,
+    /// Iterations `[start, end]` over which the pilot prior's weight moves linearly from
+    /// `pilot_prior` to `pilot_prior_final` **[ours]**: the critics learn under the full prior
+    /// before the actor is let away from the pilot.
+    pub pilot_prior_anneal: [u64; 2],
 }
 
 impl Default for LearnerConfig {
@@ -137,11 +144,30 @@ impl Default for LearnerConfig {
             fused_lstm: true,
             residual_actor: false,
             pilot_prior: 0.0,
+            pilot_prior_final: None,
+            pilot_prior_anneal: [0, 0],
         }
     }
 }
 
 impl LearnerConfig {
+    /// The pilot prior's weight at `iteration`: `pilot_prior` before the anneal, linear to
+    /// `pilot_prior_final` across it, `pilot_prior_final` after.
+    pub fn pilot_prior_at(&self, iteration: u64) -> f64 {
+        let Some(last) = self.pilot_prior_final else {
+            return self.pilot_prior;
+        };
+        let [start, end] = self.pilot_prior_anneal;
+        if iteration <= start {
+            self.pilot_prior
+        } else if iteration >= end {
+            last
+        } else {
+            let t = (iteration - start) as f64 / (end - start) as f64;
+            self.pilot_prior + t * (last - self.pilot_prior)
+        }
+    }
+
     /// Checks ranges; returns the offending field (its name in this section) and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
@@ -171,6 +197,17 @@ impl LearnerConfig {
         }
         if !(self.pilot_prior.is_finite() && self.pilot_prior >= 0.0) {
             return err("pilot_prior", "must be a number >= 0");
+        }
+        if let Some(f) = self.pilot_prior_final
+            && !(f.is_finite() && f >= 0.0)
+        {
+            return err("pilot_prior_final", "must be a number >= 0");
+        }
+        if self.pilot_prior_anneal[0] > self.pilot_prior_anneal[1] {
+            return err(
+                "pilot_prior_anneal",
+                "must be [start, end] with start <= end",
+            );
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return err("lr", "must be a positive number");
@@ -259,5 +296,34 @@ mod tests {
             ..LearnerConfig::default()
         };
         assert_eq!(bad.validate().unwrap_err().0, "tau");
+    }
+
+    #[test]
+    fn the_pilot_prior_anneals_linearly_between_its_iterations() {
+        let fixed = LearnerConfig {
+            pilot_prior: 2.0,
+            ..LearnerConfig::default()
+        };
+        assert_eq!(fixed.pilot_prior_at(1_000_000), 2.0);
+        let c: LearnerConfig = toml::from_str(
+            "pilot_prior = 2.0\npilot_prior_final = 0.5\npilot_prior_anneal = [100, 400]",
+        )
+        .unwrap();
+        c.validate().unwrap();
+        let at = |i| c.pilot_prior_at(i);
+        assert_eq!(
+            (at(0), at(100), at(250), at(400), at(9000)),
+            (2.0, 2.0, 1.25, 0.5, 0.5)
+        );
+        let backwards = LearnerConfig {
+            pilot_prior_anneal: [5, 4],
+            ..c.clone()
+        };
+        assert_eq!(backwards.validate().unwrap_err().0, "pilot_prior_anneal");
+        let negative = LearnerConfig {
+            pilot_prior_final: Some(-1.0),
+            ..c
+        };
+        assert_eq!(negative.validate().unwrap_err().0, "pilot_prior_final");
     }
 }

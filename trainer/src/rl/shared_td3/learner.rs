@@ -362,8 +362,10 @@ impl SharedTd3 {
         let q1 = self
             .critic
             .forward_q1(x_critic, batch.s_c.clone(), a.clone()); // [B, 1]
-        let w = self.config.learner.pilot_prior;
-        let loss = if w > 0.0 {
+        let w = self.config.learner.pilot_prior_at(self.iteration);
+        // The normalised form whenever a prior is configured, also once an anneal reaches 0.
+        let normalised = w > 0.0 || self.config.learner.pilot_prior_final.is_some();
+        let loss = if normalised {
             let scale = q1.clone().abs().mean().detach() + 1e-6;
             let prior = crate::rl::models::pilot_action(batch.s_a.clone()).detach();
             q1.mean() / scale + (a - prior).powi_scalar(2).mean() * w
