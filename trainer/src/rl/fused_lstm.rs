@@ -35,10 +35,12 @@ use rayon::prelude::*;
 
 #[backend_extension(Flex, Autodiff)]
 pub trait LstmBackend: Backend {
-    /// The LSTM recurrence: `xp: [B, n, 4H]` (input projections incl. bias), `w_hh: [H, 4H]`,
-    /// `mask: [B, n]` -> the last hidden state `[B, H]`.
-    fn lstm_recurrence(
-        xp: FloatTensor<Self>,
+    /// The LSTM over a window: `s_t: [B, n, d_in]`, `w_ih: [d_in, 4H]`, `bias: [4H]`,
+    /// `w_hh: [H, 4H]`, `mask: [B, n]` -> the last hidden state `[B, H]`.
+    fn lstm_encode(
+        s_t: FloatTensor<Self>,
+        w_ih: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
         w_hh: FloatTensor<Self>,
         mask: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
@@ -61,11 +63,10 @@ pub fn lstm_last_hidden(
     w_hh: Tensor<2>,
     bias: Tensor<1>,
 ) -> Tensor<2> {
-    let [b, n, d_in] = s_t.dims();
-    let g = w_ih.dims()[1];
-    let xp = (s_t.reshape([b * n, d_in]).matmul(w_ih) + bias.unsqueeze_dim(0)).reshape([b, n, g]);
-    let out = <Dispatch as LstmBackend>::lstm_recurrence(
-        xp.into_dispatch(),
+    let out = <Dispatch as LstmBackend>::lstm_encode(
+        s_t.into_dispatch(),
+        w_ih.into_dispatch(),
+        bias.into_dispatch(),
         w_hh.into_dispatch(),
         mask.detach().into_dispatch(),
     );
@@ -83,72 +84,153 @@ fn flex(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape.into()))
 }
 
-impl LstmBackend for Flex {
-    fn lstm_recurrence(xp: FlexTensor, w_hh: FlexTensor, mask: FlexTensor) -> FlexTensor {
-        let dims = xp.layout().shape().clone();
-        let (b, n, g) = (dims[0], dims[1], dims[2]);
-        let fwd = forward(host(xp), &host(w_hh), host(mask), b, n, g / 4, false);
-        flex(fwd.h_last, [b, g / 4])
+/// The op's inputs on the host, row-major.
+#[derive(Debug)]
+struct Inputs {
+    /// `[B, n, d_in]`
+    s_t: Vec<f32>,
+    /// `[d_in, 4H]`
+    w_ih: Vec<f32>,
+    /// `[4H]`
+    bias: Vec<f32>,
+    /// `[H, 4H]`
+    w_hh: Vec<f32>,
+    /// `[B, n]`
+    mask: Vec<f32>,
+    b: usize,
+    n: usize,
+    d_in: usize,
+    h: usize,
+}
+
+impl Inputs {
+    fn new(
+        s_t: FlexTensor,
+        w_ih: FlexTensor,
+        bias: FlexTensor,
+        w_hh: FlexTensor,
+        m: FlexTensor,
+    ) -> Self {
+        let dims = s_t.layout().shape().clone();
+        let h = w_hh.layout().shape()[0];
+        Self {
+            s_t: host(s_t),
+            w_ih: host(w_ih),
+            bias: host(bias),
+            w_hh: host(w_hh),
+            mask: host(m),
+            b: dims[0],
+            n: dims[1],
+            d_in: dims[2],
+            h,
+        }
     }
 }
 
-/// Backward node of the fused op; parents are `xp` and `w_hh`.
+impl LstmBackend for Flex {
+    fn lstm_encode(
+        s_t: FlexTensor,
+        w_ih: FlexTensor,
+        bias: FlexTensor,
+        w_hh: FlexTensor,
+        mask: FlexTensor,
+    ) -> FlexTensor {
+        let x = Inputs::new(s_t, w_ih, bias, w_hh, mask);
+        let (b, h) = (x.b, x.h);
+        flex(forward(x, false).h_last, [b, h])
+    }
+}
+
+/// Backward node of the fused op; parents are `s_t`, `w_ih`, `bias` and `w_hh`.
 #[derive(Debug)]
-struct LstmRecurrenceBackward;
+struct LstmEncodeBackward;
 
-impl Backward<Flex, 2> for LstmRecurrenceBackward {
-    type State = Arc<Saved>;
+impl Backward<Flex, 4> for LstmEncodeBackward {
+    type State = Arc<Forward>;
 
-    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [node_xp, node_w] = ops.parents;
+    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_s, node_w_ih, node_bias, node_w_hh] = ops.parents;
         let dh = host(grads.consume::<Flex>(&ops.node));
-        let saved = ops.state;
-        let (dxp, dw) = backward(&saved, &dh);
-        let (b, n, h) = (saved.b, saved.n, saved.h);
-        if let Some(node) = node_xp {
-            grads.register::<Flex>(node.id, flex(dxp, [b, n, 4 * h]));
+        let s = ops.state;
+        let x = &s.inputs;
+        let (b, n, d_in, h) = (x.b, x.n, x.d_in, x.h);
+        let g = 4 * h;
+        let (dz, dw_hh) = backward(&s, &dh);
+        if let Some(node) = node_w_hh {
+            grads.register::<Flex>(node.id, flex(dw_hh, [h, g]));
         }
-        if let Some(node) = node_w {
-            grads.register::<Flex>(node.id, flex(dw, [h, 4 * h]));
+        if let Some(node) = node_w_ih {
+            let dw_ih = weight_grad(&x.s_t, d_in, &dz, g);
+            grads.register::<Flex>(node.id, flex(dw_ih, [d_in, g]));
+        }
+        if let Some(node) = node_bias {
+            let mut db = vec![0.0f32; g];
+            for row in dz.chunks_exact(g) {
+                for (acc, v) in db.iter_mut().zip(row) {
+                    *acc += v;
+                }
+            }
+            grads.register::<Flex>(node.id, flex(db, [g]));
+        }
+        if let Some(node) = node_s {
+            // ds_t = dz W_ih^T: [B n, 4H] x [4H, d_in].
+            let mut ds = vec![0.0f32; b * n * d_in];
+            gemm_strided(
+                b * n,
+                d_in,
+                g,
+                &mut ds,
+                d_in,
+                false,
+                &dz,
+                g,
+                1,
+                &x.w_ih,
+                1,
+                g,
+                1,
+            );
+            grads.register::<Flex>(node.id, flex(ds, [b, n, d_in]));
         }
     }
 }
 
 impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
-    fn lstm_recurrence(
-        xp: FloatTensor<Self>,
+    fn lstm_encode(
+        s_t: FloatTensor<Self>,
+        w_ih: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
         w_hh: FloatTensor<Self>,
         mask: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let prep = LstmRecurrenceBackward
-            .prepare::<C>([xp.node(), w_hh.node()])
+        let prep = LstmEncodeBackward
+            .prepare::<C>([s_t.node(), w_ih.node(), bias.node(), w_hh.node()])
             .compute_bound()
             .stateful();
-        let dims = xp.primitive().layout().shape().clone();
-        let (b, n, h) = (dims[0], dims[1], dims[2] / 4);
-        let mask = host(mask.into_primitive());
-        let w = host(w_hh.into_primitive());
-        let xp = host(xp.into_primitive());
+        let x = Inputs::new(
+            s_t.into_primitive(),
+            w_ih.into_primitive(),
+            bias.into_primitive(),
+            w_hh.into_primitive(),
+            mask.into_primitive(),
+        );
+        let (b, h) = (x.b, x.h);
         match prep {
             OpsKind::Tracked(prep) => {
-                let fwd = forward(xp, &w, mask, b, n, h, true);
+                let fwd = forward(x, true);
                 let out = flex(fwd.h_last.clone(), [b, h]);
-                prep.finish(Arc::new(fwd.into_saved(w)), out)
+                prep.finish(Arc::new(fwd), out)
             }
-            OpsKind::UnTracked(prep) => {
-                let fwd = forward(xp, &w, mask, b, n, h, false);
-                prep.finish(flex(fwd.h_last, [b, h]))
-            }
+            OpsKind::UnTracked(prep) => prep.finish(flex(forward(x, false).h_last, [b, h])),
         }
     }
 }
 
-/// What backward needs, all row-major `[B, n, .]`.
+/// The forward's results; with `save`, everything backward needs, all row-major `[B, n, .]`.
 #[derive(Debug)]
-struct Saved {
-    b: usize,
-    n: usize,
-    h: usize,
+struct Forward {
+    /// `[B, H]`
+    h_last: Vec<f32>,
     /// Gate activations (i, f, g, o), `[B, n, 4H]`.
     act: Vec<f32>,
     /// `h_{t-1}`, `[B, n, H]`.
@@ -157,38 +239,7 @@ struct Saved {
     c_prev: Vec<f32>,
     /// `tanh(c_t)`, `[B, n, H]`.
     tanh_c: Vec<f32>,
-    /// `[B, n]`
-    mask: Vec<f32>,
-    /// `[H, 4H]`
-    w_hh: Vec<f32>,
-}
-
-struct Forward {
-    h_last: Vec<f32>,
-    act: Vec<f32>,
-    h_prev: Vec<f32>,
-    c_prev: Vec<f32>,
-    tanh_c: Vec<f32>,
-    mask: Vec<f32>,
-    b: usize,
-    n: usize,
-    h: usize,
-}
-
-impl Forward {
-    fn into_saved(self, w_hh: Vec<f32>) -> Saved {
-        Saved {
-            b: self.b,
-            n: self.n,
-            h: self.h,
-            act: self.act,
-            h_prev: self.h_prev,
-            c_prev: self.c_prev,
-            tanh_c: self.tanh_c,
-            mask: self.mask,
-            w_hh,
-        }
-    }
+    inputs: Inputs,
 }
 
 /// `e^x` without libm: range reduction to `r in [-ln2/2, ln2/2]`, a degree-6 polynomial and an
@@ -236,11 +287,12 @@ fn tanh_slice(v: &mut [f32]) {
     }
 }
 
-/// One row and lag of the forward: activates the pre-activations `z: [4H]` in place into
-/// (i, f, g, o), then `c = m (f c_prev + i g)`, `tanh_c = tanh(c)`, `h = m o tanh_c`.
+/// One row and lag of the forward: adds the bias to `z: [4H]` and activates these
+/// pre-activations in place into (i, f, g, o), then `c = m (f c_prev + i g)`, `tanh_c = tanh(c)`, `h = m o tanh_c`.
 #[inline(always)]
 fn cell_forward_body(
     z: &mut [f32],
+    bias: &[f32],
     m: f32,
     c_prev: &[f32],
     tanh_c: &mut [f32],
@@ -248,6 +300,9 @@ fn cell_forward_body(
     h_out: &mut [f32],
 ) {
     let h = c_prev.len();
+    for (z, b) in z.iter_mut().zip(bias) {
+        *z += b;
+    }
     let (ifg, o) = z.split_at_mut(3 * h);
     let (i_f, gg) = ifg.split_at_mut(2 * h);
     sigmoid_slice(i_f);
@@ -305,13 +360,14 @@ macro_rules! simd_cells {
             #[target_feature(enable = $features)]
             pub(super) fn cell_forward(
                 z: &mut [f32],
+                bias: &[f32],
                 m: f32,
                 cp: &[f32],
                 tc: &mut [f32],
                 c: &mut [f32],
                 h: &mut [f32],
             ) {
-                super::cell_forward_body(z, m, cp, tc, c, h)
+                super::cell_forward_body(z, bias, m, cp, tc, c, h)
             }
 
             #[target_feature(enable = $features)]
@@ -360,14 +416,22 @@ fn isa() -> Isa {
     })
 }
 
-fn cell_forward(z: &mut [f32], m: f32, cp: &[f32], tc: &mut [f32], c: &mut [f32], h: &mut [f32]) {
+fn cell_forward(
+    z: &mut [f32],
+    bias: &[f32],
+    m: f32,
+    cp: &[f32],
+    tc: &mut [f32],
+    c: &mut [f32],
+    h: &mut [f32],
+) {
     match isa() {
         // SAFETY: `isa` checked that the CPU has the module's features.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { avx512::cell_forward(z, m, cp, tc, c, h) },
+        Isa::Avx512 => unsafe { avx512::cell_forward(z, bias, m, cp, tc, c, h) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { avx2::cell_forward(z, m, cp, tc, c, h) },
-        _ => cell_forward_body(z, m, cp, tc, c, h),
+        Isa::Avx2 => unsafe { avx2::cell_forward(z, bias, m, cp, tc, c, h) },
+        _ => cell_forward_body(z, bias, m, cp, tc, c, h),
     }
 }
 
@@ -451,37 +515,50 @@ fn rows_per_chunk(b: usize) -> usize {
     b.div_ceil(rayon::current_num_threads().max(1)).max(1)
 }
 
-/// The forward recurrence. `xp` becomes the saved gate activations.
-fn forward(
-    mut xp: Vec<f32>,
-    w: &[f32],
-    mask: Vec<f32>,
-    b: usize,
-    n: usize,
-    h: usize,
-    save: bool,
-) -> Forward {
+/// The forward pass: per rayon chunk of rows, the input projection of all its lags (one gemm),
+/// then the recurrence. With `save`, keeps everything backward needs.
+fn forward(x: Inputs, save: bool) -> Forward {
+    let (b, n, d_in, h) = (x.b, x.n, x.d_in, x.h);
     let g = 4 * h;
     let rc = rows_per_chunk(b);
+    let mut act = vec![0.0; b * n * g];
     let mut h_last = vec![0.0; b * h];
     // Without saving, h_prev/c_prev/tanh_c are scratch of one lag per row.
     let per_row = if save { n * h } else { h };
     let mut h_prev = vec![0.0; b * per_row];
     let mut c_prev = vec![0.0; b * per_row];
     let mut tanh_c = vec![0.0; b * per_row];
-    xp.par_chunks_mut(rc * n * g)
+    let (w, bias) = (&x.w_hh, &x.bias);
+    act.par_chunks_mut(rc * n * g)
         .zip(h_prev.par_chunks_mut(rc * per_row))
         .zip(c_prev.par_chunks_mut(rc * per_row))
         .zip(tanh_c.par_chunks_mut(rc * per_row))
         .zip(h_last.par_chunks_mut(rc * h))
-        .zip(mask.par_chunks(rc * n))
-        .for_each(|(((((act, hp), cp), tc), out), m)| {
+        .zip(x.mask.par_chunks(rc * n))
+        .zip(x.s_t.par_chunks(rc * n * d_in))
+        .for_each(|((((((act, hp), cp), tc), out), m), s_t)| {
             let rows = out.len() / h;
+            // s_t W_ih for all lags of these rows (the bias is added in the cell).
+            gemm_strided(
+                rows * n,
+                g,
+                d_in,
+                act,
+                g,
+                false,
+                s_t,
+                d_in,
+                1,
+                &x.w_ih,
+                g,
+                1,
+                1,
+            );
             let mut c_cur = vec![0.0f32; h];
             let mut h_cur = vec![0.0f32; h];
             for t in 0..n {
                 let slot = |r: usize| if save { r * n * h + t * h } else { r * h };
-                // z = xp_t + h_{t-1} W_hh (h_0 = 0: nothing to add at t = 0).
+                // z = s_t W_ih + h_{t-1} W_hh (h_0 = 0: nothing to add at t = 0).
                 if t > 0 {
                     let hp_stride = if save { n * h } else { h };
                     gemm_strided(
@@ -505,6 +582,7 @@ fn forward(
                     let s = slot(r);
                     cell_forward(
                         z,
+                        bias,
                         m[r * n + t],
                         &cp[s..s + h],
                         &mut tc[s..s + h],
@@ -523,21 +601,18 @@ fn forward(
         });
     Forward {
         h_last,
-        act: xp,
+        act,
         h_prev,
         c_prev,
         tanh_c,
-        mask,
-        b,
-        n,
-        h,
+        inputs: x,
     }
 }
 
-/// The backward recurrence: `dh: [B, H]` (gradient of the last hidden state) -> (`dxp: [B, n, 4H]`,
-/// `dW_hh: [H, 4H]`).
-fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let (b, n, h) = (s.b, s.n, s.h);
+/// The backward recurrence: `dh: [B, H]` (gradient of the last hidden state) -> (`dz: [B, n, 4H]`,
+/// the pre-activation gradient, and `dW_hh: [H, 4H]`).
+fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (b, n, h) = (s.inputs.b, s.inputs.n, s.inputs.h);
     let g = 4 * h;
     let rc = rows_per_chunk(b);
     let mut dz = vec![0.0f32; b * n * g];
@@ -555,7 +630,7 @@ fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
                     let a = &s.act[rg * n * g + t * g..rg * n * g + (t + 1) * g];
                     let o3 = rg * n * h + t * h;
                     let (cp, tc) = (&s.c_prev[o3..o3 + h], &s.tanh_c[o3..o3 + h]);
-                    let mt = s.mask[rg * n + t];
+                    let mt = s.inputs.mask[rg * n + t];
                     let d = &mut dz[r * n * g + t * g..r * n * g + (t + 1) * g];
                     let (dhr, dcr) = (&dh[r * h..(r + 1) * h], &mut dc[r * h..(r + 1) * h]);
                     cell_backward(a, cp, tc, mt, dhr, dcr, d);
@@ -572,7 +647,7 @@ fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
                         &dz[t * g..],
                         n * g,
                         1,
-                        &s.w_hh,
+                        &s.inputs.w_hh,
                         1,
                         g,
                         1,
@@ -580,25 +655,38 @@ fn backward(s: &Saved, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
                 }
             }
         });
-    // dW_hh = sum over rows and lags of h_{t-1}^T dz_t: one [H, B n] x [B n, 4H] gemm.
-    let mut dw = vec![0.0f32; h * g];
-    let threads = rayon::current_num_threads();
-    gemm_strided(
-        h,
-        g,
-        b * n,
-        &mut dw,
-        g,
-        false,
-        &s.h_prev,
-        1,
-        h,
-        &dz,
-        g,
-        1,
-        threads,
-    );
+    // dW_hh = sum over rows and lags of h_{t-1}^T dz_t.
+    let dw = weight_grad(&s.h_prev, h, &dz, g);
     (dz, dw)
+}
+
+/// `x^T dz` for `x: [rows, d]` and `dz: [rows, g]` (both row-major) -> `[d, g]`: one gemm per
+/// thread over its share of the output rows (gemm's own threading barely scales at these sizes).
+fn weight_grad(x: &[f32], d: usize, dz: &[f32], g: usize) -> Vec<f32> {
+    let rows = dz.len() / g;
+    let mut dw = vec![0.0f32; d * g];
+    let per = d.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    dw.par_chunks_mut(per * g)
+        .enumerate()
+        .for_each(|(part, dw)| {
+            let out_rows = dw.len() / g;
+            gemm_strided(
+                out_rows,
+                g,
+                rows,
+                dw,
+                g,
+                false,
+                &x[part * per..],
+                1,
+                d,
+                dz,
+                g,
+                1,
+                1,
+            );
+        });
+    dw
 }
 
 #[cfg(test)]

@@ -143,6 +143,12 @@ impl SharedTd3 {
     /// step (shared-td3 only), the critic step, and every `policy_delay` iterations the actor
     /// step followed by the soft target updates.
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        // On a rayon worker, the parallel ops inside hand their parts to the other workers
+        // directly, instead of a round trip through a waiting outside thread for each op.
+        rayon::scope(|_| self.update_here(batch))
+    }
+
+    fn update_here(&mut self, batch: &Batch) -> UpdateStats {
         let decoder = self.decoder.is_some().then(|| self.decoder_step(batch));
         let (critic_loss, q1_mean) = self.critic_step(batch);
         let mut actor_loss = None;
@@ -260,11 +266,15 @@ impl SharedTd3 {
     /// (sum of the two critics' mean squared errors); update `Q_i` and `q_T` (the critics' LSTM
     /// for standard-td3). Returns the loss and the batch mean of `Q_1`.
     pub fn critic_step(&mut self, batch: &Batch) -> (f32, f32) {
-        let target_q = self.critic_target(batch); // [B, 1], constant
-        let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
-        let (q1, q2) = self
-            .critic
-            .forward(x, batch.s_c.clone(), batch.action.clone()); // [B, 1] x2
+        let noise = self.target_noise(batch);
+        let targets = self.targets();
+        let online = || {
+            let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
+            self.critic
+                .forward(x, batch.s_c.clone(), batch.action.clone()) // [B, 1] x2
+        };
+        let (target_q, (q1, q2)) = beside(|| targets.q_value(batch, noise), online);
+        let target_q = target_q.autodiff(); // [B, 1], constant
         let q1_mean = scalar(q1.clone().mean());
         let loss =
             (q1 - target_q.clone()).powi_scalar(2).mean() + (q2 - target_q).powi_scalar(2).mean();
@@ -278,23 +288,17 @@ impl SharedTd3 {
     }
 
     /// `Q'_v = cost + gamma * (1 - done) * max(Q_1', Q_2')` at `(x', [s'_C, a'])`, without
-    /// gradient. `x'` from the target encoder is shared by the target actor and both target
-    /// critics (standard-td3: the target actor uses its own target LSTM).
+    /// gradient (see [`Targets::q_value`]); draws the target policy smoothing noise.
     pub fn critic_target(&mut self, batch: &Batch) -> Tensor<2> {
+        let noise = self.target_noise(batch);
+        self.targets().q_value(batch, noise).autodiff()
+    }
+
+    /// The target policy smoothing noise `clip(N(0, sigma^2), -c, c)`: `[B, d_action]`.
+    fn target_noise(&mut self, batch: &Batch) -> Tensor<2> {
         let c = &self.config.learner;
-        let next_s_t = batch.next_s_t.clone().inner();
-        let next_mask = batch.next_mask.clone().inner();
-        let x_next = self
-            .target_encoder
-            .forward(next_s_t.clone(), next_mask.clone()); // [B, H]
-        let x_next_actor = match &self.target_actor_encoder {
-            Some(enc) => enc.forward(next_s_t, next_mask),
-            None => x_next.clone(),
-        };
-        let a_next = self
-            .target_actor
-            .forward(x_next_actor, batch.next_s_a.clone().inner()); // [B, A]
-        let [b, d_a] = a_next.dims();
+        let [b, _] = batch.next_s_a.dims();
+        let d_a = self.config.d_action;
         let normal = Normal::new(0.0, c.policy_noise).expect("policy_noise must be >= 0");
         let noise: Vec<f32> = (0..b * d_a)
             .map(|_| {
@@ -303,14 +307,71 @@ impl SharedTd3 {
                     .clamp(-c.noise_clip, c.noise_clip) as f32
             })
             .collect();
-        let noise = Tensor::<2>::from_data(TensorData::new(noise, [b, d_a]), &a_next.device());
+        Tensor::from_data(
+            TensorData::new(noise, [b, d_a]),
+            &self.device.clone().without_autodiff(),
+        )
+    }
+
+    fn targets(&self) -> Targets<'_> {
+        Targets {
+            encoder: &self.target_encoder,
+            actor_encoder: self.target_actor_encoder.as_ref(),
+            actor: &self.target_actor,
+            critic: &self.target_critic,
+            gamma: self.config.learner.gamma,
+        }
+    }
+}
+
+/// `(side(), main())`, with `side` on a rayon worker while the calling thread runs `main` when
+/// the pool has more than one thread, one after the other otherwise; the results are the same
+/// either way. `main` stays on the calling thread because burn's autodiff graph follows the
+/// thread that records it: tracked work there, untracked work (`side`) on the worker.
+fn beside<A: Send, B>(side: impl FnOnce() -> A + Send, main: impl FnOnce() -> B) -> (A, B) {
+    if rayon::current_num_threads() < 2 {
+        let a = side();
+        return (a, main());
+    }
+    let mut a = None;
+    let b = rayon::in_place_scope(|scope| {
+        scope.spawn(|_| a = Some(side()));
+        main()
+    });
+    (a.expect("the scope waits for its spawned job"), b)
+}
+
+/// The target networks, borrowed for the critic step's target.
+struct Targets<'a> {
+    encoder: &'a TemporalEncoder,
+    actor_encoder: Option<&'a TemporalEncoder>,
+    actor: &'a Actor,
+    critic: &'a TwinCritic,
+    gamma: f64,
+}
+
+impl Targets<'_> {
+    /// `Q'_v = cost + gamma * (1 - done) * max(Q_1', Q_2')` at `(x', [s'_C, a'])` with
+    /// `a' = clamp(pi'(x', s'_A) + noise, -1, 1)`. `x'` from the target encoder is shared by the
+    /// target actor and both target critics (standard-td3: the target actor uses its own target
+    /// LSTM).
+    fn q_value(&self, batch: &Batch, noise: Tensor<2>) -> Tensor<2> {
+        let next_s_t = batch.next_s_t.clone().inner();
+        let next_mask = batch.next_mask.clone().inner();
+        let x_next = self.encoder.forward(next_s_t.clone(), next_mask.clone()); // [B, H]
+        let x_next_actor = match self.actor_encoder {
+            Some(enc) => enc.forward(next_s_t, next_mask),
+            None => x_next.clone(),
+        };
+        let a_next = self
+            .actor
+            .forward(x_next_actor, batch.next_s_a.clone().inner()); // [B, A]
         let a_next = (a_next + noise).clamp(-1.0, 1.0); // [B, A]
         let (q1, q2) = self
-            .target_critic
+            .critic
             .forward(x_next, batch.next_s_c.clone().inner(), a_next);
         let not_done = batch.done.clone().inner().neg().add_scalar(1.0); // [B, 1]
-        let target = batch.cost.clone().inner() + q1.max_pair(q2) * not_done * c.gamma; // [B, 1]
-        target.autodiff()
+        batch.cost.clone().inner() + q1.max_pair(q2) * not_done * self.gamma // [B, 1]
     }
 }
 
