@@ -287,10 +287,114 @@ fn tanh_slice(v: &mut [f32]) {
     }
 }
 
+/// The activations the cell bodies apply to slices, per instruction set.
+trait Activations {
+    fn sigmoid(v: &mut [f32]);
+    fn tanh(v: &mut [f32]);
+}
+
+/// [`sigmoid_fast`] and [`tanh_fast`] element by element, vectorised by the compiler.
+struct Portable;
+
+impl Activations for Portable {
+    #[inline(always)]
+    fn sigmoid(v: &mut [f32]) {
+        sigmoid_slice(v)
+    }
+
+    #[inline(always)]
+    fn tanh(v: &mut [f32]) {
+        tanh_slice(v)
+    }
+}
+
+/// AVX-512 activations: the same exp (range reduction, degree-6 polynomial by FMA, `vscalefps`
+/// for the power of two) and a reciprocal estimate refined by one Newton step instead of a
+/// division.
+#[cfg(target_arch = "x86_64")]
+mod avx512_act {
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn exp16(x: __m512) -> __m512 {
+        let x = _mm512_min_ps(
+            _mm512_max_ps(x, _mm512_set1_ps(-87.0)),
+            _mm512_set1_ps(88.0),
+        );
+        let k = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+            _mm512_mul_ps(x, _mm512_set1_ps(std::f32::consts::LOG2_E)),
+        );
+        let r = _mm512_fnmadd_ps(k, _mm512_set1_ps(0.693_145_75), x);
+        let r = _mm512_fnmadd_ps(k, _mm512_set1_ps(1.428_606_8e-6), r);
+        let mut p = _mm512_set1_ps(1.0 / 720.0);
+        for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        _mm512_scalef_ps(p, k)
+    }
+
+    /// `mul / (1 + e^(-scale x)) + add`, in place.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn logistic(v: &mut [f32], scale: f32, mul: f32, add: f32) {
+        let one = _mm512_set1_ps(1.0);
+        let f = |x: __m512| {
+            let d = _mm512_add_ps(one, exp16(_mm512_mul_ps(x, _mm512_set1_ps(-scale))));
+            let y = _mm512_rcp14_ps(d);
+            let y = _mm512_mul_ps(y, _mm512_fnmadd_ps(d, y, _mm512_set1_ps(2.0)));
+            _mm512_fmadd_ps(y, _mm512_set1_ps(mul), _mm512_set1_ps(add))
+        };
+        let mut chunks = v.chunks_exact_mut(16);
+        for c in &mut chunks {
+            // SAFETY: `c` holds exactly 16 floats.
+            unsafe { _mm512_storeu_ps(c.as_mut_ptr(), f(_mm512_loadu_ps(c.as_ptr()))) };
+        }
+        let rest = chunks.into_remainder();
+        if !rest.is_empty() {
+            let m: __mmask16 = ((1u32 << rest.len()) - 1) as u16;
+            // SAFETY: the mask covers exactly the `rest.len() < 16` floats of `rest`.
+            unsafe {
+                let x = _mm512_maskz_loadu_ps(m, rest.as_ptr());
+                _mm512_mask_storeu_ps(rest.as_mut_ptr(), m, f(x));
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn sigmoid(v: &mut [f32]) {
+        logistic(v, 1.0, 1.0, 0.0)
+    }
+
+    /// `tanh(x) = 2 / (1 + e^(-2x)) - 1`.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn tanh(v: &mut [f32]) {
+        logistic(v, 2.0, 2.0, -1.0)
+    }
+
+    /// The AVX-512 activations; only the AVX-512 cell bodies use them, behind [`super::isa`].
+    pub(super) struct Avx512;
+
+    impl super::Activations for Avx512 {
+        #[inline(always)]
+        fn sigmoid(v: &mut [f32]) {
+            // SAFETY: only reached from the `avx512` cell bodies, which `isa` selects only on
+            // CPUs with AVX-512F.
+            unsafe { sigmoid(v) }
+        }
+
+        #[inline(always)]
+        fn tanh(v: &mut [f32]) {
+            // SAFETY: as for `sigmoid`.
+            unsafe { tanh(v) }
+        }
+    }
+}
+
 /// One row and lag of the forward: adds the bias to `z: [4H]` and activates these
 /// pre-activations in place into (i, f, g, o), then `c = m (f c_prev + i g)`, `tanh_c = tanh(c)`, `h = m o tanh_c`.
 #[inline(always)]
-fn cell_forward_body(
+fn cell_forward_body<A: Activations>(
     z: &mut [f32],
     bias: &[f32],
     m: f32,
@@ -305,16 +409,16 @@ fn cell_forward_body(
     }
     let (ifg, o) = z.split_at_mut(3 * h);
     let (i_f, gg) = ifg.split_at_mut(2 * h);
-    sigmoid_slice(i_f);
-    tanh_slice(gg);
-    sigmoid_slice(o);
+    A::sigmoid(i_f);
+    A::tanh(gg);
+    A::sigmoid(o);
     let (i, f) = i_f.split_at(h);
     for j in 0..h {
         let c = m * (f[j] * c_prev[j] + i[j] * gg[j]);
         c_out[j] = c;
         tanh_c[j] = c;
     }
-    tanh_slice(tanh_c);
+    A::tanh(tanh_c);
     for j in 0..h {
         h_out[j] = m * o[j] * tanh_c[j];
     }
@@ -355,7 +459,7 @@ fn cell_backward_body(
 /// The same bodies compiled for wider vectors, chosen once at run time ([`isa`]).
 #[cfg(target_arch = "x86_64")]
 macro_rules! simd_cells {
-    ($name:ident, $features:literal) => {
+    ($name:ident, $features:literal, $act:ty) => {
         mod $name {
             #[target_feature(enable = $features)]
             pub(super) fn cell_forward(
@@ -367,7 +471,7 @@ macro_rules! simd_cells {
                 c: &mut [f32],
                 h: &mut [f32],
             ) {
-                super::cell_forward_body(z, bias, m, cp, tc, c, h)
+                super::cell_forward_body::<$act>(z, bias, m, cp, tc, c, h)
             }
 
             #[target_feature(enable = $features)]
@@ -386,9 +490,9 @@ macro_rules! simd_cells {
     };
 }
 #[cfg(target_arch = "x86_64")]
-simd_cells!(avx2, "avx2,fma");
+simd_cells!(avx2, "avx2,fma", super::Portable);
 #[cfg(target_arch = "x86_64")]
-simd_cells!(avx512, "avx512f,avx2,fma");
+simd_cells!(avx512, "avx512f,avx2,fma", super::avx512_act::Avx512);
 
 /// The widest instruction set the cell bodies are compiled for that this CPU has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -431,7 +535,7 @@ fn cell_forward(
         Isa::Avx512 => unsafe { avx512::cell_forward(z, bias, m, cp, tc, c, h) },
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { avx2::cell_forward(z, bias, m, cp, tc, c, h) },
-        _ => cell_forward_body(z, bias, m, cp, tc, c, h),
+        _ => cell_forward_body::<Portable>(z, bias, m, cp, tc, c, h),
     }
 }
 
@@ -710,6 +814,37 @@ mod tests {
         assert!(exp_fast(1000.0).is_finite());
         assert!(sigmoid_fast(-1000.0) < 1e-37 && sigmoid_fast(1000.0) == 1.0);
         assert_eq!((tanh_fast(-1000.0), tanh_fast(1000.0)), (-1.0, 1.0));
+    }
+
+    /// The AVX-512 activations against libm, on slices with a masked remainder (skipped on CPUs
+    /// without AVX-512F, where they are never chosen).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_activations_are_accurate() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512F on this CPU: nothing to check");
+            return;
+        }
+        let xs: Vec<f32> = (-2000..=2000)
+            .map(|k| k as f32 * 0.01)
+            .chain([-1000.0, 1000.0])
+            .collect();
+        let (mut s, mut t) = (xs.clone(), xs.clone());
+        // SAFETY: the CPU has AVX-512F (checked above).
+        unsafe {
+            avx512_act::sigmoid(&mut s);
+            avx512_act::tanh(&mut t);
+        }
+        for ((&x, &s), &t) in xs.iter().zip(&s).zip(&t) {
+            assert!(
+                (s - 1.0 / (1.0 + (-x).exp())).abs() < 1e-6,
+                "sigmoid({x}) = {s}"
+            );
+            assert!((t - x.tanh()).abs() < 1e-6, "tanh({x}) = {t}");
+        }
+        let n = xs.len();
+        assert!(s[n - 2] < 1e-37 && s[n - 1] == 1.0);
+        assert_eq!((t[n - 2], t[n - 1]), (-1.0, 1.0));
     }
 
     fn data(t: Tensor<2>) -> Vec<f32> {

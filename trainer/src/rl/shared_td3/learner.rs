@@ -149,8 +149,31 @@ impl SharedTd3 {
     }
 
     fn update_here(&mut self, batch: &Batch) -> UpdateStats {
-        let decoder = self.decoder.is_some().then(|| self.decoder_step(batch));
-        let (critic_loss, q1_mean) = self.critic_step(batch);
+        let (decoder, (critic_loss, q1_mean)) = if self.decoder.is_some() {
+            // The critic step's target needs only the target networks, which the decoder step
+            // leaves alone: it runs beside the decoder step.
+            let noise = self.target_noise(batch);
+            let targets = Targets {
+                encoder: &self.target_encoder,
+                actor_encoder: self.target_actor_encoder.as_ref(),
+                actor: &self.target_actor,
+                critic: &self.target_critic,
+                gamma: self.config.learner.gamma,
+            };
+            let (encoder, dec, opt) = (
+                &mut self.encoder,
+                &mut self.decoder,
+                &mut self.opt_decoder_step,
+            );
+            let config = &self.config;
+            let (target_q, decoder) = beside(
+                || targets.q_value(batch, noise),
+                || decoder_step_on(encoder, dec, opt, config, batch),
+            );
+            (Some(decoder), self.critic_step_with(batch, target_q))
+        } else {
+            (None, self.critic_step(batch))
+        };
         let mut actor_loss = None;
         if self
             .iteration
@@ -181,20 +204,13 @@ impl SharedTd3 {
     /// Step 1: `y_hat = p_T(q_T(s_T))`; `L_TD`; update `p_T` and `q_T`. Returns the weighted
     /// loss and the per-group losses. Panics for the variants without a decoder.
     pub fn decoder_step(&mut self, batch: &Batch) -> (f32, Vec<f32>) {
-        let decoder = self
-            .decoder
-            .take()
-            .expect("decoder_step needs the shared-td3 variant");
-        let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
-        let y_hat = decoder.forward(x); // [B, d_target]
-        let (loss, groups) = decoder_loss_fn(&self.config.decoder_targets, y_hat, batch.y.clone());
-        let mut grads = loss.backward();
-        let g_enc = GradientsParams::from_module(&mut grads, &self.encoder);
-        let g_dec = GradientsParams::from_module(&mut grads, &decoder);
-        let lr = self.config.learner.lr;
-        self.decoder = Some(self.opt_decoder_step.step(lr, decoder, g_dec));
-        self.encoder = self.opt_decoder_step.step(lr, self.encoder.clone(), g_enc);
-        (scalar(loss), groups)
+        decoder_step_on(
+            &mut self.encoder,
+            &mut self.decoder,
+            &mut self.opt_decoder_step,
+            &self.config,
+            batch,
+        )
     }
 
     /// The decoder's per-group losses on `batch` without training (none for the ablations).
@@ -218,6 +234,29 @@ impl SharedTd3 {
         let decoder = self.decoder.as_ref()?.valid();
         Some(decoder.forward(self.encoder.valid().forward(s_t.inner(), mask.inner())))
     }
+}
+
+/// [`SharedTd3::decoder_step`] on the parts it touches.
+fn decoder_step_on(
+    encoder: &mut TemporalEncoder,
+    decoder: &mut Option<TemporalDecoder>,
+    opt: &mut StepOptimizer,
+    config: &SharedTd3Config,
+    batch: &Batch,
+) -> (f32, Vec<f32>) {
+    let dec = decoder
+        .take()
+        .expect("decoder_step needs the shared-td3 variant");
+    let x = encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
+    let y_hat = dec.forward(x); // [B, d_target]
+    let (loss, groups) = decoder_loss_fn(&config.decoder_targets, y_hat, batch.y.clone());
+    let mut grads = loss.backward();
+    let g_enc = GradientsParams::from_module(&mut grads, encoder);
+    let g_dec = GradientsParams::from_module(&mut grads, &dec);
+    let lr = config.learner.lr;
+    *decoder = Some(opt.step(lr, dec, g_dec));
+    *encoder = opt.step(lr, encoder.clone(), g_enc);
+    (scalar(loss), groups)
 }
 
 /// `L_TD = sum_g w_g L_g`: per group, the loss summed over the group's elements and averaged
@@ -274,6 +313,20 @@ impl SharedTd3 {
                 .forward(x, batch.s_c.clone(), batch.action.clone()) // [B, 1] x2
         };
         let (target_q, (q1, q2)) = beside(|| targets.q_value(batch, noise), online);
+        self.critic_update(target_q, q1, q2)
+    }
+
+    /// The critic step with its target `Q'_v` computed already (untracked, `[B, 1]`).
+    fn critic_step_with(&mut self, batch: &Batch, target_q: Tensor<2>) -> (f32, f32) {
+        let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
+        let (q1, q2) = self
+            .critic
+            .forward(x, batch.s_c.clone(), batch.action.clone()); // [B, 1] x2
+        self.critic_update(target_q, q1, q2)
+    }
+
+    /// The critic loss against the target, its backward pass and the Adam steps.
+    fn critic_update(&mut self, target_q: Tensor<2>, q1: Tensor<2>, q2: Tensor<2>) -> (f32, f32) {
         let target_q = target_q.autodiff(); // [B, 1], constant
         let q1_mean = scalar(q1.clone().mean());
         let loss =
@@ -406,13 +459,12 @@ impl SharedTd3 {
     pub fn actor_gradients(&self, batch: &Batch) -> ActorGradients {
         let (x_actor, x_critic) = match &self.actor_encoder {
             Some(actor_enc) => {
-                let x_a = actor_enc.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
-                let x_c = self
-                    .encoder
-                    .valid()
-                    .forward(batch.s_t.clone().inner(), batch.mask.clone().inner())
-                    .autodiff(); // [B, H], constant
-                (x_a, x_c)
+                let critic_enc = self.encoder.valid();
+                let (x_c, x_a) = beside(
+                    || critic_enc.forward(batch.s_t.clone().inner(), batch.mask.clone().inner()),
+                    || actor_enc.forward(batch.s_t.clone(), batch.mask.clone()), // [B, H]
+                );
+                (x_a, x_c.autodiff()) // x_c: [B, H], constant
             }
             None => {
                 let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
