@@ -719,6 +719,16 @@ fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let (b, n, h) = (s.inputs.b, s.inputs.n, s.inputs.h);
     let g = 4 * h;
     let rc = rows_per_chunk(b);
+    // W_hh^T as a row-major [4H, H] copy: the per-lag gemm reads its right-hand side row by
+    // row, which runs at about twice the speed of reading W_hh column by column.
+    let w = &s.inputs.w_hh;
+    let mut w_t = vec![0.0f32; g * h];
+    for (j, row) in w.chunks_exact(g).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            w_t[k * h + j] = v;
+        }
+    }
+
     let mut dz = vec![0.0f32; b * n * g];
     dz.par_chunks_mut(rc * n * g)
         .zip(dh_last.par_chunks(rc * h))
@@ -751,9 +761,9 @@ fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
                         &dz[t * g..],
                         n * g,
                         1,
-                        &s.inputs.w_hh,
+                        &w_t,
+                        h,
                         1,
-                        g,
                         1,
                     );
                 }
