@@ -15,6 +15,9 @@ pub struct Progress {
     total: u64,
     next_report: u64,
     start: Instant,
+    /// The units already done when this process took the job up (a resumed run): rates count
+    /// only what this process does.
+    base: u64,
 }
 
 impl Progress {
@@ -36,7 +39,20 @@ impl Progress {
             total,
             next_report: total.div_ceil(10),
             start: Instant::now(),
+            base: 0,
         }
+    }
+
+    /// A bar for a job of which `done` units were finished earlier (a resumed run): it starts
+    /// there, and its rate counts only the units done from now on.
+    pub fn resumed(label: &str, total: u64, done: u64) -> Self {
+        let mut p = Self::new(label, total);
+        p.base = done;
+        p.set(done);
+        if let Some(b) = &p.bar {
+            b.reset_eta();
+        }
+        p
     }
 
     /// Sets the number of finished units.
@@ -45,8 +61,13 @@ impl Progress {
             Some(b) => b.set_position(done),
             None => {
                 if done >= self.next_report || done == self.total {
-                    let rate = done as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-                    tracing::info!("{}: {done}/{} ({rate:.1}/s)", self.label, self.total);
+                    let secs = self.start.elapsed().as_secs_f64();
+                    if done > self.base && secs > 0.0 {
+                        let rate = (done - self.base) as f64 / secs;
+                        tracing::info!("{}: {done}/{} ({rate:.1}/s)", self.label, self.total);
+                    } else {
+                        tracing::info!("{}: {done}/{}", self.label, self.total);
+                    }
                     self.next_report = done + self.total.div_ceil(10);
                 }
             }

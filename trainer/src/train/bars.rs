@@ -31,8 +31,7 @@ impl Bars {
             self.run = None;
             return;
         };
-        let mut bar = Progress::new(label, total);
-        bar.set(at);
+        let bar = Progress::resumed(label, total, at);
         self.run = Some(RunBar {
             bar,
             by_iterations,
