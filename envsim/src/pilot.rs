@@ -663,6 +663,15 @@ mod tests {
     }
 
     /// A 0.5 m platform 2 m ahead of a UAV at the origin.
+    /// The default pilot without stick jitter or patience decay: actions are deterministic.
+    fn steady_config() -> PilotConfig {
+        PilotConfig {
+            stick_jitter_std: 0.0,
+            patience_decay: 0.0,
+            ..PilotConfig::default()
+        }
+    }
+
     fn goal_ahead() -> Platform {
         Platform {
             center: Vec2::new(2.0, 0.0),
@@ -796,11 +805,7 @@ mod tests {
 
     #[test]
     fn red_state_scales_the_action() {
-        let cfg = PilotConfig {
-            stick_jitter_std: 0.0,
-            patience_decay: 0.0,
-            ..PilotConfig::default()
-        };
+        let cfg = steady_config();
         let goal = goal_ahead();
         let view = PilotView {
             position: Vec3::new(0.0, 0.0, 1.4),
@@ -825,11 +830,7 @@ mod tests {
     /// the photo at once, on the way to a landing it descends; without green it keeps flying.
     #[test]
     fn green_on_the_way_requests_the_photo_or_descends() {
-        let cfg = PilotConfig {
-            stick_jitter_std: 0.0,
-            patience_decay: 0.0,
-            ..PilotConfig::default()
-        };
+        let cfg = steady_config();
         let goal = goal_ahead();
         let view = |green: bool| PilotView {
             position: Vec3::new(0.0, 0.0, 1.4),

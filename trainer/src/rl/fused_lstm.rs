@@ -275,18 +275,6 @@ fn tanh_fast(x: f32) -> f32 {
     2.0 / (1.0 + exp_fast(-2.0 * x)) - 1.0
 }
 
-fn sigmoid_slice(v: &mut [f32]) {
-    for x in v {
-        *x = sigmoid_fast(*x);
-    }
-}
-
-fn tanh_slice(v: &mut [f32]) {
-    for x in v {
-        *x = tanh_fast(*x);
-    }
-}
-
 /// The activations the cell bodies apply to slices, per instruction set.
 trait Activations {
     fn sigmoid(v: &mut [f32]);
@@ -299,12 +287,16 @@ struct Portable;
 impl Activations for Portable {
     #[inline(always)]
     fn sigmoid(v: &mut [f32]) {
-        sigmoid_slice(v)
+        for x in v {
+            *x = sigmoid_fast(*x);
+        }
     }
 
     #[inline(always)]
     fn tanh(v: &mut [f32]) {
-        tanh_slice(v)
+        for x in v {
+            *x = tanh_fast(*x);
+        }
     }
 }
 

@@ -307,22 +307,22 @@ impl SharedTd3 {
     pub fn critic_step(&mut self, batch: &Batch) -> (f32, f32) {
         let noise = self.target_noise(batch);
         let targets = self.targets();
-        let online = || {
-            let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
-            self.critic
-                .forward(x, batch.s_c.clone(), batch.action.clone()) // [B, 1] x2
-        };
-        let (target_q, (q1, q2)) = beside(|| targets.q_value(batch, noise), online);
+        let (target_q, (q1, q2)) =
+            beside(|| targets.q_value(batch, noise), || self.online_q(batch));
         self.critic_update(target_q, q1, q2)
     }
 
     /// The critic step with its target `Q'_v` computed already (untracked, `[B, 1]`).
     fn critic_step_with(&mut self, batch: &Batch, target_q: Tensor<2>) -> (f32, f32) {
-        let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
-        let (q1, q2) = self
-            .critic
-            .forward(x, batch.s_c.clone(), batch.action.clone()); // [B, 1] x2
+        let (q1, q2) = self.online_q(batch);
         self.critic_update(target_q, q1, q2)
+    }
+
+    /// Both critics at the batch's own actions, tracked: `Q_i(q_T(s_T), [s_C, a])`, `[B, 1]` x2.
+    fn online_q(&self, batch: &Batch) -> (Tensor<2>, Tensor<2>) {
+        let x = self.encoder.forward(batch.s_t.clone(), batch.mask.clone()); // [B, H]
+        self.critic
+            .forward(x, batch.s_c.clone(), batch.action.clone())
     }
 
     /// The critic loss against the target, its backward pass and the Adam steps.
@@ -338,13 +338,6 @@ impl SharedTd3 {
         self.critic = self.opt_critic_step.step(lr, self.critic.clone(), g_critic);
         self.encoder = self.opt_critic_step.step(lr, self.encoder.clone(), g_enc);
         (scalar(loss), q1_mean)
-    }
-
-    /// `Q'_v = cost + gamma * (1 - done) * max(Q_1', Q_2')` at `(x', [s'_C, a'])`, without
-    /// gradient (see [`Targets::q_value`]); draws the target policy smoothing noise.
-    pub fn critic_target(&mut self, batch: &Batch) -> Tensor<2> {
-        let noise = self.target_noise(batch);
-        self.targets().q_value(batch, noise).autodiff()
     }
 
     /// The target policy smoothing noise `clip(N(0, sigma^2), -c, c)`: `[B, d_action]`.
