@@ -4,17 +4,19 @@
 //!
 //! Why: on CPU, burn's op-by-op LSTM spends most of its time in element-wise sigmoid/tanh
 //! (scalar libm calls, each recomputed in backward) and in per-op overhead (FINDINGS.md). Here
-//! the input projection `xp = s_T W_ih + b` for all lags stays a burn matmul (so `W_ih`, `b`
-//! and `s_T` get their gradients from burn), and the op takes `xp`, `W_hh` and the mask:
+//! the op takes `s_T`, `W_ih`, `b`, `W_hh` and the mask:
 //!
-//! - forward, per lag: one `[rows, H] x [H, 4H]` gemm, then branch-free exp-based sigmoid/tanh
-//!   over contiguous slices (auto-vectorised) and the cell update; gate activations, `c_{t-1}`,
+//! - forward, per chunk of rows: the input projection `s_T W_ih` of all lags in one gemm, then
+//!   per lag one `[rows, H] x [H, 4H]` gemm, branch-free exp-based sigmoid/tanh over contiguous
+//!   slices (AVX-512 where the CPU has it) and the cell update; gate activations, `c_{t-1}`,
 //!   `tanh(c_t)` and `h_{t-1}` are saved when the output is tracked;
 //! - backward: the saved activations give the gate gradients without recomputing any
-//!   transcendental; one `[rows, 4H] x [4H, H]` gemm per lag for `dh_{t-1}`; `dW_hh` as one
-//!   gemm over all lags and rows at the end; `dxp` is the pre-activation gradient itself;
+//!   transcendental; one `[rows, 4H] x [4H, H]` gemm per lag for `dh_{t-1}`; `dW_hh`, `dW_ih`
+//!   and `db` over all lags and rows at the end, split by output rows or columns over threads;
 //! - batch rows are independent, so rayon splits them into one chunk per thread and each chunk
-//!   runs the whole sequence without synchronising.
+//!   runs the whole sequence without synchronising;
+//! - the megabyte-sized buffers (activations, saved states, `dz`) come from a store of
+//!   reused buffers instead of being allocated and zeroed on every call.
 //!
 //! Semantics are exactly [`TemporalEncoder::forward_composed`](super::models::TemporalEncoder):
 //! gate order (input, forget, cell, output), zero initial state, `c_t = m_t (f c_{t-1} + i g)`,
@@ -137,7 +139,7 @@ impl LstmBackend for Flex {
     ) -> FlexTensor {
         let x = Inputs::new(s_t, w_ih, bias, w_hh, mask);
         let (b, h) = (x.b, x.h);
-        flex(forward(x, false).h_last, [b, h])
+        flex(forward(x, false).into_h_last(), [b, h])
     }
 }
 
@@ -164,13 +166,7 @@ impl Backward<Flex, 4> for LstmEncodeBackward {
             grads.register::<Flex>(node.id, flex(dw_ih, [d_in, g]));
         }
         if let Some(node) = node_bias {
-            let mut db = vec![0.0f32; g];
-            for row in dz.chunks_exact(g) {
-                for (acc, v) in db.iter_mut().zip(row) {
-                    *acc += v;
-                }
-            }
-            grads.register::<Flex>(node.id, flex(db, [g]));
+            grads.register::<Flex>(node.id, flex(column_sums(&dz, g), [g]));
         }
         if let Some(node) = node_s {
             // ds_t = dz W_ih^T: [B n, 4H] x [4H, d_in].
@@ -191,6 +187,77 @@ impl Backward<Flex, 4> for LstmEncodeBackward {
                 1,
             );
             grads.register::<Flex>(node.id, flex(ds, [b, n, d_in]));
+        }
+        scratch::give(dz);
+    }
+}
+
+/// The sums of the columns of `x: [rows, g]` (row-major), split by columns over the threads:
+/// each sum runs over the rows in order, whatever the thread count.
+fn column_sums(x: &[f32], g: usize) -> Vec<f32> {
+    let mut sums = vec![0.0f32; g];
+    let per = g.div_ceil(rayon::current_num_threads().max(1)).max(16);
+    sums.par_chunks_mut(per)
+        .enumerate()
+        .for_each(|(part, acc)| {
+            let cols = part * per..part * per + acc.len();
+            for row in x.chunks_exact(g) {
+                for (a, v) in acc.iter_mut().zip(&row[cols.clone()]) {
+                    *a += v;
+                }
+            }
+        });
+    sums
+}
+
+/// Large scratch buffers reused across calls of the op, so that neither the allocation nor
+/// the zeroing of some megabytes per call is paid again. A buffer handed out holds whatever
+/// its last user left in it: callers write every element before reading it.
+mod scratch {
+    use std::sync::Mutex;
+
+    static STORE: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
+    /// Buffers kept at most (a training iteration has fewer alive at once).
+    const KEEP: usize = 24;
+
+    /// A buffer of exactly `len` floats with unspecified (stale, but initialised) contents.
+    pub(super) fn take(len: usize) -> Vec<f32> {
+        let found = {
+            let mut store = STORE.lock().unwrap_or_else(|e| e.into_inner());
+            // The tightest fit, the most recently returned among equals (likeliest in cache).
+            let best = store
+                .iter()
+                .enumerate()
+                .rev()
+                .filter(|(_, v)| v.capacity() >= len)
+                .min_by_key(|(_, v)| v.capacity())
+                .map(|(i, _)| i);
+            best.map(|i| store.swap_remove(i))
+        };
+        match found {
+            Some(mut v) => {
+                // Only a tail beyond what the buffer held before gets zeroed.
+                v.resize(len, 0.0);
+                v
+            }
+            None => vec![0.0; len],
+        }
+    }
+
+    /// Empties the store.
+    #[cfg(test)]
+    pub(super) fn clear() {
+        STORE.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    }
+
+    /// Returns a buffer for later calls.
+    pub(super) fn give(v: Vec<f32>) {
+        if v.capacity() == 0 {
+            return;
+        }
+        let mut store = STORE.lock().unwrap_or_else(|e| e.into_inner());
+        if store.len() < KEEP {
+            store.push(v);
         }
     }
 }
@@ -221,12 +288,13 @@ impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
                 let out = flex(fwd.h_last.clone(), [b, h]);
                 prep.finish(Arc::new(fwd), out)
             }
-            OpsKind::UnTracked(prep) => prep.finish(flex(forward(x, false).h_last, [b, h])),
+            OpsKind::UnTracked(prep) => prep.finish(flex(forward(x, false).into_h_last(), [b, h])),
         }
     }
 }
 
 /// The forward's results; with `save`, everything backward needs, all row-major `[B, n, .]`.
+/// Its buffers go back to the scratch store when it is dropped.
 #[derive(Debug)]
 struct Forward {
     /// `[B, H]`
@@ -240,6 +308,25 @@ struct Forward {
     /// `tanh(c_t)`, `[B, n, H]`.
     tanh_c: Vec<f32>,
     inputs: Inputs,
+}
+
+impl Forward {
+    fn into_h_last(mut self) -> Vec<f32> {
+        std::mem::take(&mut self.h_last)
+    }
+}
+
+impl Drop for Forward {
+    fn drop(&mut self) {
+        for v in [
+            &mut self.act,
+            &mut self.h_prev,
+            &mut self.c_prev,
+            &mut self.tanh_c,
+        ] {
+            scratch::give(std::mem::take(v));
+        }
+    }
 }
 
 /// `e^x` without libm: range reduction to `r in [-ln2/2, ln2/2]`, a degree-6 polynomial and an
@@ -617,13 +704,15 @@ fn forward(x: Inputs, save: bool) -> Forward {
     let (b, n, d_in, h) = (x.b, x.n, x.d_in, x.h);
     let g = 4 * h;
     let rc = rows_per_chunk(b);
-    let mut act = vec![0.0; b * n * g];
+    // Every element of these is written before it is read (the initial state's slots are zeroed
+    // below), so they come from the scratch store with whatever an earlier call left in them.
+    let mut act = scratch::take(b * n * g);
     let mut h_last = vec![0.0; b * h];
     // Without saving, h_prev/c_prev/tanh_c are scratch of one lag per row.
     let per_row = if save { n * h } else { h };
-    let mut h_prev = vec![0.0; b * per_row];
-    let mut c_prev = vec![0.0; b * per_row];
-    let mut tanh_c = vec![0.0; b * per_row];
+    let mut h_prev = scratch::take(b * per_row);
+    let mut c_prev = scratch::take(b * per_row);
+    let mut tanh_c = scratch::take(b * per_row);
     let (w, bias) = (&x.w_hh, &x.bias);
     act.par_chunks_mut(rc * n * g)
         .zip(h_prev.par_chunks_mut(rc * per_row))
@@ -634,7 +723,13 @@ fn forward(x: Inputs, save: bool) -> Forward {
         .zip(x.s_t.par_chunks(rc * n * d_in))
         .for_each(|((((((act, hp), cp), tc), out), m), s_t)| {
             let rows = out.len() / h;
-            // s_t W_ih for all lags of these rows (the bias is added in the cell).
+            // h_0 = c_0 = 0 (saved as the first lag's h_{t-1}, c_{t-1}).
+            for r in 0..rows {
+                hp[r * per_row..r * per_row + h].fill(0.0);
+                cp[r * per_row..r * per_row + h].fill(0.0);
+            }
+            // s_t W_ih for all lags of these rows (the bias is added in the cell); overwrites
+            // the chunk of `act`.
             gemm_strided(
                 rows * n,
                 g,
@@ -721,7 +816,8 @@ fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
         }
     }
 
-    let mut dz = vec![0.0f32; b * n * g];
+    // Every element is written by `cell_backward` before anything reads it.
+    let mut dz = scratch::take(b * n * g);
     dz.par_chunks_mut(rc * n * g)
         .zip(dh_last.par_chunks(rc * h))
         .enumerate()
@@ -874,6 +970,55 @@ mod tests {
         set(&mut lstm.cell_gate, 2);
         set(&mut lstm.output_gate, 3);
         lstm
+    }
+
+    /// The scratch store hands out buffers with an earlier call's contents: poisoned with NaN,
+    /// the op's outputs and gradients stay those of a clean run, bit for bit.
+    #[test]
+    fn stale_scratch_buffers_are_never_read() {
+        let device = Device::flex().autodiff();
+        let (b, n, d_in, h) = (6, 9, 5, 8);
+        let mut enc = TemporalEncoderConfig::new()
+            .with_d_input(d_in)
+            .with_d_hidden(h)
+            .with_seed(4)
+            .init(&device);
+        enc.fused = true;
+        let rc = crate::rl::replay::ReplayConfig {
+            seq_len: n,
+            d_lag: d_in,
+            ..Default::default()
+        };
+        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 2);
+        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
+        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
+        let run = || {
+            let out = enc.forward(s_t.clone(), mask.clone());
+            let values = data(out.clone().inner());
+            let grads = out.powi_scalar(2).sum().backward();
+            let grad = |p: &burn::module::Param<Tensor<2>>| data(p.val().grad(&grads).unwrap());
+            (values, grad(&enc.w_ih), grad(&enc.w_hh))
+        };
+        let clean = run();
+        scratch::clear();
+        for len in [b * n * 4 * h, b * n * h, b * h] {
+            for _ in 0..4 {
+                scratch::give(vec![f32::NAN; len]);
+            }
+        }
+        let poisoned = run();
+        assert!(
+            clean
+                .0
+                .iter()
+                .chain(&clean.1)
+                .chain(&clean.2)
+                .all(|v| v.is_finite())
+        );
+        assert!(
+            clean == poisoned,
+            "a stale scratch value reached the results"
+        );
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! records by the training loop.
 
 pub mod device;
+pub mod fused_adam;
 pub mod fused_lstm;
 pub mod models;
 pub mod pomdp;

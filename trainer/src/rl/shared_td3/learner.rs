@@ -3,7 +3,7 @@
 //! the decoder step, the critic step and (every `policy_delay` iterations) the actor step,
 //! followed by the soft target updates.
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::log_sigmoid;
@@ -47,7 +47,7 @@ pub(crate) struct StepOptimizer(pub(crate) ModuleOptimizer);
 
 impl StepOptimizer {
     pub(crate) fn fresh() -> Self {
-        Self(AdamConfig::new().init())
+        Self(crate::rl::fused_adam::FusedAdam::module_optimizer())
     }
 
     fn step<M: burn::module::Module>(&mut self, lr: f64, module: M, grads: GradientsParams) -> M {
@@ -811,6 +811,52 @@ pub(crate) mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5).1, run(6).1);
+    }
+
+    /// `update` runs parts of an iteration side by side when the pool has threads to spare;
+    /// the results must not depend on it: one thread, three threads, and the steps called one
+    /// after another in the paper's order give the same parameters bit for bit.
+    #[test]
+    fn updates_do_not_depend_on_threads_or_overlap() {
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        };
+        for variant in Variant::ALL {
+            let c = small(variant);
+            let run = |threads: usize| {
+                pool(threads).install(|| {
+                    let mut l = SharedTd3::new(c.clone(), &device());
+                    for k in 0..4 {
+                        l.update(&batch(&c, k));
+                    }
+                    l.parameters()
+                })
+            };
+            let sequential = pool(1).install(|| {
+                let mut l = SharedTd3::new(c.clone(), &device());
+                for k in 0..4 {
+                    let b = batch(&c, k);
+                    if l.decoder.is_some() {
+                        // The decoder step leaves the target networks and the noise alone, so
+                        // the critic step after it draws the same noise as `update`.
+                        l.decoder_step(&b);
+                    }
+                    l.critic_step(&b);
+                    if k % 2 == 0 {
+                        l.actor_step(&b);
+                        l.soft_update_targets();
+                    }
+                    l.iteration += 1;
+                }
+                l.parameters()
+            });
+            let one = run(1);
+            assert_eq!(one, run(3), "{variant:?}: 1 vs 3 threads");
+            assert_eq!(one, sequential, "{variant:?}: update vs the steps in order");
+        }
     }
 
     #[test]
