@@ -4,7 +4,6 @@
 
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::prelude::*;
-use burn::tensor::TensorData;
 
 /// Collects a module's float parameters (plain, flattened) in traversal order.
 pub(crate) struct CollectParams(pub Vec<Tensor<1>>);
@@ -31,43 +30,10 @@ impl ModuleMapper for Polyak {
             .expect("target and online modules differ");
         let tau = self.tau;
         param.map(|t| {
-            if crate::rl::fused_lstm::supported(&t.device()) {
-                mix_fused(t, online, tau)
-            } else {
-                mix_composed(t, online, tau)
-            }
+            let dims = t.dims();
+            t.mul_scalar(1.0 - tau) + online.reshape(dims).mul_scalar(tau)
         })
     }
-}
-
-/// `t (1 - tau) + online tau` in burn tensor ops.
-fn mix_composed<const D: usize>(t: Tensor<D>, online: Tensor<1>, tau: f64) -> Tensor<D> {
-    let dims = t.dims();
-    t.mul_scalar(1.0 - tau) + online.reshape(dims).mul_scalar(tau)
-}
-
-/// [`mix_composed`] in one pass over host values, split over the rayon threads: the same
-/// f32 arithmetic in the same order, so the same bits, at a third of the memory traffic.
-fn mix_fused<const D: usize>(t: Tensor<D>, online: Tensor<1>, tau: f64) -> Tensor<D> {
-    use rayon::prelude::*;
-    let (shape, device) = (t.shape(), t.device());
-    let values = |x: TensorData| {
-        x.convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32 tensor")
-    };
-    let mut mixed = values(t.into_data());
-    let online = values(online.into_data());
-    let (keep, take) = ((1.0 - tau) as f32, tau as f32);
-    mixed
-        .par_chunks_mut(16 * 1024)
-        .zip(online.par_chunks(16 * 1024))
-        .for_each(|(t, o)| {
-            for (t, &o) in t.iter_mut().zip(o) {
-                *t = *t * keep + o * take;
-            }
-        });
-    Tensor::from_data(TensorData::new(mixed, shape), &device)
 }
 
 /// `target <- tau * online + (1 - tau) * target` for two modules of the same structure.
@@ -122,20 +88,5 @@ mod tests {
         {
             assert!((m - (0.25 * o + 0.75 * t)).abs() < 1e-6);
         }
-    }
-
-    /// The one-pass mix gives the bits of the composed tensor ops, on a parameter large enough
-    /// to be split over threads.
-    #[test]
-    fn fused_mix_equals_the_composed_ops() {
-        let dev = Device::flex();
-        let n = 70_000;
-        let wave = |k: f32| -> Vec<f32> { (0..n).map(|i| (i as f32 * k).sin()).collect() };
-        let t = Tensor::<2>::from_data(TensorData::new(wave(0.37), [350, 200]), &dev);
-        let o = Tensor::<1>::from_data(TensorData::new(wave(0.11), [n]), &dev);
-        let bits = |x: Tensor<2>| x.into_data().try_to_vec::<f32>().unwrap();
-        let fused = bits(mix_fused(t.clone(), o.clone(), 0.005));
-        assert_eq!(fused, bits(mix_composed(t.clone(), o, 0.005)));
-        assert_ne!(fused, bits(t));
     }
 }
