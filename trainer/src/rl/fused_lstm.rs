@@ -492,6 +492,10 @@ fn cell_forward_body<A: Activations>(
     A::tanh(gg);
     A::sigmoid(o);
     let (i, f) = i_f.split_at(h);
+    // Every slice re-cut to `h`: with the lengths known equal, the loops below carry no bounds
+    // checks and vectorise (with them, LLVM kept them scalar).
+    let (i, f, gg, o) = (&i[..h], &f[..h], &gg[..h], &o[..h]);
+    let (c_out, tanh_c, h_out) = (&mut c_out[..h], &mut tanh_c[..h], &mut h_out[..h]);
     for j in 0..h {
         let c = m * (f[j] * c_prev[j] + i[j] * gg[j]);
         c_out[j] = c;
@@ -523,6 +527,17 @@ fn cell_backward_body(
     let (d_i, rest) = d.split_at_mut(h);
     let (d_f, rest) = rest.split_at_mut(h);
     let (d_g, d_o) = rest.split_at_mut(h);
+    // Re-cut to `h`, as in the forward body, so that the loop vectorises.
+    let (i, f, gg, o, tanh_c, c_prev) = (
+        &i[..h],
+        &f[..h],
+        &gg[..h],
+        &o[..h],
+        &tanh_c[..h],
+        &c_prev[..h],
+    );
+    let (dh, dc) = (&dh[..h], &mut dc[..h]);
+    let (d_i, d_f, d_g, d_o) = (&mut d_i[..h], &mut d_f[..h], &mut d_g[..h], &mut d_o[..h]);
     for j in 0..h {
         let th = tanh_c[j];
         let dh_m = dh[j] * m;
