@@ -15,7 +15,10 @@
 //!
 //! The ridge penalty is chosen by k-fold cross-validation on the training scenes; errors are
 //! measured on held-out scenes, beside the same errors of a predictor that always answers the
-//! training mean (what a latent that knows nothing scores).
+//! training mean (what a latent that knows nothing scores), and of a nearest-neighbour
+//! read-out (the mean target of the `k` training latents nearest in the standardised latent
+//! space, `k` cross-validated too): the ridge tells whether a linear map reads a quantity, the
+//! neighbours whether the latent holds it at all, in whatever form.
 
 use super::config::PerceptionConfig;
 use super::dataset::{batch_views, scene_batch};
@@ -100,7 +103,16 @@ pub struct ProbeReport {
     pub latent: ProbeErrors,
     /// The training mean, for reference.
     pub mean_predictor: ProbeErrors,
+    /// The cross-validated neighbour count of the nearest-neighbour read-out.
+    #[serde(default)]
+    pub neighbours: usize,
+    /// The nearest-neighbour read-out from the latent (nonlinear).
+    #[serde(default)]
+    pub nearest: ProbeErrors,
 }
+
+/// The neighbour counts the cross-validation chooses from.
+const NEIGHBOURS: [usize; 6] = [1, 3, 5, 10, 20, 40];
 
 /// Targets per pose: body-frame dx, dy, height, cos r, sin r, cos 4r, sin 4r.
 const TARGETS: usize = 7;
@@ -286,6 +298,81 @@ impl Ridge {
     }
 }
 
+/// The nearest-neighbour read-out: the mean target (for the yaw, the mean of its cosines and
+/// sines, a circular mean) of the `k` training latents nearest to a latent, by Euclidean
+/// distance on latents standardised per dimension over the training poses. Ties go to the
+/// earlier training pose, so the read-out is deterministic.
+struct Nearest<'a> {
+    mean: Vec<f64>,
+    scale: Vec<f64>,
+    xs: Vec<Vec<f64>>,
+    ys: Vec<&'a [f64; TARGETS]>,
+    k: usize,
+}
+
+impl<'a> Nearest<'a> {
+    fn fit(xs: &[&Vec<f64>], ys: &[&'a [f64; TARGETS]], k: usize) -> Option<Self> {
+        let n = xs.len();
+        let d = xs.first()?.len();
+        let mut mean = vec![0.0; d];
+        for x in xs {
+            for (m, v) in mean.iter_mut().zip(x.iter()) {
+                *m += v / n as f64;
+            }
+        }
+        let mut scale = vec![0.0; d];
+        for x in xs {
+            for ((s, v), m) in scale.iter_mut().zip(x.iter()).zip(&mean) {
+                *s += (v - m) * (v - m) / n as f64;
+            }
+        }
+        for s in &mut scale {
+            *s = s.sqrt().max(1e-9);
+        }
+        let standardise = |x: &Vec<f64>| -> Vec<f64> {
+            x.iter()
+                .zip(&mean)
+                .zip(&scale)
+                .map(|((v, m), s)| (v - m) / s)
+                .collect()
+        };
+        let xs = xs.iter().map(|x| standardise(x)).collect();
+        Some(Self {
+            xs,
+            ys: ys.to_vec(),
+            k: k.clamp(1, n),
+            mean,
+            scale,
+        })
+    }
+
+    fn predict(&self, x: &[f64]) -> [f64; TARGETS] {
+        let z: Vec<f64> = x
+            .iter()
+            .zip(&self.mean)
+            .zip(&self.scale)
+            .map(|((v, m), s)| (v - m) / s)
+            .collect();
+        let mut dist: Vec<(f64, usize)> = self
+            .xs
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.iter().zip(&z).map(|(a, b)| (a - b).powi(2)).sum(), i))
+            .collect();
+        let k = self.k;
+        if k < dist.len() {
+            dist.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        }
+        let mut y = [0.0; TARGETS];
+        for &(_, i) in &dist[..k] {
+            for (acc, v) in y.iter_mut().zip(self.ys[i].iter()) {
+                *acc += v / k as f64;
+            }
+        }
+        y
+    }
+}
+
 fn median(v: &[f64]) -> f64 {
     crate::stats::median(v).unwrap_or(0.0)
 }
@@ -389,6 +476,40 @@ pub fn probe(
         }
     }
     let penalty = best.map(|(p, _)| p).ok_or_else(|| fail("no penalty"))?;
+    // The neighbour count, by the same folds.
+    let mut best_k: Option<(usize, f64)> = None;
+    for &k in &NEIGHBOURS {
+        let mut total = 0.0;
+        for f in 0..folds {
+            let fold = |keep: bool| {
+                train
+                    .iter()
+                    .enumerate()
+                    .filter(move |(i, _)| (i % folds == f) == keep)
+                    .map(|(_, s)| s)
+            };
+            let (fx, fy) = flat(fold(false));
+            let (vx, vy) = flat(fold(true));
+            let model = Nearest::fit(&fx, &fy, k).ok_or_else(|| fail("no training poses"))?;
+            total += vx
+                .iter()
+                .zip(&vy)
+                .map(|(x, y)| {
+                    let p = model.predict(x);
+                    p.iter()
+                        .zip(y.iter())
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum::<f64>()
+                })
+                .sum::<f64>();
+        }
+        if best_k.is_none_or(|(_, b)| total < b) {
+            best_k = Some((k, total));
+        }
+    }
+    let neighbours = best_k
+        .map(|(k, _)| k)
+        .ok_or_else(|| fail("no neighbour count"))?;
     let (tx, ty) = flat(train);
     let (ex, ey) = flat(test);
     if tx.is_empty() || ex.is_empty() {
@@ -403,12 +524,16 @@ pub fn probe(
         }
     }
     let mean_pred = vec![mean; ex.len()];
+    let nearest = Nearest::fit(&tx, &ty, neighbours).ok_or_else(|| fail("no training poses"))?;
+    let near_pred: Vec<[f64; TARGETS]> = ex.iter().map(|x| nearest.predict(x)).collect();
     Ok(ProbeReport {
         train_poses: tx.len(),
         test_poses: ex.len(),
         penalty,
         latent: errors(&pred, &ey),
         mean_predictor: errors(&mean_pred, &ey),
+        neighbours,
+        nearest: errors(&near_pred, &ey),
     })
 }
 
@@ -426,11 +551,13 @@ pub fn describe(r: &ProbeReport) -> String {
         )
     };
     format!(
-        "probe ({} training poses, {} held-out, ridge penalty {}):\n{}\n{}",
+        "probe ({} training poses, {} held-out, ridge penalty {}, {} neighbours):\n{}\n{}\n{}",
         r.train_poses,
         r.test_poses,
         r.penalty,
+        r.neighbours,
         line("latent", &r.latent),
+        line("neighbours", &r.nearest),
         line("mean predictor", &r.mean_predictor)
     )
 }
@@ -438,6 +565,44 @@ pub fn describe(r: &ProbeReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A latent that holds the yaw only nonlinearly (the angle itself, one number): the ridge
+    /// cannot read `(cos, sin)` off it, the neighbours can.
+    #[test]
+    fn neighbours_read_what_a_linear_map_cannot() {
+        let pose = |i: usize| {
+            let r = -3.1 + 6.2 * ((i * 37) % 500) as f64 / 500.0;
+            let mut y = [0.0; TARGETS];
+            y[3] = r.cos();
+            y[4] = r.sin();
+            y[5] = (4.0 * r).cos();
+            y[6] = (4.0 * r).sin();
+            (vec![r], y)
+        };
+        let train: Vec<(Vec<f64>, [f64; TARGETS])> = (0..400).map(pose).collect();
+        let test: Vec<(Vec<f64>, [f64; TARGETS])> = (400..500).map(pose).collect();
+        let tx: Vec<&Vec<f64>> = train.iter().map(|(x, _)| x).collect();
+        let ty: Vec<&[f64; TARGETS]> = train.iter().map(|(_, y)| y).collect();
+        let ex: Vec<&Vec<f64>> = test.iter().map(|(x, _)| x).collect();
+        let ey: Vec<&[f64; TARGETS]> = test.iter().map(|(_, y)| y).collect();
+        let ridge = Ridge::fit(&tx, &ty, 1e-3).unwrap();
+        let near = Nearest::fit(&tx, &ty, 3).unwrap();
+        let linear = errors(
+            &ex.iter().map(|x| ridge.predict(x)).collect::<Vec<_>>(),
+            &ey,
+        );
+        let nonlinear = errors(&ex.iter().map(|x| near.predict(x)).collect::<Vec<_>>(), &ey);
+        assert!(linear.yaw_median_deg > 20.0, "ridge: {linear:?}");
+        assert!(nonlinear.yaw_median_deg < 3.0, "neighbours: {nonlinear:?}");
+        assert!(
+            nonlinear.yaw_mod90_median_deg < 3.0,
+            "neighbours: {nonlinear:?}"
+        );
+        assert!(nonlinear.yaw_within_20deg > 0.95);
+        // k = 1 on a training pose returns that pose's target exactly.
+        let one = Nearest::fit(&tx, &ty, 1).unwrap();
+        assert_eq!(one.predict(tx[7]), *ty[7]);
+    }
 
     #[test]
     fn cholesky_solves_a_known_system() {
