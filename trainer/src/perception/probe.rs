@@ -103,12 +103,13 @@ pub struct ProbeReport {
     pub latent: ProbeErrors,
     /// The training mean, for reference.
     pub mean_predictor: ProbeErrors,
-    /// The cross-validated neighbour count of the nearest-neighbour read-out.
+    /// The cross-validated neighbour count of the nearest-neighbour read-out (absent in
+    /// reports written before the read-out existed).
     #[serde(default)]
-    pub neighbours: usize,
+    pub neighbours: Option<usize>,
     /// The nearest-neighbour read-out from the latent (nonlinear).
     #[serde(default)]
-    pub nearest: ProbeErrors,
+    pub nearest: Option<ProbeErrors>,
 }
 
 /// The neighbour counts the cross-validation chooses from.
@@ -300,8 +301,10 @@ impl Ridge {
 
 /// The nearest-neighbour read-out: the mean target (for the yaw, the mean of its cosines and
 /// sines, a circular mean) of the `k` training latents nearest to a latent, by Euclidean
-/// distance on latents standardised per dimension over the training poses. Ties go to the
-/// earlier training pose, so the read-out is deterministic.
+/// distance on latents standardised per dimension over the training poses; dimensions that are
+/// constant over the training poses (a collapsed VAE dimension) are left out, as the ridge
+/// gives them no weight. Ties go to the earlier training pose, and the neighbours are summed in
+/// pose order, so the read-out is deterministic.
 struct Nearest<'a> {
     mean: Vec<f64>,
     scale: Vec<f64>,
@@ -327,13 +330,14 @@ impl<'a> Nearest<'a> {
             }
         }
         for s in &mut scale {
-            *s = s.sqrt().max(1e-9);
+            // 0 marks a constant dimension, which `standardise` drops.
+            *s = if s.sqrt() > 1e-6 { s.sqrt() } else { 0.0 };
         }
         let standardise = |x: &Vec<f64>| -> Vec<f64> {
             x.iter()
                 .zip(&mean)
                 .zip(&scale)
-                .map(|((v, m), s)| (v - m) / s)
+                .map(|((v, m), s)| if *s > 0.0 { (v - m) / s } else { 0.0 })
                 .collect()
         };
         let xs = xs.iter().map(|x| standardise(x)).collect();
@@ -351,7 +355,7 @@ impl<'a> Nearest<'a> {
             .iter()
             .zip(&self.mean)
             .zip(&self.scale)
-            .map(|((v, m), s)| (v - m) / s)
+            .map(|((v, m), s)| if *s > 0.0 { (v - m) / s } else { 0.0 })
             .collect();
         let mut dist: Vec<(f64, usize)> = self
             .xs
@@ -363,8 +367,10 @@ impl<'a> Nearest<'a> {
         if k < dist.len() {
             dist.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         }
+        let near = &mut dist[..k];
+        near.sort_unstable_by_key(|&(_, i)| i);
         let mut y = [0.0; TARGETS];
-        for &(_, i) in &dist[..k] {
+        for &(_, i) in near.iter() {
             for (acc, v) in y.iter_mut().zip(self.ys[i].iter()) {
                 *acc += v / k as f64;
             }
@@ -532,12 +538,12 @@ pub fn probe(
         penalty,
         latent: errors(&pred, &ey),
         mean_predictor: errors(&mean_pred, &ey),
-        neighbours,
-        nearest: errors(&near_pred, &ey),
+        neighbours: Some(neighbours),
+        nearest: Some(errors(&near_pred, &ey)),
     })
 }
 
-/// The report as two lines of text: the latent's errors and the mean predictor's.
+/// The report as text: the latent's errors by the ridge and by the neighbours, and the mean predictor's.
 pub fn describe(r: &ProbeReport) -> String {
     let line = |name: &str, e: &ProbeErrors| {
         format!(
@@ -550,14 +556,17 @@ pub fn describe(r: &ProbeReport) -> String {
             e.yaw_mod90_median_deg
         )
     };
+    let nearest = match (r.neighbours, &r.nearest) {
+        (Some(k), Some(e)) => format!("\n{}", line(&format!("{k} neighbours"), e)),
+        _ => String::new(),
+    };
     format!(
-        "probe ({} training poses, {} held-out, ridge penalty {}, {} neighbours):\n{}\n{}\n{}",
+        "probe ({} training poses, {} held-out, ridge penalty {}):\n{}{}\n{}",
         r.train_poses,
         r.test_poses,
         r.penalty,
-        r.neighbours,
         line("latent", &r.latent),
-        line("neighbours", &r.nearest),
+        nearest,
         line("mean predictor", &r.mean_predictor)
     )
 }

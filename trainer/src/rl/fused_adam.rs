@@ -77,26 +77,33 @@ impl Optimizer for FusedAdam {
         let n = shape.num_elements();
         let mut p = values(tensor);
         let g = values(grad);
-        // A first step is the general one from zero moments: `0 * beta + x` is `x` exactly.
-        let (mut m, mut v, time) = match state {
+        let (b1, b2) = (self.beta_1, self.beta_2);
+        let (f1, f2) = (1.0 - b1, 1.0 - b2);
+        let (mut m, mut v, time, first) = match state {
             Some(s) => (
                 values(s.momentum.moment_1),
                 values(s.momentum.moment_2),
                 s.momentum.time + 1,
+                false,
             ),
-            None => (vec![0.0; n], vec![0.0; n], 1),
+            None => (vec![0.0; n], vec![0.0; n], 1, true),
         };
-        let (b1, b2) = (self.beta_1, self.beta_2);
-        let (f1, f2) = (1.0 - b1, 1.0 - b2);
         let bias_correction2_sqrt = (1.0 - b2.powi(time as i32)).sqrt();
         let combined = bias_correction2_sqrt / (1.0 - b1.powi(time as i32));
         let eps = self.epsilon * bias_correction2_sqrt;
         let lr = lr as f32;
-        // burn's order: m = m b1 + g f1; v = v b2 + g^2 f2; p - (m c / (sqrt(v) + eps)) lr.
+        // burn's order: m = m b1 + g f1; v = v b2 + g^2 f2 (on the first step m = g f1 and
+        // v = g^2 f2, which keeps the sign of a -0.0 gradient as burn does);
+        // p - (m c / (sqrt(v) + eps)) lr.
         let update = |p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]| {
             for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-                *m = *m * b1 + g * f1;
-                *v = *v * b2 + (g * g) * f2;
+                if first {
+                    *m = g * f1;
+                    *v = (g * g) * f2;
+                } else {
+                    *m = *m * b1 + g * f1;
+                    *v = *v * b2 + (g * g) * f2;
+                }
                 *p -= (*m * combined / (v.sqrt() + eps)) * lr;
             }
         };

@@ -115,6 +115,11 @@ impl Inputs {
     ) -> Self {
         let dims = s_t.layout().shape().clone();
         let h = w_hh.layout().shape()[0];
+        // The input projection's gemm is what writes the (reused) activation buffer.
+        assert!(
+            dims[2] > 0 && h > 0,
+            "the LSTM needs inputs and hidden units"
+        );
         Self {
             s_t: host(s_t),
             w_ih: host(w_ih),
@@ -1008,11 +1013,26 @@ mod tests {
         let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
         let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
         let run = || {
+            // Untracked first (the scratch-only path), then tracked with its backward.
+            let mut values = data(
+                enc.valid()
+                    .forward(s_t.clone().inner(), mask.clone().inner()),
+            );
             let out = enc.forward(s_t.clone(), mask.clone());
-            let values = data(out.clone().inner());
+            values.extend(data(out.clone().inner()));
             let grads = out.powi_scalar(2).sum().backward();
             let grad = |p: &burn::module::Param<Tensor<2>>| data(p.val().grad(&grads).unwrap());
-            (values, grad(&enc.w_ih), grad(&enc.w_hh))
+            let mut g = grad(&enc.w_ih);
+            g.extend(
+                enc.bias
+                    .val()
+                    .grad(&grads)
+                    .unwrap()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap(),
+            );
+            (values, g, grad(&enc.w_hh))
         };
         let clean = run();
         scratch::clear();
