@@ -234,6 +234,25 @@ fn solve_spd(a: &[f64], b: &[f64], n: usize, m: usize) -> Option<Vec<f64>> {
     Some(x)
 }
 
+/// Per-dimension mean and (population) standard deviation of `xs`; `None` without rows.
+fn moments(xs: &[&Vec<f64>]) -> Option<(Vec<f64>, Vec<f64>)> {
+    let n = xs.len();
+    let d = xs.first()?.len();
+    let mut mean = vec![0.0; d];
+    for x in xs {
+        for (m, v) in mean.iter_mut().zip(x.iter()) {
+            *m += v / n as f64;
+        }
+    }
+    let mut var = vec![0.0; d];
+    for x in xs {
+        for ((s, v), m) in var.iter_mut().zip(x.iter()).zip(&mean) {
+            *s += (v - m) * (v - m) / n as f64;
+        }
+    }
+    Some((mean, var.into_iter().map(f64::sqrt).collect()))
+}
+
 /// A fitted ridge regression on standardised inputs (intercept unpenalised).
 struct Ridge {
     mean: Vec<f64>,
@@ -245,22 +264,9 @@ struct Ridge {
 impl Ridge {
     fn fit(xs: &[&Vec<f64>], ys: &[&[f64; TARGETS]], penalty: f64) -> Option<Self> {
         let n = xs.len();
-        let d = xs.first()?.len();
-        let mut mean = vec![0.0; d];
-        for x in xs {
-            for (m, v) in mean.iter_mut().zip(x.iter()) {
-                *m += v / n as f64;
-            }
-        }
-        let mut scale = vec![0.0; d];
-        for x in xs {
-            for ((s, v), m) in scale.iter_mut().zip(x.iter()).zip(&mean) {
-                *s += (v - m) * (v - m) / n as f64;
-            }
-        }
-        for s in &mut scale {
-            *s = s.sqrt().max(1e-9);
-        }
+        let (mean, std) = moments(xs)?;
+        let d = mean.len();
+        let scale: Vec<f64> = std.iter().map(|s| s.max(1e-9)).collect();
         let p = d + 1;
         let mut a = vec![0.0; p * p];
         let mut b = vec![0.0; p * TARGETS];
@@ -315,48 +321,33 @@ struct Nearest<'a> {
 
 impl<'a> Nearest<'a> {
     fn fit(xs: &[&Vec<f64>], ys: &[&'a [f64; TARGETS]], k: usize) -> Option<Self> {
-        let n = xs.len();
-        let d = xs.first()?.len();
-        let mut mean = vec![0.0; d];
-        for x in xs {
-            for (m, v) in mean.iter_mut().zip(x.iter()) {
-                *m += v / n as f64;
-            }
-        }
-        let mut scale = vec![0.0; d];
-        for x in xs {
-            for ((s, v), m) in scale.iter_mut().zip(x.iter()).zip(&mean) {
-                *s += (v - m) * (v - m) / n as f64;
-            }
-        }
-        for s in &mut scale {
-            // 0 marks a constant dimension, which `standardise` drops.
-            *s = if s.sqrt() > 1e-6 { s.sqrt() } else { 0.0 };
-        }
-        let standardise = |x: &Vec<f64>| -> Vec<f64> {
-            x.iter()
-                .zip(&mean)
-                .zip(&scale)
-                .map(|((v, m), s)| if *s > 0.0 { (v - m) / s } else { 0.0 })
-                .collect()
-        };
-        let xs = xs.iter().map(|x| standardise(x)).collect();
-        Some(Self {
-            xs,
+        let (mean, std) = moments(xs)?;
+        // 0 marks a constant dimension, which `standardise` drops.
+        let scale = std
+            .iter()
+            .map(|&s| if s > 1e-6 { s } else { 0.0 })
+            .collect();
+        let mut model = Self {
+            xs: Vec::with_capacity(xs.len()),
             ys: ys.to_vec(),
-            k: k.clamp(1, n),
+            k: k.clamp(1, xs.len()),
             mean,
             scale,
-        })
+        };
+        model.xs = xs.iter().map(|x| model.standardise(x)).collect();
+        Some(model)
     }
 
-    fn predict(&self, x: &[f64]) -> [f64; TARGETS] {
-        let z: Vec<f64> = x
-            .iter()
+    fn standardise(&self, x: &[f64]) -> Vec<f64> {
+        x.iter()
             .zip(&self.mean)
             .zip(&self.scale)
             .map(|((v, m), s)| if *s > 0.0 { (v - m) / s } else { 0.0 })
-            .collect();
+            .collect()
+    }
+
+    fn predict(&self, x: &[f64]) -> [f64; TARGETS] {
+        let z = self.standardise(x);
         let mut dist: Vec<(f64, usize)> = self
             .xs
             .iter()
@@ -432,17 +423,54 @@ fn flat<'a>(
 }
 
 /// Sum of squared prediction errors over all targets (what cross-validation minimises).
-fn sse(model: &Ridge, xs: &[&Vec<f64>], ys: &[&[f64; TARGETS]]) -> f64 {
+fn sse(
+    predict: impl Fn(&[f64]) -> [f64; TARGETS],
+    xs: &[&Vec<f64>],
+    ys: &[&[f64; TARGETS]],
+) -> f64 {
     xs.iter()
         .zip(ys)
         .map(|(x, y)| {
-            let p = model.predict(x);
+            let p = predict(x);
             p.iter()
                 .zip(y.iter())
                 .map(|(a, b)| (a - b).powi(2))
                 .sum::<f64>()
         })
         .sum()
+}
+
+type Rows<'a> = (Vec<&'a Vec<f64>>, Vec<&'a [f64; TARGETS]>);
+
+/// The candidate with the least validation error summed over `folds` folds of the training
+/// scenes (scenes, not poses, are split); `fold_sse(candidate, fit rows, validation rows)`.
+fn cross_validate<C: Copy>(
+    train: &[SceneRows],
+    folds: usize,
+    candidates: &[C],
+    fold_sse: impl Fn(C, &Rows, &Rows) -> Result<f64>,
+) -> Option<Result<C>> {
+    let mut best: Option<(C, f64)> = None;
+    for &c in candidates {
+        let mut total = 0.0;
+        for f in 0..folds {
+            let fold = |keep: bool| {
+                train
+                    .iter()
+                    .enumerate()
+                    .filter(move |(i, _)| (i % folds == f) == keep)
+                    .map(|(_, s)| s)
+            };
+            match fold_sse(c, &flat(fold(false)), &flat(fold(true))) {
+                Ok(e) => total += e,
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        if best.is_none_or(|(_, b)| total < b) {
+            best = Some((c, total));
+        }
+    }
+    best.map(|(c, _)| Ok(c))
 }
 
 /// Runs the probe of `cfg.probe` on `encoder`, rendering with `renderer` (the rig of the
@@ -459,63 +487,23 @@ pub fn probe(
     let (train, test) = per_scene.split_at(per_scene.len() - test_scenes);
     let fail = |what: &str| PerceptionError::Input(format!("probe: {what}"));
 
-    // The penalty by k-fold cross-validation over the training scenes.
+    // The ridge penalty and the neighbour count by k-fold cross-validation.
     let folds = pc.folds.min(train.len());
-    let mut best: Option<(f64, f64)> = None;
-    for &penalty in &pc.penalties {
-        let mut total = 0.0;
-        for f in 0..folds {
-            let fold = |keep: bool| {
-                train
-                    .iter()
-                    .enumerate()
-                    .filter(move |(i, _)| (i % folds == f) == keep)
-                    .map(|(_, s)| s)
-            };
-            let (fx, fy) = flat(fold(false));
-            let (vx, vy) = flat(fold(true));
-            let model = Ridge::fit(&fx, &fy, penalty).ok_or_else(|| fail("singular fit"))?;
-            total += sse(&model, &vx, &vy);
-        }
-        if best.is_none_or(|(_, b)| total < b) {
-            best = Some((penalty, total));
-        }
-    }
-    let penalty = best.map(|(p, _)| p).ok_or_else(|| fail("no penalty"))?;
-    // The neighbour count, by the same folds.
-    let mut best_k: Option<(usize, f64)> = None;
-    for &k in &NEIGHBOURS {
-        let mut total = 0.0;
-        for f in 0..folds {
-            let fold = |keep: bool| {
-                train
-                    .iter()
-                    .enumerate()
-                    .filter(move |(i, _)| (i % folds == f) == keep)
-                    .map(|(_, s)| s)
-            };
-            let (fx, fy) = flat(fold(false));
-            let (vx, vy) = flat(fold(true));
-            let model = Nearest::fit(&fx, &fy, k).ok_or_else(|| fail("no training poses"))?;
-            total += vx
-                .iter()
-                .zip(&vy)
-                .map(|(x, y)| {
-                    let p = model.predict(x);
-                    p.iter()
-                        .zip(y.iter())
-                        .map(|(a, b)| (a - b).powi(2))
-                        .sum::<f64>()
-                })
-                .sum::<f64>();
-        }
-        if best_k.is_none_or(|(_, b)| total < b) {
-            best_k = Some((k, total));
-        }
-    }
-    let neighbours = best_k
-        .map(|(k, _)| k)
-        .ok_or_else(|| fail("no neighbour count"))?;
+    let penalty = cross_validate(
+        train,
+        folds,
+        &pc.penalties,
+        |penalty, (fx, fy), (vx, vy)| {
+            let model = Ridge::fit(fx, fy, penalty).ok_or_else(|| fail("singular fit"))?;
+            Ok(sse(|x| model.predict(x), vx, vy))
+        },
+    )
+    .ok_or_else(|| fail("no penalty"))??;
+    let neighbours = cross_validate(train, folds, &NEIGHBOURS, |k, (fx, fy), (vx, vy)| {
+        let model = Nearest::fit(fx, fy, k).ok_or_else(|| fail("no training poses"))?;
+        Ok(sse(|x| model.predict(x), vx, vy))
+    })
+    .ok_or_else(|| fail("no neighbour count"))??;
     let (tx, ty) = flat(train);
     let (ex, ey) = flat(test);
     if tx.is_empty() || ex.is_empty() {
@@ -659,7 +647,10 @@ mod tests {
         }
         // A strong penalty shrinks the fit towards the mean.
         let strong = Ridge::fit(&xr, &yr, 1e6).unwrap();
-        assert!(sse(&strong, &xr, &yr) > 100.0 * sse(&model, &xr, &yr).max(1e-12));
+        assert!(
+            sse(|x| strong.predict(x), &xr, &yr)
+                > 100.0 * sse(|x| model.predict(x), &xr, &yr).max(1e-12)
+        );
     }
 
     #[test]

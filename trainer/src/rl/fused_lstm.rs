@@ -144,7 +144,7 @@ impl LstmBackend for Flex {
     ) -> FlexTensor {
         let x = Inputs::new(s_t, w_ih, bias, w_hh, mask);
         let (b, h) = (x.b, x.h);
-        flex(forward(x, false).into_h_last(), [b, h])
+        flex(forward(x, false).0, [b, h])
     }
 }
 
@@ -289,21 +289,18 @@ impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
         let (b, h) = (x.b, x.h);
         match prep {
             OpsKind::Tracked(prep) => {
-                let fwd = forward(x, true);
-                let out = flex(fwd.h_last.clone(), [b, h]);
-                prep.finish(Arc::new(fwd), out)
+                let (h_last, fwd) = forward(x, true);
+                prep.finish(Arc::new(fwd), flex(h_last, [b, h]))
             }
-            OpsKind::UnTracked(prep) => prep.finish(flex(forward(x, false).into_h_last(), [b, h])),
+            OpsKind::UnTracked(prep) => prep.finish(flex(forward(x, false).0, [b, h])),
         }
     }
 }
 
-/// The forward's results; with `save`, everything backward needs, all row-major `[B, n, .]`.
+/// What the forward keeps; with `save`, everything backward needs, all row-major `[B, n, .]`.
 /// Its buffers go back to the scratch store when it is dropped.
 #[derive(Debug)]
 struct Forward {
-    /// `[B, H]`
-    h_last: Vec<f32>,
     /// Gate activations (i, f, g, o), `[B, n, 4H]`.
     act: Vec<f32>,
     /// `h_{t-1}`, `[B, n, H]`.
@@ -313,12 +310,6 @@ struct Forward {
     /// `tanh(c_t)`, `[B, n, H]`.
     tanh_c: Vec<f32>,
     inputs: Inputs,
-}
-
-impl Forward {
-    fn into_h_last(mut self) -> Vec<f32> {
-        std::mem::take(&mut self.h_last)
-    }
 }
 
 impl Drop for Forward {
@@ -719,8 +710,9 @@ fn rows_per_chunk(b: usize) -> usize {
 }
 
 /// The forward pass: per rayon chunk of rows, the input projection of all its lags (one gemm),
-/// then the recurrence. With `save`, keeps everything backward needs.
-fn forward(x: Inputs, save: bool) -> Forward {
+/// then the recurrence. Returns the last hidden state `[B, H]` and, with `save`, everything
+/// backward needs.
+fn forward(x: Inputs, save: bool) -> (Vec<f32>, Forward) {
     let (b, n, d_in, h) = (x.b, x.n, x.d_in, x.h);
     let g = 4 * h;
     let rc = rows_per_chunk(b);
@@ -810,14 +802,14 @@ fn forward(x: Inputs, save: bool) -> Forward {
                 }
             }
         });
-    Forward {
-        h_last,
+    let kept = Forward {
         act,
         h_prev,
         c_prev,
         tanh_c,
         inputs: x,
-    }
+    };
+    (h_last, kept)
 }
 
 /// The backward recurrence: `dh: [B, H]` (gradient of the last hidden state) -> (`dz: [B, n, 4H]`,
@@ -992,26 +984,50 @@ mod tests {
         lstm
     }
 
+    /// An encoder (`[b, n, d_in, h]`, weights from `seed`) and a synthetic window batch (from
+    /// `batch_seed`) with its `s_t` and mask as tensors.
+    struct Window {
+        enc: crate::rl::models::TemporalEncoder,
+        batch: crate::rl::replay::HostBatch,
+        s_t: Tensor<3>,
+        mask: Tensor<2>,
+    }
+
+    fn window(device: &Device, [b, n, d_in, h]: [usize; 4], seed: u64, batch_seed: u64) -> Window {
+        let enc = TemporalEncoderConfig::new()
+            .with_d_input(d_in)
+            .with_d_hidden(h)
+            .with_seed(seed)
+            .init(device);
+        let rc = crate::rl::replay::ReplayConfig {
+            seq_len: n,
+            d_lag: d_in,
+            ..Default::default()
+        };
+        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, batch_seed);
+        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), device);
+        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), device);
+        Window {
+            enc,
+            batch,
+            s_t,
+            mask,
+        }
+    }
+
     /// The scratch store hands out buffers with an earlier call's contents: poisoned with NaN,
     /// the op's outputs and gradients stay those of a clean run, bit for bit.
     #[test]
     fn stale_scratch_buffers_are_never_read() {
         let device = Device::flex().autodiff();
         let (b, n, d_in, h) = (6, 9, 5, 8);
-        let mut enc = TemporalEncoderConfig::new()
-            .with_d_input(d_in)
-            .with_d_hidden(h)
-            .with_seed(4)
-            .init(&device);
+        let Window {
+            mut enc,
+            batch: _,
+            s_t,
+            mask,
+        } = window(&device, [b, n, d_in, h], 4, 2);
         enc.fused = true;
-        let rc = crate::rl::replay::ReplayConfig {
-            seq_len: n,
-            d_lag: d_in,
-            ..Default::default()
-        };
-        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 2);
-        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
-        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
         let run = || {
             // Untracked first (the scratch-only path), then tracked with its backward.
             let mut values = data(
@@ -1060,18 +1076,12 @@ mod tests {
     fn fused_matches_burn_lstm_outputs_and_gradients() {
         let device = Device::flex().autodiff();
         let (b, n, d_in, h) = (5, 7, 6, 8);
-        let mut enc = TemporalEncoderConfig::new()
-            .with_d_input(d_in)
-            .with_d_hidden(h)
-            .with_seed(3)
-            .init(&device);
-        let rc = crate::rl::replay::ReplayConfig {
-            seq_len: n,
-            d_lag: d_in,
-            ..Default::default()
-        };
-        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 9);
-        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
+        let Window {
+            mut enc,
+            batch,
+            s_t,
+            mask,
+        } = window(&device, [b, n, d_in, h], 3, 9);
         let ones = Tensor::<2>::ones([b, n], &device);
         // Weighted sum of the last hidden state, so that every output element matters.
         let weights = Tensor::<2>::from_data(
@@ -1138,7 +1148,6 @@ mod tests {
         close(&dw_blocks, &ref_dw_in, "W_hh gradient");
 
         // With padding: the fused op, the composed path and burn's Lstm on the unpadded suffix.
-        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
         enc.fused = true;
         let fused = data(enc.forward(s_t.clone(), mask.clone()).inner());
         enc.fused = false;
@@ -1163,19 +1172,12 @@ mod tests {
     fn fused_gradients_match_composed_with_padding() {
         let device = Device::flex().autodiff();
         let (b, n, d_in, h) = (6, 5, 4, 8);
-        let mut enc = TemporalEncoderConfig::new()
-            .with_d_input(d_in)
-            .with_d_hidden(h)
-            .with_seed(5)
-            .init(&device);
-        let rc = crate::rl::replay::ReplayConfig {
-            seq_len: n,
-            d_lag: d_in,
-            ..Default::default()
-        };
-        let batch = crate::rl::replay::HostBatch::synthetic(&rc, b, 4);
-        let s_t = Tensor::<3>::from_data(TensorData::new(batch.s_t.clone(), [b, n, d_in]), &device);
-        let mask = Tensor::<2>::from_data(TensorData::new(batch.mask.clone(), [b, n]), &device);
+        let Window {
+            mut enc,
+            batch: _,
+            s_t,
+            mask,
+        } = window(&device, [b, n, d_in, h], 5, 4);
         let grads_of = |enc: &crate::rl::models::TemporalEncoder| {
             let out = enc.forward(s_t.clone(), mask.clone());
             let g = (out.clone() * out).sum().backward();
