@@ -17,6 +17,7 @@ pub mod controller;
 pub mod costs;
 pub mod env;
 pub mod episode;
+pub mod guide;
 pub mod math;
 pub mod mission;
 pub mod obs;

@@ -223,6 +223,10 @@ pub struct BaselineArgs {
     /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
     #[arg(long, default_value_t = 0.01)]
     pub beta_step: f32,
+    /// Fly the protocol a second time with the privileged scripted guide as the assistant (it
+    /// reads the goal from the simulator): an upper reference for learned assistants.
+    #[arg(long)]
+    pub guide: bool,
 }
 
 #[derive(Debug, Args)]
@@ -464,7 +468,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Export(a) => commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.json.json),
         Command::Baseline(a) => {
             let env = a.config.env()?;
-            commands::baseline::run(&env, a.beta_step, a.out.as_deref(), a.json.json)
+            commands::baseline::run(&env, a.beta_step, a.out.as_deref(), a.guide, a.json.json)
         }
         Command::Bench(BenchCommand::Env(a)) => {
             let env = a.config.env()?;

@@ -1,6 +1,8 @@
 //! `trainer baseline`: the paper's simulated validation protocol (the paper, "Policy Module
 //! Ablation: Simulated Validation") for the unassisted simulated pilot: 6 missions x 101
-//! betas, alpha = Psi = Phi = 0.5. The figures are defined in `envsim::validation`.
+//! betas, alpha = Psi = Phi = 0.5. The figures are defined in `envsim::validation`. With
+//! `--guide`, the same protocol is flown a second time with the privileged scripted guide
+//! (`envsim::guide`) as the assistant: an upper reference for what an assistant can add.
 
 use crate::error::bad_input;
 use crate::protocol::{self, Figures};
@@ -18,6 +20,12 @@ struct Summary {
     seconds: f64,
     #[serde(flatten)]
     figures: Figures,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guide_landing_success: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guide_inspection_success: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    guide: Option<Figures>,
 }
 
 /// `trainer baseline`: the protocol for `env`, one CSV row per beta to `out`.
@@ -25,6 +33,7 @@ pub fn run(
     env: &envsim::EnvConfig,
     beta_step: f32,
     out: Option<&std::path::Path>,
+    guide: bool,
     json: bool,
 ) -> anyhow::Result<()> {
     let protocol = Protocol::paper(protocol::betas(beta_step).map_err(bad_input)?);
@@ -35,11 +44,23 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let total = protocol.episodes() as u64;
-    let mut progress = crate::progress::Progress::new("baseline episodes", total);
-    let report = validation::run(env, &protocol, None, |done, _| progress.set(done as u64))
-        .map_err(|e| bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
-    progress.finish();
+    let fly = |label: &str, assistant: Option<&mut dyn validation::Assistant>| {
+        let total = protocol.episodes() as u64;
+        let mut progress = crate::progress::Progress::new(label, total);
+        let report = validation::run(env, &protocol, assistant, |done, _| {
+            progress.set(done as u64)
+        })
+        .map_err(|e| bad_input(format!("field `env.{}`: {}", e.field, e.reason)));
+        progress.finish();
+        report
+    };
+    let report = fly("baseline episodes", None)?;
+    let guided = if guide {
+        let mut g = envsim::guide::Guide::new(env);
+        Some(Figures::of(&fly("guided episodes", Some(&mut g))?))
+    } else {
+        None
+    };
     let seconds = start.elapsed().as_secs_f64();
     if let Some(path) = out {
         crate::fsio::write_atomic(path, protocol::csv(&report).as_bytes())
@@ -57,6 +78,14 @@ pub fn run(
         seconds
     );
     eprint!("{}", protocol::describe(&figures));
+    if let Some(g) = &guided {
+        eprintln!(
+            "with the privileged guide: landing {:.1} %, inspection {:.1} %",
+            100.0 * g.landing.success,
+            100.0 * g.inspection.success
+        );
+        eprint!("{}", protocol::describe(g));
+    }
     if json {
         crate::output::print_json_line(&Summary {
             landing_success: figures.landing.success,
@@ -66,6 +95,9 @@ pub fn run(
             betas: protocol.betas.len(),
             seconds,
             figures,
+            guide_landing_success: guided.as_ref().map(|g| g.landing.success),
+            guide_inspection_success: guided.as_ref().map(|g| g.inspection.success),
+            guide: guided,
         })?;
     }
     Ok(())

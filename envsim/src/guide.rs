@@ -1,0 +1,133 @@
+//! The guide: a scripted assistant that reads the critic's privileged state (the goal
+//! platform's offset and yaw, the pending photo request) and flies the blend to the goal.
+//!
+//! It is not a policy one could deploy (no real assistant knows the goal), but it answers two
+//! questions: how far an assistant can lift the pilot in this environment (its validation
+//! figures are an upper reference for learned assistants), and, as a behaviour policy in some
+//! of the training envs, it shows the critics what helping looks like (off-policy data for
+//! TD3, whose target actions always come from the learned actor).
+//!
+//! Each step it chooses the command a perfectly informed pilot would give (fly over the goal,
+//! align with it, then descend on a landing or hold the inspection height) and outputs the
+//! action that makes the half-and-half blend with the pilot's stick equal that command. It
+//! shows green once the UAV is placed (the pilot then descends or requests the photo) and
+//! captures while a request is pending and the UAV is placed, or just before the pilot would
+//! give up.
+
+use crate::config::EnvConfig;
+use crate::math::{Vec2, Vec3};
+use crate::obs::{AssistantAction, Objective, Observation, TaskKind};
+use crate::validation::Assistant;
+
+/// Horizontal offset (m) and yaw error (degrees) within which the UAV counts as placed over
+/// the goal.
+const PLACED_M: f32 = 0.08;
+const PLACED_YAW_DEG: f32 = 8.0;
+/// Within this horizontal distance (m) of a landing goal the guide holds the height until the
+/// UAV is placed.
+const NEAR_M: f32 = 0.5;
+/// Inspection height tolerance (m) and the UAV's speed limit (m/s) for a capture.
+const HEIGHT_TOL_M: f32 = 0.06;
+const STEADY_MPS: f32 = 0.15;
+
+#[derive(Clone, Debug)]
+pub struct Guide {
+    speed_scale: f32,
+    yaw_rate_scale: f32,
+    position_gain: f32,
+    yaw_gain: f32,
+    top_speed: f32,
+    vertical_speed: f32,
+    touchdown_speed: f32,
+    inspect_height: f32,
+    /// A pending request is captured at the latest this long after it was made (s), before
+    /// the pilot gives up.
+    capture_deadline_s: f32,
+}
+
+impl Guide {
+    pub fn new(cfg: &EnvConfig) -> Self {
+        let p = &cfg.pilot;
+        let timeout_s = p.photo_timeout_steps as f32 * cfg.step_dt_s;
+        Self {
+            speed_scale: cfg.controller.assistant_speed_scale,
+            yaw_rate_scale: cfg.controller.assistant_yaw_rate_scale,
+            position_gain: p.position_gain,
+            yaw_gain: p.yaw_gain,
+            top_speed: p.speed_range_mps[1].min(cfg.controller.assistant_speed_scale),
+            vertical_speed: p.vertical_speed_mps,
+            touchdown_speed: p.touchdown_speed_mps,
+            inspect_height: p.inspect_height_m,
+            capture_deadline_s: (timeout_s - 2.0 * cfg.step_dt_s).max(0.0),
+        }
+    }
+
+    /// The guide's action for one env's observation.
+    pub fn action(&self, o: &Observation) -> AssistantAction {
+        let c = &o.critic;
+        let pilot = o.actor.pilot;
+        let off_lights = |velocity: Vec3, yaw_rate: f32, photo: bool| AssistantAction {
+            velocity,
+            yaw_rate,
+            photo: if photo { 1.0 } else { -1.0 },
+            red: -1.0,
+            green: -1.0,
+        };
+        let clamp = |x: f32| x.clamp(-1.0, 1.0);
+        // The action whose blend with the pilot's stick is the command `(v, w)`.
+        let blend_to = |v: Vec3, w: f32| {
+            let a = (v * 2.0 - pilot.velocity) / self.speed_scale;
+            let aw = (2.0 * w - pilot.yaw_rate) / self.yaw_rate_scale;
+            (Vec3::new(clamp(a.x), clamp(a.y), clamp(a.z)), clamp(aw))
+        };
+        if c.goal_size.x <= 0.0 {
+            // No task: repeat the pilot.
+            let (v, w) = blend_to(pilot.velocity, pilot.yaw_rate);
+            return off_lights(v, w, false);
+        }
+        let (s, co) = c.yaw.sin_cos();
+        let b = c.goal_offset_body;
+        let offset = Vec2::new(co * b.x - s * b.y, s * b.x + co * b.y);
+        let height = -b.z;
+        let dist = offset.length();
+        let yaw_err = c.goal_relative_yaw;
+        let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
+        let mut v = offset * self.position_gain;
+        if v.length() > self.top_speed {
+            v = v * (self.top_speed / v.length());
+        }
+        let vz = match c.task {
+            TaskKind::Land if placed => {
+                -(self.position_gain * height).clamp(self.touchdown_speed, self.vertical_speed)
+            }
+            TaskKind::Land if dist < NEAR_M => 0.0,
+            TaskKind::Inspect if c.objective == Objective::Inspecting => (self.position_gain
+                * (self.inspect_height - height))
+                .clamp(-self.vertical_speed, self.vertical_speed),
+            _ => pilot.velocity.z,
+        };
+        let w = self.yaw_gain * yaw_err;
+        let (va, wa) = blend_to(Vec3::new(v.x, v.y, vz), w);
+        let at_height = (height - self.inspect_height).abs() < HEIGHT_TOL_M;
+        let steady = c.linear_velocity.length() < STEADY_MPS;
+        let ready = match c.task {
+            TaskKind::Land => placed,
+            TaskKind::Inspect => placed && at_height && steady,
+        };
+        let pending_s = o.targets.outstanding_capture_s;
+        let pending = pending_s > 0.0 || pilot.photo;
+        let photo = c.task == TaskKind::Inspect
+            && pending
+            && (ready || pending_s >= self.capture_deadline_s);
+        AssistantAction {
+            green: if ready { 1.0 } else { -1.0 },
+            ..off_lights(va, wa, photo)
+        }
+    }
+}
+
+impl Assistant for Guide {
+    fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
+        obs.iter().map(|o| self.action(o)).collect()
+    }
+}
