@@ -16,7 +16,7 @@
 
 use crate::config::EnvConfig;
 use crate::math::{Vec2, Vec3};
-use crate::obs::{AssistantAction, Objective, Observation, TaskKind};
+use crate::obs::{AssistantAction, CriticState, Objective, Observation, TaskKind};
 use crate::validation::Assistant;
 
 /// Horizontal offset (m) and yaw error (degrees) within which the UAV counts as placed over
@@ -64,8 +64,13 @@ impl Guide {
 
     /// The guide's action for one env's observation.
     pub fn action(&self, o: &Observation) -> AssistantAction {
-        let c = &o.critic;
-        let pilot = o.actor.pilot;
+        self.action_on(&o.critic, o.targets.outstanding_capture_s)
+    }
+
+    /// The guide's action from the critic's state and the time since the pilot's pending photo
+    /// request (0 when none), the two things it reads.
+    pub fn action_on(&self, c: &CriticState, pending_s: f32) -> AssistantAction {
+        let pilot = c.pilot;
         let off_lights = |velocity: Vec3, yaw_rate: f32, photo: bool| AssistantAction {
             velocity,
             yaw_rate,
@@ -114,7 +119,6 @@ impl Guide {
             TaskKind::Land => placed,
             TaskKind::Inspect => placed && at_height && steady,
         };
-        let pending_s = o.targets.outstanding_capture_s;
         let pending = pending_s > 0.0 || pilot.photo;
         let photo = c.task == TaskKind::Inspect
             && pending
@@ -129,5 +133,70 @@ impl Guide {
 impl Assistant for Guide {
     fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
         obs.iter().map(|o| self.action(o)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::validation::{Protocol, run};
+
+    #[test]
+    fn the_guide_lifts_every_pilot_to_near_perfect() {
+        // Beta 0 (a pilot that never corrects its depth error) and a proficient one.
+        let cfg = EnvConfig {
+            num_envs: 6,
+            physics_shards: 2,
+            ..EnvConfig::default()
+        };
+        let protocol = Protocol::paper(vec![0.0, 0.8]);
+        let alone = run(&cfg, &protocol, None, |_, _| {}).unwrap();
+        let mut guide = Guide::new(&cfg);
+        let guided = run(&cfg, &protocol, Some(&mut guide), |_, _| {}).unwrap();
+        assert!(guided.landing_success >= 0.9, "{}", guided.landing_success);
+        assert!(
+            guided.inspection_success >= 0.9,
+            "{}",
+            guided.inspection_success
+        );
+        assert!(guided.landing_success > alone.landing_success + 0.2);
+        assert!(guided.inspection_success > alone.inspection_success + 0.2);
+        // Every capture answers a request.
+        assert!((guided.capture_request_ratio() - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_blend_is_the_guides_command_when_in_range() {
+        let cfg = EnvConfig::default();
+        let guide = Guide::new(&cfg);
+        let mut env = crate::VecEnv::new(
+            EnvConfig {
+                num_envs: 1,
+                physics_shards: 1,
+                ..cfg.clone()
+            },
+            crate::AutoReset::Off,
+        )
+        .unwrap();
+        let o = env.reset(3)[0];
+        let a = guide.action(&o);
+        // Over a goal 0.2 m ahead and left of the UAV, on a landing with the pilot still: the
+        // blended command moves toward it at the pilot's position gain, holding height.
+        let mut c = o.critic;
+        c.pilot = crate::PilotAction::default();
+        c.yaw = 0.0;
+        c.goal_offset_body = Vec3::new(0.2, 0.1, -1.0);
+        c.goal_relative_yaw = 0.0;
+        c.task = TaskKind::Land;
+        let a2 = guide.action_on(&c, 0.0);
+        let k = cfg.pilot.position_gain;
+        let v = a2.velocity * cfg.controller.assistant_speed_scale * 0.5;
+        assert!(
+            (v.x - k * 0.2).abs() < 1e-5 && (v.y - k * 0.1).abs() < 1e-5,
+            "{v:?}"
+        );
+        assert_eq!(v.z, 0.0);
+        assert!(!a2.photo_on() && !a2.green_on());
+        assert!(a.velocity.is_finite());
     }
 }

@@ -28,6 +28,16 @@ impl PilotAction {
         out[3] = self.yaw_rate / yaw_scale;
         out[4] = self.photo as u8 as f32;
     }
+
+    /// Reads what [`write_to`](Self::write_to) wrote with the same scales (`photo` is on above
+    /// 0.5).
+    pub fn read_from(inp: &[f32], speed_scale: f32, yaw_scale: f32) -> Self {
+        Self {
+            velocity: Vec3::new(inp[0], inp[1], inp[2]) * speed_scale,
+            yaw_rate: inp[3] * yaw_scale,
+            photo: inp[4] > 0.5,
+        }
+    }
 }
 
 /// The assistant's action, as the actor outputs it: 7 values in [-1, 1]. Velocity and yaw
@@ -191,6 +201,45 @@ impl CriticState {
         }
         debug_assert_eq!(w.at, Self::DIM);
     }
+
+    /// Reads what [`write_to`](Self::write_to) wrote with the same scales: angles come back
+    /// from their sine and cosine, one-hots by their largest entry.
+    pub fn read_from(inp: &[f32], speed_scale: f32, yaw_scale: f32) -> Self {
+        let v3 = |i: usize| Vec3::new(inp[i], inp[i + 1], inp[i + 2]);
+        let angle = |i: usize| inp[i].atan2(inp[i + 1]);
+        let on = |i: usize| inp[i] > 0.5;
+        let objective = [
+            Objective::Approach,
+            Objective::Landing,
+            Objective::Inspecting,
+        ][(0..3).fold(0, |best, k| {
+            if inp[36 + k] > inp[36 + best] {
+                k
+            } else {
+                best
+            }
+        })];
+        Self {
+            position: v3(0),
+            yaw: angle(3),
+            linear_velocity: v3(5),
+            angular_velocity: v3(8),
+            pilot: PilotAction::read_from(&inp[11..16], speed_scale, yaw_scale),
+            assistant: AssistantAction::from_slice(&inp[16..23]),
+            goal_offset_body: v3(23),
+            goal_relative_yaw: angle(26),
+            task: if inp[28] > inp[29] {
+                TaskKind::Inspect
+            } else {
+                TaskKind::Land
+            },
+            goal_size: v3(30),
+            patience: inp[33],
+            red: on(34),
+            green: on(35),
+            objective,
+        }
+    }
 }
 
 /// Ground truth for the Temporal-Decoder `y` (9 values).
@@ -210,6 +259,8 @@ pub struct DecoderTargets {
 
 impl DecoderTargets {
     pub const DIM: usize = 9;
+    /// Index of `outstanding_capture_s` in the flat layout.
+    pub const OCT: usize = 6;
 
     pub fn write_to(&self, out: &mut [f32]) {
         let mut w = Writer { out, at: 0 };
@@ -275,5 +326,47 @@ mod tests {
         a.write_to(&mut out);
         assert_eq!(out, [0.5, -1.0, 0.0, 0.1, 0.2, -0.3, 1.0]);
         assert!(a.photo_on() && !a.red_on() && a.green_on());
+    }
+
+    #[test]
+    fn critic_state_reads_back_what_it_wrote() {
+        let c = CriticState {
+            position: Vec3::new(1.0, -2.0, 0.5),
+            yaw: 2.5,
+            linear_velocity: Vec3::new(0.1, 0.2, -0.3),
+            angular_velocity: Vec3::new(0.0, 0.01, -0.4),
+            pilot: PilotAction {
+                velocity: Vec3::new(0.6, -0.2, 0.1),
+                yaw_rate: -0.3,
+                photo: true,
+            },
+            assistant: AssistantAction {
+                velocity: Vec3::new(0.5, 0.0, -0.5),
+                yaw_rate: 0.25,
+                photo: -1.0,
+                red: 1.0,
+                green: -1.0,
+            },
+            goal_offset_body: Vec3::new(0.3, -0.1, -0.9),
+            goal_relative_yaw: -3.0,
+            task: TaskKind::Inspect,
+            goal_size: Vec3::new(0.5, 0.6, 0.12),
+            patience: 0.75,
+            red: true,
+            green: false,
+            objective: Objective::Inspecting,
+        };
+        let mut flat = [0.0; CriticState::DIM];
+        c.write_to(&mut flat, 2.0, 0.5);
+        let back = CriticState::read_from(&flat, 2.0, 0.5);
+        let mut again = [0.0; CriticState::DIM];
+        back.write_to(&mut again, 2.0, 0.5);
+        for (a, b) in flat.iter().zip(&again) {
+            assert!((a - b).abs() < 1e-5, "{flat:?} vs {again:?}");
+        }
+        assert!((back.yaw - c.yaw).abs() < 1e-5);
+        assert!((back.goal_relative_yaw - c.goal_relative_yaw).abs() < 1e-5);
+        assert_eq!((back.task, back.objective), (c.task, c.objective));
+        assert!(back.pilot.photo && back.red && !back.green);
     }
 }

@@ -2,6 +2,7 @@
 //! `envsim::obs`), with the perception latent filled in: one `s_T` lag, `s_A`, `s_C`, the
 //! action and the decoder targets `y` of one env step, ready for `rl::replay::Transition`.
 
+use crate::rl::replay::HostBatch;
 use envsim::obs::{
     AssistantAction, CriticState, DecoderTargets, LATENT_DIM, Observation, PilotAction,
     TemporalRecord,
@@ -77,6 +78,21 @@ pub fn action_record(a: &AssistantAction) -> [f32; AssistantAction::DIM] {
     out
 }
 
+/// The privileged guide's action on every row of a sampled batch, `[batch, 7]`, read from
+/// each row's `s_C` and `y` (the actor step's prior with `learner.prior_target = "guide"`).
+pub fn guide_actions(guide: &envsim::guide::Guide, hb: &HostBatch, s: Scales) -> Vec<f32> {
+    let d_y = hb.y.len() / hb.batch.max(1);
+    let d_c = hb.s_c.len() / hb.batch.max(1);
+    debug_assert!(d_y == DecoderTargets::DIM && d_c == CRITIC_DIM);
+    let mut out = vec![0.0; hb.batch * AssistantAction::DIM];
+    for (row, o) in out.chunks_exact_mut(AssistantAction::DIM).enumerate() {
+        let c = CriticState::read_from(&hb.s_c[row * d_c..], s.speed, s.yaw_rate);
+        let pending_s = hb.y[row * d_y + DecoderTargets::OCT];
+        guide.action_on(&c, pending_s).write_to(o);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,5 +148,40 @@ mod tests {
         assert_eq!(&r.s_c[CriticState::DIM..], &cur);
         assert_eq!(r.s_c[0], obs.critic.position.x);
         assert_eq!(r.y[..3], obs.targets.linear_velocity.to_array());
+    }
+
+    #[test]
+    fn the_guides_batch_prior_is_its_action_on_the_stored_state() {
+        let cfg = EnvConfig {
+            num_envs: 3,
+            physics_shards: 1,
+            ..EnvConfig::default()
+        };
+        let guide = envsim::guide::Guide::new(&cfg);
+        let scales = Scales::from_env(&cfg);
+        let mut env = VecEnv::new(cfg, AutoReset::Off).unwrap();
+        let mut obs = env.reset(9);
+        let rc = crate::rl::shared_td3::SharedTd3Config::new().replay_config(1, 10);
+        let mut hb = HostBatch::synthetic(&rc, 3 * 40, 1);
+        let mut want = Vec::new();
+        for step in 0..40 {
+            let acts: Vec<_> = obs.iter().map(|o| guide.action(o)).collect();
+            for (e, o) in obs.iter().enumerate() {
+                let r = step_records(o, &[0.0; LATENT_DIM], &[0.5; LATENT_DIM], scales);
+                let row = step * 3 + e;
+                hb.s_c[row * CRITIC_DIM..(row + 1) * CRITIC_DIM].copy_from_slice(&r.s_c);
+                hb.y[row * DecoderTargets::DIM..(row + 1) * DecoderTargets::DIM]
+                    .copy_from_slice(&r.y);
+                want.extend_from_slice(&action_record(&acts[e]));
+            }
+            obs = env.step(Some(&acts)).into_iter().map(|r| r.obs).collect();
+        }
+        let got = guide_actions(&guide, &hb, scales);
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-4, "{g} vs {w}");
+        }
+        // The guide moved: not every prior is the same action.
+        assert!(want.chunks(7).any(|a| a != &want[..7]));
     }
 }

@@ -184,6 +184,9 @@ pub struct HostBatch {
     pub done: Vec<f32>,
     /// `[batch, d_target]`
     pub y: Vec<f32>,
+    /// `[batch, d_action]`: the actor step's prior actions, when the caller sets them (the
+    /// replay leaves `None`).
+    pub prior: Option<Vec<f32>>,
     /// Which (stream, logical index) each row came from, oldest retained step = 0.
     pub origin: Vec<(usize, usize)>,
 }
@@ -203,6 +206,7 @@ pub struct Batch {
     pub next_s_c: Tensor<2>,
     pub done: Tensor<2>,
     pub y: Tensor<2>,
+    pub prior: Option<Tensor<2>>,
 }
 
 impl HostBatch {
@@ -263,6 +267,7 @@ impl HostBatch {
             next_s_c,
             done,
             y,
+            prior: None,
             origin: Vec::new(),
         }
     }
@@ -289,6 +294,7 @@ impl HostBatch {
             next_s_c: t2(&self.next_s_c, cfg.d_critic),
             done: t2(&self.done, 1),
             y: t2(&self.y, cfg.d_target),
+            prior: self.prior.as_ref().map(|p| t2(p, cfg.d_action)),
         }
     }
 }
@@ -480,6 +486,7 @@ impl SequenceReplay {
             next_s_c: Vec::with_capacity(b * c.d_critic),
             done: Vec::with_capacity(b),
             y: Vec::with_capacity(b * c.d_target),
+            prior: None,
             origin: origin.to_vec(),
         };
         let (o_a, o_c) = (c.d_lag, c.d_lag + c.d_actor);

@@ -115,6 +115,7 @@ pub struct Collector {
     vec: VecEnv,
     acting: Acting,
     ou_cfg: OuConfig,
+    guide: envsim::guide::Guide,
     seed: u64,
     pub state: CollectorState,
 }
@@ -136,11 +137,13 @@ impl Collector {
         seed: u64,
         epoch: u64,
     ) -> anyhow::Result<Self> {
+        let guide = envsim::guide::Guide::new(&env);
         let vec = VecEnv::new(env, AutoReset::Off).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut c = Self {
             vec,
             acting,
             ou_cfg,
+            guide,
             seed,
             state: CollectorState {
                 epoch,
@@ -235,6 +238,12 @@ impl Collector {
                 s.ou[i] = [0.0; ACT];
             }
             let sigma = s.sigma * self.ou_cfg.env_scale(i, envs);
+            let mut base = [0.0f32; ACT];
+            if i < self.ou_cfg.guide_envs {
+                self.guide.action(&s.obs[i]).write_to(&mut base);
+            } else {
+                base.copy_from_slice(&out[row * ACT..(row + 1) * ACT]);
+            }
             let mut act = [0.0f32; ACT];
             for d in 0..ACT {
                 let z: f64 = StandardNormal.sample(&mut s.ou_rng);
@@ -247,7 +256,7 @@ impl Collector {
                 };
                 let x = x - theta * x * dt + sigma * dt.sqrt() * z;
                 s.ou[i][d] = x as f32;
-                act[d] = (out[row * ACT + d] + x as f32).clamp(-1.0, 1.0);
+                act[d] = (base[d] + x as f32).clamp(-1.0, 1.0);
             }
             let flip = self.ou_cfg.discrete_flip;
             if flip > 0.0 {

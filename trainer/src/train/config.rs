@@ -130,6 +130,12 @@ impl Default for ReplaySettings {
 /// captures nobody asked for, each a failed capture). Instead, with `discrete_flip` > 0, each
 /// of the photo and light outputs is switched to its opposite on a step with that probability,
 /// so that the critics see what a capture or a light does where the policy would not show one.
+///
+/// With `guide_envs = k > 0` **[ours]**, envs `0 .. k` (the least noisy ones) fly the
+/// privileged scripted guide (`envsim::guide`) instead of the actor, with the same noise on
+/// top: their transitions show the critics what helping the pilot looks like. TD3 learns off
+/// policy, so the critics' targets still take the learned actor's actions; evaluation always
+/// flies the actor alone.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -141,6 +147,7 @@ pub struct OuConfig {
     pub env_scale_min: f64,
     pub discrete_scale: f64,
     pub discrete_flip: f64,
+    pub guide_envs: usize,
 }
 
 impl Default for OuConfig {
@@ -154,6 +161,7 @@ impl Default for OuConfig {
             env_scale_min: 1.0,
             discrete_scale: 1.0,
             discrete_flip: 0.0,
+            guide_envs: 0,
         }
     }
 }
@@ -302,6 +310,12 @@ impl TrainConfig {
             return err(
                 "exploration.discrete_flip",
                 "must be a probability in [0, 1]",
+            );
+        }
+        if o.guide_envs > self.env.num_envs {
+            return err(
+                "exploration.guide_envs",
+                &format!("must be at most env.num_envs ({})", self.env.num_envs),
             );
         }
         if !(o.dt.is_finite() && o.dt > 0.0) {

@@ -48,6 +48,8 @@ pub struct Segment {
     requeue: Arc<AtomicBool>,
     /// The batch job's end, if the run is in one.
     deadline: Option<Deadline>,
+    /// The privileged guide, when the actor step's prior pulls toward it.
+    guide: Option<(envsim::guide::Guide, crate::records::Scales)>,
     /// The slowest checkpoint read (at resume) or write of this process.
     slowest_io: Duration,
     /// The longest turn of the loop so far.
@@ -187,6 +189,14 @@ impl Segment {
             stop,
             requeue,
             deadline,
+            guide: (cfg.learner.prior_target == crate::rl::shared_td3::PriorTarget::Guide).then(
+                || {
+                    (
+                        envsim::guide::Guide::new(&cfg.env),
+                        crate::records::Scales::from_env(&cfg.env),
+                    )
+                },
+            ),
             slowest_io: Duration::ZERO,
             longest_turn: Duration::ZERO,
             resumed_from: None,
@@ -490,10 +500,13 @@ impl Segment {
     /// One learner iteration on a mini-batch of the replay, with its health check and curves.
     fn update_once(&mut self) -> anyhow::Result<()> {
         let s = &mut self.state;
-        let hb = s
+        let mut hb = s
             .replay
             .sample(self.cfg.learner.batch_size)
             .map_err(|e| anyhow::anyhow!("sampling the replay: {e}"))?;
+        if let Some((guide, scales)) = &self.guide {
+            hb.prior = Some(crate::records::guide_actions(guide, &hb, *scales));
+        }
         let batch = hb.to_device(s.replay.config(), s.learner.device());
         let stats = s.learner.update(&batch);
         if let Some(what) = health::bad_loss(&stats) {

@@ -8,6 +8,18 @@ use serde::{Deserialize, Serialize};
 use crate::rl::models::TemporalEncoderConfig;
 use crate::rl::replay::ReplayConfig;
 
+/// What the actor step's prior pulls the actor toward **[ours]**.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PriorTarget {
+    /// The action that repeats the pilot.
+    Pilot,
+    /// The batch's own prior actions (`Batch::prior`), which the training loop fills with the
+    /// privileged guide's action on each sampled state (`envsim::guide`); batches without
+    /// them fall back to the pilot.
+    Guide,
+}
+
 /// Which algorithm of the ablation study.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -118,6 +130,11 @@ pub struct LearnerConfig {
     /// the pilot (the TD3+BC form, with the pilot as the behaviour to stay near); 0 is the
     /// paper's `mean(Q_1)`.
     pub pilot_prior: f64,
+    /// What the prior pulls toward: the pilot's action (`"pilot"`, the default) or the
+    /// privileged guide's action on the sampled state (`"guide"`) **[ours]**. The guide reads
+    /// the critic's privileged state; the actor still sees only its own inputs, so it learns
+    /// to do from the latent what the guide does from the simulator's truth.
+    pub prior_target: PriorTarget,
     /// The pilot prior's weight at the end of its anneal **[ours]**; unset keeps `pilot_prior`
     /// for the whole run.
     pub pilot_prior_final: Option<f64>,
@@ -144,6 +161,7 @@ impl Default for LearnerConfig {
             fused_lstm: true,
             residual_actor: false,
             pilot_prior: 0.0,
+            prior_target: PriorTarget::Pilot,
             pilot_prior_final: None,
             pilot_prior_anneal: [0, 0],
         }

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
-use super::config::{DecoderTarget, SharedTd3Config, TargetLoss, Variant};
+use super::config::{DecoderTarget, PriorTarget, SharedTd3Config, TargetLoss, Variant};
 use super::policy::Policy;
 use super::polyak::{CollectParams, soft_update};
 use crate::rl::models::{
@@ -473,7 +473,11 @@ impl SharedTd3 {
         let normalised = w > 0.0 || self.config.learner.pilot_prior_final.is_some();
         let loss = if normalised {
             let scale = q1.clone().abs().mean().detach() + 1e-6;
-            let prior = crate::rl::models::pilot_action(batch.s_a.clone()).detach();
+            let prior = match (&batch.prior, self.config.learner.prior_target) {
+                (Some(p), PriorTarget::Guide) => p.clone(),
+                _ => crate::rl::models::pilot_action(batch.s_a.clone()),
+            }
+            .detach();
             q1.mean() / scale + (a - prior).powi_scalar(2).mean() * w
         } else {
             q1.mean()
@@ -765,6 +769,52 @@ pub(crate) mod tests {
         residual_cfg.learner.residual_actor = true;
         let residual = SharedTd3::new(residual_cfg, &device());
         assert!(gap(&residual, &b) < 0.05, "{}", gap(&residual, &b));
+    }
+
+    /// With the guide as the prior's target, a dominant prior pulls the actor onto the batch's
+    /// prior actions, not onto the pilot; a batch without them falls back to the pilot.
+    #[test]
+    fn a_guide_prior_pulls_the_actor_to_the_batch_prior() {
+        let cfg = SharedTd3Config::new()
+            .with_learner(LearnerConfig {
+                d_hidden: 8,
+                hidden: [16, 16],
+                seq_len: 4,
+                pilot_prior: 50.0,
+                prior_target: PriorTarget::Guide,
+                ..LearnerConfig::default()
+            })
+            .with_seed(5);
+        let mut b = batch(&cfg, 3);
+        let target = Tensor::<2>::from_data(
+            TensorData::new(
+                (0..6 * 7).map(|i| ((i % 7) as f32 - 3.0) / 4.0).collect(),
+                [6, 7],
+            ),
+            &device(),
+        );
+        b.prior = Some(target.clone());
+        let gap = |l: &SharedTd3, b: &Batch, to: Tensor<2>| {
+            let a = l.act(b.s_t.clone(), b.mask.clone(), b.s_a.clone());
+            scalar((a - to).abs().mean())
+        };
+        let mut l = SharedTd3::new(cfg.clone(), &device());
+        let before = gap(&l, &b, target.clone());
+        for _ in 0..150 {
+            l.actor_step(&b);
+        }
+        let after = gap(&l, &b, target.clone());
+        assert!(after < 0.5 * before, "gap {before} -> {after}");
+        // No prior actions in the batch: the pilot's.
+        let mut plain = b.clone();
+        plain.prior = None;
+        let pilot = crate::rl::models::pilot_action(plain.s_a.clone().inner());
+        let mut l = SharedTd3::new(cfg, &device());
+        let before = gap(&l, &plain, pilot.clone());
+        for _ in 0..150 {
+            l.actor_step(&plain);
+        }
+        assert!(gap(&l, &plain, pilot) < 0.5 * before);
     }
 
     #[test]

@@ -47,7 +47,8 @@ pub mod policy;
 pub mod polyak;
 
 pub use config::{
-    DecoderTarget, LearnerConfig, SharedTd3Config, TargetLoss, Variant, paper_decoder_targets,
+    DecoderTarget, LearnerConfig, PriorTarget, SharedTd3Config, TargetLoss, Variant,
+    paper_decoder_targets,
 };
 pub use learner::{ActorGradients, SharedTd3, UpdateStats, decoder_loss_fn};
 pub use persist::StateError;
