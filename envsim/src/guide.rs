@@ -7,12 +7,14 @@
 //! of the training envs, it shows the critics what helping looks like (off-policy data for
 //! TD3, whose target actions always come from the learned actor).
 //!
-//! Each step it chooses the command a perfectly informed pilot would give (fly over the goal,
-//! align with it, then descend on a landing or hold the inspection height) and outputs the
-//! action that makes the half-and-half blend with the pilot's stick equal that command. It
-//! shows green once the UAV is placed (the pilot then descends or requests the photo) and
-//! captures while a request is pending and the UAV is placed, or just before the pilot would
-//! give up.
+//! Each step it chooses the command a perfectly informed pilot would give (fly over the goal
+//! and align with it; on a landing, descend once placed; on an inspection, hold the
+//! inspection height once the pilot inspects) and outputs the action that makes the
+//! half-and-half blend with the pilot's stick equal that command. It captures when the pilot
+//! requests a photo, or while a request is pending once the UAV is placed, or just before the
+//! pilot would give up; it shows no lights. Measured in validation, holding the descent until
+//! placed or showing green when placed adds nothing to this, and a learned assistant copes
+//! better with fewer discrete decisions.
 
 use crate::config::EnvConfig;
 use crate::math::{Vec2, Vec3};
@@ -23,9 +25,6 @@ use crate::validation::Assistant;
 /// the goal.
 const PLACED_M: f32 = 0.08;
 const PLACED_YAW_DEG: f32 = 8.0;
-/// Within this horizontal distance (m) of a landing goal the guide holds the height until the
-/// UAV is placed.
-const NEAR_M: f32 = 0.5;
 /// Inspection height tolerance (m) and the UAV's speed limit (m/s) for a capture.
 const HEIGHT_TOL_M: f32 = 0.06;
 const STEADY_MPS: f32 = 0.15;
@@ -43,6 +42,8 @@ pub struct Guide {
     /// A pending request is captured at the latest this long after it was made (s), before
     /// the pilot gives up.
     capture_deadline_s: f32,
+    /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
+    reach_m: f32,
 }
 
 impl Guide {
@@ -59,7 +60,16 @@ impl Guide {
             touchdown_speed: p.touchdown_speed_mps,
             inspect_height: p.inspect_height_m,
             capture_deadline_s: (timeout_s - 2.0 * cfg.step_dt_s).max(0.0),
+            reach_m: f32::INFINITY,
         }
+    }
+
+    /// A guide that acts only within `reach_m` of the goal and repeats the pilot farther away:
+    /// what it does then depends only on what lies below the UAV and the pilot's stick, which
+    /// a learned assistant can see too.
+    pub fn with_reach(mut self, reach_m: f32) -> Self {
+        self.reach_m = reach_m;
+        self
     }
 
     /// The guide's action for one env's observation.
@@ -71,7 +81,7 @@ impl Guide {
     /// request (0 when none), the two things it reads.
     pub fn action_on(&self, c: &CriticState, pending_s: f32) -> AssistantAction {
         let pilot = c.pilot;
-        let off_lights = |velocity: Vec3, yaw_rate: f32, photo: bool| AssistantAction {
+        let no_lights = |velocity: Vec3, yaw_rate: f32, photo: bool| AssistantAction {
             velocity,
             yaw_rate,
             photo: if photo { 1.0 } else { -1.0 },
@@ -85,16 +95,16 @@ impl Guide {
             let aw = (2.0 * w - pilot.yaw_rate) / self.yaw_rate_scale;
             (Vec3::new(clamp(a.x), clamp(a.y), clamp(a.z)), clamp(aw))
         };
-        if c.goal_size.x <= 0.0 {
-            // No task: repeat the pilot.
-            let (v, w) = blend_to(pilot.velocity, pilot.yaw_rate);
-            return off_lights(v, w, false);
-        }
         let (s, co) = c.yaw.sin_cos();
         let b = c.goal_offset_body;
         let offset = Vec2::new(co * b.x - s * b.y, s * b.x + co * b.y);
         let height = -b.z;
         let dist = offset.length();
+        if c.goal_size.x <= 0.0 || dist > self.reach_m {
+            // No task, or out of reach: repeat the pilot, photo request included.
+            let (v, w) = blend_to(pilot.velocity, pilot.yaw_rate);
+            return no_lights(v, w, pilot.photo);
+        }
         let yaw_err = c.goal_relative_yaw;
         let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
         let mut v = offset * self.position_gain;
@@ -105,7 +115,6 @@ impl Guide {
             TaskKind::Land if placed => {
                 -(self.position_gain * height).clamp(self.touchdown_speed, self.vertical_speed)
             }
-            TaskKind::Land if dist < NEAR_M => 0.0,
             TaskKind::Inspect if c.objective == Objective::Inspecting => (self.position_gain
                 * (self.inspect_height - height))
                 .clamp(-self.vertical_speed, self.vertical_speed),
@@ -115,18 +124,13 @@ impl Guide {
         let (va, wa) = blend_to(Vec3::new(v.x, v.y, vz), w);
         let at_height = (height - self.inspect_height).abs() < HEIGHT_TOL_M;
         let steady = c.linear_velocity.length() < STEADY_MPS;
-        let ready = match c.task {
-            TaskKind::Land => placed,
-            TaskKind::Inspect => placed && at_height && steady,
-        };
         let pending = pending_s > 0.0 || pilot.photo;
         let photo = c.task == TaskKind::Inspect
             && pending
-            && (ready || pending_s >= self.capture_deadline_s);
-        AssistantAction {
-            green: if ready { 1.0 } else { -1.0 },
-            ..off_lights(va, wa, photo)
-        }
+            && (pilot.photo
+                || (placed && at_height && steady)
+                || pending_s >= self.capture_deadline_s);
+        no_lights(va, wa, photo)
     }
 }
 
@@ -198,5 +202,17 @@ mod tests {
         assert_eq!(v.z, 0.0);
         assert!(!a2.photo_on() && !a2.green_on());
         assert!(a.velocity.is_finite());
+        // Out of reach it repeats the pilot, as the mirror does.
+        c.pilot.velocity = Vec3::new(0.3, -0.2, 0.1);
+        c.pilot.photo = true;
+        let far = guide.clone().with_reach(0.1).action_on(&c, 0.0);
+        let mut o2 = o;
+        o2.actor.pilot = c.pilot;
+        let mirrored = crate::validation::Mirror::new(&cfg).act(&[o2])[0];
+        assert_eq!(far, mirrored);
+        assert_eq!(
+            guide.clone().with_reach(0.3).action_on(&c, 0.0),
+            guide.action_on(&c, 0.0)
+        );
     }
 }

@@ -227,6 +227,10 @@ pub struct BaselineArgs {
     /// reads the goal from the simulator): an upper reference for learned assistants.
     #[arg(long)]
     pub guide: bool,
+    /// With --guide: the guide acts only this close to the goal (m) and repeats the pilot
+    /// farther away (default: everywhere).
+    #[arg(long, value_name = "M", requires = "guide")]
+    pub guide_reach: Option<f32>,
 }
 
 #[derive(Debug, Args)]
@@ -468,7 +472,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Export(a) => commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.json.json),
         Command::Baseline(a) => {
             let env = a.config.env()?;
-            commands::baseline::run(&env, a.beta_step, a.out.as_deref(), a.guide, a.json.json)
+            commands::baseline::run(
+                &env,
+                a.beta_step,
+                a.out.as_deref(),
+                a.guide.then_some(a.guide_reach.unwrap_or(f32::INFINITY)),
+                a.json.json,
+            )
         }
         Command::Bench(BenchCommand::Env(a)) => {
             let env = a.config.env()?;

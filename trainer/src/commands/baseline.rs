@@ -33,7 +33,7 @@ pub fn run(
     env: &envsim::EnvConfig,
     beta_step: f32,
     out: Option<&std::path::Path>,
-    guide: bool,
+    guide_reach: Option<f32>,
     json: bool,
 ) -> anyhow::Result<()> {
     let protocol = Protocol::paper(protocol::betas(beta_step).map_err(bad_input)?);
@@ -55,8 +55,13 @@ pub fn run(
         report
     };
     let report = fly("baseline episodes", None)?;
-    let guided = if guide {
-        let mut g = envsim::guide::Guide::new(env);
+    let guided = if let Some(reach) = guide_reach {
+        if !(reach > 0.0) {
+            return Err(bad_input(format!(
+                "--guide-reach must be positive, got {reach}"
+            )));
+        }
+        let mut g = envsim::guide::Guide::new(env).with_reach(reach);
         Some(Figures::of(&fly("guided episodes", Some(&mut g))?))
     } else {
         None

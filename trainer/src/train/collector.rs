@@ -137,7 +137,7 @@ impl Collector {
         seed: u64,
         epoch: u64,
     ) -> anyhow::Result<Self> {
-        let guide = envsim::guide::Guide::new(&env);
+        let guide = ou_cfg.guide(&env);
         let vec = VecEnv::new(env, AutoReset::Off).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut c = Self {
             vec,

@@ -135,7 +135,9 @@ impl Default for ReplaySettings {
 /// privileged scripted guide (`envsim::guide`) instead of the actor, with the same noise on
 /// top: their transitions show the critics what helping the pilot looks like. TD3 learns off
 /// policy, so the critics' targets still take the learned actor's actions; evaluation always
-/// flies the actor alone.
+/// flies the actor alone. `guide_reach_m` limits the guide to that horizontal distance from
+/// the goal (it repeats the pilot farther away); unset, it acts everywhere. The same guide is
+/// the actor step's prior with `learner.prior_target = "guide"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -148,6 +150,7 @@ pub struct OuConfig {
     pub discrete_scale: f64,
     pub discrete_flip: f64,
     pub guide_envs: usize,
+    pub guide_reach_m: Option<f32>,
 }
 
 impl Default for OuConfig {
@@ -162,11 +165,21 @@ impl Default for OuConfig {
             discrete_scale: 1.0,
             discrete_flip: 0.0,
             guide_envs: 0,
+            guide_reach_m: None,
         }
     }
 }
 
 impl OuConfig {
+    /// The guide of guided envs and of the guide prior.
+    pub fn guide(&self, env: &envsim::EnvConfig) -> envsim::guide::Guide {
+        let g = envsim::guide::Guide::new(env);
+        match self.guide_reach_m {
+            Some(r) => g.with_reach(r),
+            None => g,
+        }
+    }
+
     /// The noise scale of epoch `epoch`.
     pub fn sigma_at(&self, epoch: u64) -> f64 {
         let e = i32::try_from(epoch).unwrap_or(i32::MAX);
@@ -317,6 +330,9 @@ impl TrainConfig {
                 "exploration.guide_envs",
                 &format!("must be at most env.num_envs ({})", self.env.num_envs),
             );
+        }
+        if o.guide_reach_m.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+            return err("exploration.guide_reach_m", "must be a positive number (m)");
         }
         if !(o.dt.is_finite() && o.dt > 0.0) {
             return err("exploration.dt", "must be a positive number");

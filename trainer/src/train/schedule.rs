@@ -192,7 +192,7 @@ impl Segment {
             guide: (cfg.learner.prior_target == crate::rl::shared_td3::PriorTarget::Guide).then(
                 || {
                     (
-                        envsim::guide::Guide::new(&cfg.env),
+                        cfg.exploration.guide(&cfg.env),
                         crate::records::Scales::from_env(&cfg.env),
                     )
                 },
