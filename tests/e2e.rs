@@ -157,3 +157,38 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
     assert_eq!(zero["unassisted_landing_success"], base["landing_success"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The committed assistant helps the pilot: on a coarse grid of the protocol (11 betas), its
+/// landing success is at least 10 points above the pilot alone's and its inspection success
+/// above the pilot's, both flights measured in the same command (the full protocol's figures
+/// are in docs/calibration.md).
+#[test]
+fn the_committed_assistant_beats_the_pilot_alone() {
+    let dir = scratch("assistant");
+    let assistant = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/assistant");
+    let out = trainer(&[
+        "eval",
+        assistant.to_str().unwrap(),
+        "--beta-step",
+        "0.1",
+        "--out",
+        dir.join("eval").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = last_json(&out);
+    let f = |k: &str| j[k].as_f64().unwrap();
+    assert_eq!(j["variant"], "shared-td3");
+    assert!(
+        f("landing_success") >= f("unassisted_landing_success") + 0.10,
+        "{j}"
+    );
+    assert!(
+        f("inspection_success") >= f("unassisted_inspection_success"),
+        "{j}"
+    );
+}
