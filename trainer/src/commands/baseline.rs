@@ -56,7 +56,7 @@ pub fn run(
     };
     let report = fly("baseline episodes", None)?;
     let guided = if let Some(reach) = guide_reach {
-        if !(reach > 0.0) {
+        if reach.is_nan() || reach <= 0.0 {
             return Err(bad_input(format!(
                 "--guide-reach must be positive, got {reach}"
             )));

@@ -433,6 +433,12 @@ mod tests {
         let mut c = TrainConfig::default();
         c.env.num_envs = 0;
         assert!(c.validate().unwrap_err().0.starts_with("env."));
+        let mut c = TrainConfig::default();
+        c.exploration.guide_envs = c.env.num_envs + 1;
+        assert_eq!(c.validate().unwrap_err().0, "exploration.guide_envs");
+        let mut c = TrainConfig::default();
+        c.exploration.guide_reach_m = Some(-1.0);
+        assert_eq!(c.validate().unwrap_err().0, "exploration.guide_reach_m");
     }
 
     #[test]
