@@ -29,6 +29,8 @@ const PLACED_YAW_DEG: f32 = 8.0;
 const HEIGHT_TOL_M: f32 = 0.06;
 const STEADY_MPS: f32 = 0.15;
 
+/// The guide, its gains and speeds taken from the pilot's config so that its command is the
+/// one the pilot itself would give with a perfect goal estimate.
 #[derive(Clone, Debug)]
 pub struct Guide {
     speed_scale: f32,
