@@ -155,6 +155,15 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
     let zero = with(&["eval", "--assistant", "zero", "--out", &d("zero")]);
     assert_eq!(zero["inspection_success"], 0.0, "no photo, no inspection");
     assert_eq!(zero["unassisted_landing_success"], base["landing_success"]);
+
+    // The privileged guide: the upper reference, far above the pilot alone.
+    let guide = with(&["eval", "--assistant", "guide", "--out", &d("guide")]);
+    assert!(guide["landing_success"].as_f64().unwrap() >= 0.9, "{guide}");
+    assert!(
+        guide["inspection_success"].as_f64().unwrap() >= 0.9,
+        "{guide}"
+    );
+    assert_eq!(guide["unassisted_landing_success"], base["landing_success"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

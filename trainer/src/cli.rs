@@ -149,6 +149,9 @@ pub enum AssistantArg {
     Mirror,
     /// No motion, no lights, no photo: what blending alone costs the pilot.
     Zero,
+    /// The privileged scripted guide (it reads the goal from the simulator): what an assistant
+    /// can add.
+    Guide,
 }
 
 /// `trainer eval --help`'s definitions of the figures (docs/evaluation.md has them in full).
@@ -171,7 +174,7 @@ Averages are means over betas (betas where a figure is undefined are left out)."
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// A run directory of `trainer train` or an exported assistant (`trainer export`);
-    /// optional for `--assistant none|mirror|zero` (then `--config` gives the env).
+    /// optional for `--assistant none|mirror|zero|guide` (then `--config` gives the env).
     pub target: Option<PathBuf>,
     /// Who flies beside the pilot.
     #[arg(long, value_enum, default_value_t = AssistantArg::Policy)]
@@ -457,6 +460,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 AssistantArg::None => AssistantChoice::Reference(Reference::None),
                 AssistantArg::Mirror => AssistantChoice::Reference(Reference::Mirror),
                 AssistantArg::Zero => AssistantChoice::Reference(Reference::Zero),
+                AssistantArg::Guide => AssistantChoice::Reference(Reference::Guide),
             };
             commands::eval::run(&commands::eval::EvalRequest {
                 target: a.target,

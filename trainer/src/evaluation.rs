@@ -39,6 +39,9 @@ pub enum Reference {
     Mirror,
     /// No motion, no lights, no photo ([`validation::Zero`]).
     Zero,
+    /// The privileged scripted guide ([`envsim::guide::Guide`]), acting everywhere: the upper
+    /// reference.
+    Guide,
 }
 
 impl Reference {
@@ -47,6 +50,7 @@ impl Reference {
             Reference::None => "none",
             Reference::Mirror => "mirror",
             Reference::Zero => "zero",
+            Reference::Guide => "guide",
         }
     }
 }
@@ -207,6 +211,12 @@ pub fn evaluate(
             fly(env, protocol, Some(&mut Mirror::new(env)), &mut tick)?
         }
         Flier::Reference(Reference::Zero) => fly(env, protocol, Some(&mut Zero), &mut tick)?,
+        Flier::Reference(Reference::Guide) => fly(
+            env,
+            protocol,
+            Some(&mut envsim::guide::Guide::new(env)),
+            &mut tick,
+        )?,
     };
     Ok(Evaluation {
         assisted,

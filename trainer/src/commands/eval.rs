@@ -3,7 +3,7 @@
 //! config and seeds: once with an assistant beside the simulated pilot, once by the pilot
 //! alone. The assistant is a trained policy (TARGET a run directory: a checkpoint's actor; or
 //! an exported assistant) acting deterministically on the training perception, or a reference
-//! (`--assistant none|mirror|zero`). The figures are defined in `envsim::validation`.
+//! (`--assistant none|mirror|zero|guide`). The figures are defined in `envsim::validation`.
 //!
 //! Outputs, in `--out` (default `RUN_DIR/eval/<step>-<assistant>/`, else
 //! `runs/eval/<name>-<assistant>/`): `assisted.csv` and `unassisted.csv` (one row per beta, the
@@ -75,7 +75,7 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
         if policy {
             return Err(bad_input(
                 "trainer eval needs a run directory or an exported assistant to fly its policy \
-                 (or --assistant none|mirror|zero with --config)",
+                 (or --assistant none|mirror|zero|guide with --config)",
             ));
         }
         let env = crate::config::load_env(req.config.as_deref(), &req.overrides)?;
