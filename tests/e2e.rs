@@ -200,4 +200,5 @@ fn the_committed_assistant_beats_the_pilot_alone() {
         f("inspection_success") >= f("unassisted_inspection_success"),
         "{j}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -100,6 +100,9 @@ impl Guide {
         let (s, co) = c.yaw.sin_cos();
         let b = c.goal_offset_body;
         let offset = Vec2::new(co * b.x - s * b.y, s * b.x + co * b.y);
+        // The body's height above the goal's top. The pilot measures its inspection height
+        // from the feet, so the guide inspects `uav.foot_drop()` (0.135 m) lower than the
+        // pilot would: a tighter view, which the guide's placement affords.
         let height = -b.z;
         let dist = offset.length();
         if c.goal_size.x <= 0.0 || dist > self.reach_m {

@@ -83,7 +83,10 @@ pub fn action_record(a: &AssistantAction) -> [f32; AssistantAction::DIM] {
 pub fn guide_actions(guide: &envsim::guide::Guide, hb: &HostBatch, s: Scales) -> Vec<f32> {
     let d_y = hb.y.len() / hb.batch.max(1);
     let d_c = hb.s_c.len() / hb.batch.max(1);
-    debug_assert!(d_y == DecoderTargets::DIM && d_c == CRITIC_DIM);
+    assert!(
+        d_y == DecoderTargets::DIM && d_c == CRITIC_DIM,
+        "the guide prior needs the full s_C and y records"
+    );
     let mut out = vec![0.0; hb.batch * AssistantAction::DIM];
     for (row, o) in out.chunks_exact_mut(AssistantAction::DIM).enumerate() {
         let c = CriticState::read_from(&hb.s_c[row * d_c..], s.speed, s.yaw_rate);

@@ -36,6 +36,13 @@ pub fn run(
     guide_reach: Option<f32>,
     json: bool,
 ) -> anyhow::Result<()> {
+    if let Some(reach) = guide_reach
+        && (reach.is_nan() || reach <= 0.0)
+    {
+        return Err(bad_input(format!(
+            "--guide-reach must be positive, got {reach}"
+        )));
+    }
     let protocol = Protocol::paper(protocol::betas(beta_step).map_err(bad_input)?);
     tracing::info!(
         "validation protocol: {} missions x {} betas on {} envs",
@@ -56,11 +63,6 @@ pub fn run(
     };
     let report = fly("baseline episodes", None)?;
     let guided = if let Some(reach) = guide_reach {
-        if reach.is_nan() || reach <= 0.0 {
-            return Err(bad_input(format!(
-                "--guide-reach must be positive, got {reach}"
-            )));
-        }
         let mut g = envsim::guide::Guide::new(env).with_reach(reach);
         Some(Figures::of(&fly("guided episodes", Some(&mut g))?))
     } else {

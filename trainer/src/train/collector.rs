@@ -287,7 +287,13 @@ impl Collector {
                 cost: res.cost,
                 data,
             });
-            if let Some(e) = &res.info.episode {
+            // The epoch's success figures are the actor's: guided envs' episodes stay out.
+            if let Some(e) = res
+                .info
+                .episode
+                .as_ref()
+                .filter(|_| i >= self.ou_cfg.guide_envs)
+            {
                 s.stats.add_episode(e);
             }
             s.obs[i] = res.obs;

@@ -135,7 +135,8 @@ impl Default for ReplaySettings {
 /// privileged scripted guide (`envsim::guide`) instead of the actor, with the same noise on
 /// top: their transitions show the critics what helping the pilot looks like. TD3 learns off
 /// policy, so the critics' targets still take the learned actor's actions; evaluation always
-/// flies the actor alone. `guide_reach_m` limits the guide to that horizontal distance from
+/// flies the actor alone, and the guided envs' episodes stay out of the epoch's success
+/// figures (`train/epoch`). `guide_reach_m` limits the guide to that horizontal distance from
 /// the goal (it repeats the pilot farther away); unset, it acts everywhere. The same guide is
 /// the actor step's prior with `learner.prior_target = "guide"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -331,6 +332,15 @@ impl TrainConfig {
                 &format!("must be at most env.num_envs ({})", self.env.num_envs),
             );
         }
+        if self.learner.prior_target == crate::rl::shared_td3::PriorTarget::Guide
+            && self.learner.pilot_prior == 0.0
+            && self.learner.pilot_prior_final.is_none_or(|w| w == 0.0)
+        {
+            return err(
+                "learner.prior_target",
+                "\"guide\" needs a prior weight: set learner.pilot_prior > 0",
+            );
+        }
         if o.guide_reach_m.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
             return err("exploration.guide_reach_m", "must be a positive number (m)");
         }
@@ -439,6 +449,9 @@ mod tests {
         let mut c = TrainConfig::default();
         c.exploration.guide_reach_m = Some(-1.0);
         assert_eq!(c.validate().unwrap_err().0, "exploration.guide_reach_m");
+        let mut c = TrainConfig::default();
+        c.learner.prior_target = crate::rl::shared_td3::PriorTarget::Guide;
+        assert_eq!(c.validate().unwrap_err().0, "learner.prior_target");
     }
 
     #[test]
