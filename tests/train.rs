@@ -434,6 +434,38 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
     assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
 }
 
+/// Guided envs and the guide prior keep the run deterministic: a 2-epoch guided run given a
+/// third epoch equals the 3-epoch guided run, and the guide changes what is learned.
+#[test]
+fn a_guided_run_resumes_as_if_it_had_run_at_once() {
+    if !slow("a_guided_run_resumes_as_if_it_had_run_at_once") {
+        return;
+    }
+    let guided = [
+        "exploration.guide_envs=2",
+        "exploration.guide_reach_m=0.6",
+        "learner.prior_target=\"guide\"",
+        "learner.pilot_prior=2.0",
+    ];
+    let whole = run_ok(&smoke(&scratch("guided-whole"), &guided));
+    assert_eq!(whole["epochs_collected"], 3);
+    let (_, plain) = reference();
+    assert_ne!(whole["parameters_crc32"], plain["parameters_crc32"]);
+    assert_ne!(whole["replay_crc32"], plain["replay_crc32"]);
+    let dir = scratch("guided-extend");
+    let two: Vec<&str> = guided.iter().copied().chain(["run.epochs=2"]).collect();
+    run_ok(&smoke(&dir, &two));
+    let args = [
+        "resume",
+        dir.to_str().unwrap(),
+        "--json",
+        "--set",
+        "run.epochs=3",
+    ];
+    let extended = run_ok(&args.map(String::from));
+    assert_same_result(&extended, &whole);
+}
+
 #[test]
 fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
     if !slow("a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once") {
