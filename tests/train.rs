@@ -67,6 +67,18 @@ fn deterministic_files(dir: &Path) -> Vec<(String, u32)> {
         .collect()
 }
 
+/// `trainer resume DIR --json --set run.epochs=3`, which must succeed; its JSON line.
+fn resume_to_three_epochs(dir: &Path) -> serde_json::Value {
+    let args = [
+        "resume",
+        dir.to_str().unwrap(),
+        "--json",
+        "--set",
+        "run.epochs=3",
+    ];
+    run_ok(&args.map(String::from))
+}
+
 fn assert_same_result(a: &serde_json::Value, b: &serde_json::Value) {
     for key in [
         "parameters_crc32",
@@ -338,14 +350,7 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
     // A finished 2-epoch overlapped run given a third epoch equals the 3-epoch run too.
     let dir = scratch("overlapped-extend");
     run_ok(&smoke(&dir, &["run.mode=\"overlapped\"", "run.epochs=2"]));
-    let args = [
-        "resume",
-        dir.to_str().unwrap(),
-        "--json",
-        "--set",
-        "run.epochs=3",
-    ];
-    let extended = run_ok(&args.map(String::from));
+    let extended = resume_to_three_epochs(&dir);
     assert_eq!(extended["epochs_collected"], 3);
     assert_same_result(&extended, &whole);
 }
@@ -455,14 +460,7 @@ fn a_guided_run_resumes_as_if_it_had_run_at_once() {
     let dir = scratch("guided-extend");
     let two: Vec<&str> = guided.iter().copied().chain(["run.epochs=2"]).collect();
     run_ok(&smoke(&dir, &two));
-    let args = [
-        "resume",
-        dir.to_str().unwrap(),
-        "--json",
-        "--set",
-        "run.epochs=3",
-    ];
-    let extended = run_ok(&args.map(String::from));
+    let extended = resume_to_three_epochs(&dir);
     assert_same_result(&extended, &whole);
 }
 
@@ -478,16 +476,7 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
     let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "learner.lr=0.1"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("may change only"), "{}", stderr(&out));
-    let j = run_ok(
-        &[
-            "resume",
-            dir.to_str().unwrap(),
-            "--json",
-            "--set",
-            "run.epochs=3",
-        ]
-        .map(String::from),
-    );
+    let j = resume_to_three_epochs(&dir);
     assert_same_result(&j, ref_json);
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     assert!(cfg.contains("epochs = 3"), "{cfg}");

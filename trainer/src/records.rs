@@ -81,16 +81,14 @@ pub fn action_record(a: &AssistantAction) -> [f32; AssistantAction::DIM] {
 /// The privileged guide's action on every row of a sampled batch, `[batch, 7]`, read from
 /// each row's `s_C` and `y` (the actor step's prior with `learner.prior_target = "guide"`).
 pub fn guide_actions(guide: &envsim::guide::Guide, hb: &HostBatch, s: Scales) -> Vec<f32> {
-    let d_y = hb.y.len() / hb.batch.max(1);
-    let d_c = hb.s_c.len() / hb.batch.max(1);
     assert!(
-        d_y == DecoderTargets::DIM && d_c == CRITIC_DIM,
+        hb.s_c.len() == hb.batch * CRITIC_DIM && hb.y.len() == hb.batch * DecoderTargets::DIM,
         "the guide prior needs the full s_C and y records"
     );
     let mut out = vec![0.0; hb.batch * AssistantAction::DIM];
     for (row, o) in out.chunks_exact_mut(AssistantAction::DIM).enumerate() {
-        let c = CriticState::read_from(&hb.s_c[row * d_c..], s.speed, s.yaw_rate);
-        let pending_s = hb.y[row * d_y + DecoderTargets::OCT];
+        let c = CriticState::read_from(&hb.s_c[row * CRITIC_DIM..], s.speed, s.yaw_rate);
+        let pending_s = hb.y[row * DecoderTargets::DIM + DecoderTargets::OCT];
         guide.action_on(&c, pending_s).write_to(o);
     }
     out
