@@ -200,5 +200,177 @@ fn the_committed_assistant_beats_the_pilot_alone() {
         f("inspection_success") >= f("unassisted_inspection_success"),
         "{j}"
     );
+    // Intervals, skill bands, failure causes and lights, and the pairing with the pilot alone.
+    for k in ["landing_success_ci", "unassisted_inspection_success_ci"] {
+        let ci = j[k].as_array().unwrap_or_else(|| panic!("{k} in {j}"));
+        assert!(
+            ci[0].as_f64().unwrap() <= ci[1].as_f64().unwrap(),
+            "{k}: {j}"
+        );
+    }
+    let lo = j["landing_success_ci"][0].as_f64().unwrap();
+    let hi = j["landing_success_ci"][1].as_f64().unwrap();
+    assert!(
+        lo <= f("landing_success") && f("landing_success") <= hi,
+        "{j}"
+    );
+    let bands: Vec<&str> = j["bands"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["band"].as_str().unwrap())
+        .collect();
+    assert_eq!(bands, ["novice", "intermediate", "skilled"]);
+    for flight in ["assisted", "unassisted"] {
+        for kind in ["landing", "inspection"] {
+            let k = &j[flight][kind];
+            let failed: u64 = k["failures"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_u64().unwrap())
+                .sum();
+            assert_eq!(
+                failed,
+                k["tasks"].as_u64().unwrap() - k["successes"].as_u64().unwrap(),
+                "{flight} {kind}: {k}"
+            );
+            assert!(k["lights"]["steps"].as_u64().unwrap() > 0, "{k}");
+        }
+    }
+    let paired = &j["vs_unassisted"]["landing"];
+    assert!(paired["mcnemar_p"].as_f64().unwrap() <= 1.0, "{paired}");
+    for file in ["bands.csv", "failures.csv", "lights.png", "failures.png"] {
+        assert!(dir.join("eval").join(file).is_file(), "{file}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Copies the committed assistant into `to`.
+fn copy_assistant(to: &std::path::Path) {
+    let from = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/assistant");
+    for rel in [
+        "assistant.json",
+        "config.toml",
+        "manifest.json",
+        "policy_actor.bpk",
+        "policy_encoder.bpk",
+        "encoder/encoder.bpk",
+        "encoder/encoder.json",
+    ] {
+        let dst = to.join(rel);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        std::fs::copy(from.join(rel), dst).unwrap();
+    }
+}
+
+/// An exported assistant is flown only as its manifest describes it: a flipped byte, a
+/// truncated file or a missing manifest is bad input naming the file, before anything flies.
+#[test]
+fn a_corrupt_exported_assistant_is_refused_naming_the_file() {
+    let dir = scratch("corrupt-assistant");
+    let eval = |a: &std::path::Path| {
+        trainer(&[
+            "eval",
+            a.to_str().unwrap(),
+            "--beta-step",
+            "1",
+            "--out",
+            dir.join("eval").to_str().unwrap(),
+        ])
+    };
+    for (case, file) in [
+        ("flip", "policy_actor.bpk"),
+        ("truncate", "encoder/encoder.bpk"),
+        ("truncate", "config.toml"),
+    ] {
+        let a = dir.join(format!("{case}-{}", file.replace('/', "-")));
+        copy_assistant(&a);
+        let path = a.join(file);
+        let mut bytes = std::fs::read(&path).unwrap();
+        match case {
+            "flip" => {
+                let i = bytes.len() / 2;
+                bytes[i] ^= 0x01;
+            }
+            _ => bytes.truncate(bytes.len() - 1),
+        }
+        std::fs::write(&path, bytes).unwrap();
+        let out = eval(&a);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{case} {file}: {err}");
+        assert!(err.contains(file), "{case} {file}: {err}");
+    }
+    let a = dir.join("no-manifest");
+    copy_assistant(&a);
+    std::fs::remove_file(a.join("manifest.json")).unwrap();
+    let out = eval(&a);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("manifest"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The pilots' feedback types, hidden lights and more pilot seeds: each flag reaches the
+/// pilots (the summary says how they were set up), more seeds fly more tasks, and two
+/// assistants flown on the same pilots pair task by task.
+#[test]
+fn eval_flies_other_pilots_and_pairs_two_assistants() {
+    let dir = scratch("eval-pilots");
+    let run = |args: &[&str], name: &str| {
+        let out_dir = dir.join(name);
+        let mut all = vec!["eval", "--beta-step", "0.5", "--json", "--out"];
+        all.push(out_dir.to_str().unwrap());
+        all.extend_from_slice(args);
+        let out = trainer(&all);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        last_json(&out)
+    };
+    let base = run(&["--assistant", "guide"], "guide");
+    assert_eq!(base["pilots"]["feedback"], "may-react");
+    assert_eq!(base["pilots"]["lights"], "shown");
+    let needs = run(&["--assistant", "guide", "--feedback", "needs-green"], "ng");
+    assert_eq!(needs["pilots"]["feedback"], "needs-green");
+    // The pilot alone never lands when it needs green, with no assistant to show it.
+    assert_eq!(needs["unassisted_landing_success"], 0.0, "{needs}");
+    let mixed = run(&["--assistant", "mirror", "--feedback", "mixed"], "mixed");
+    assert_eq!(mixed["pilots"]["feedback"], "mixed");
+    let hidden = run(&["--assistant", "guide", "--lights", "hidden"], "hidden");
+    assert_eq!(hidden["pilots"]["lights"], "hidden");
+    let three = run(
+        &[
+            "--assistant",
+            "guide",
+            "--pilot-seeds",
+            "3",
+            "--against",
+            "zero",
+        ],
+        "three",
+    );
+    assert_eq!(three["pilots"]["pilot_seeds"], 3);
+    assert_eq!(three["episodes"], 3 * base["episodes"].as_u64().unwrap());
+    assert_eq!(three["assisted"]["landing"]["tasks"], 3 * 3 * 6);
+    let a = &three["against"];
+    assert_eq!(a["assistant"], "zero");
+    let p = &a["paired"]["inspection"];
+    // The zero assistant never captures: every inspection the guide gets is the guide's alone.
+    assert_eq!(p["second_only"], 0, "{p}");
+    assert_eq!(p["both"], 0, "{p}");
+    assert!(p["mcnemar_p"].as_f64().unwrap() < 0.05, "{p}");
+    for bad in [
+        vec!["--assistant", "zero", "--pilot-seeds", "0"],
+        vec!["--assistant", "zero", "--feedback", "sometimes"],
+        vec!["--assistant", "zero", "--against", "/nonexistent/assistant"],
+    ] {
+        let mut all = vec!["eval", "--beta-step", "0.5"];
+        all.extend(bad.iter());
+        let out = trainer(&all);
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -28,6 +28,8 @@ const APPLICATION: &[&str] = &[
     "logging",
     "plot",
     "evaluation",
+    "runtime",
+    "assistant",
 ];
 
 /// Every `.rs` file under `dir`.

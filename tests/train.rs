@@ -566,6 +566,33 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
     );
     assert_eq!(a["assisted"], e["assisted"]);
     assert_eq!(a["iteration"], e["iteration"]);
+    // An export never overwrites an assistant unless asked to, and never leaves half of one.
+    let again = trainer(&["export", run, "--out", exported.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2), "{}", stderr(&again));
+    assert!(stderr(&again).contains("--force"), "{}", stderr(&again));
+    let manifest = exported.join("manifest.json");
+    let before = std::fs::read(&manifest).unwrap();
+    run_ok(
+        &[
+            "export",
+            run,
+            "--out",
+            exported.to_str().unwrap(),
+            "--force",
+        ]
+        .map(String::from),
+    );
+    assert_eq!(
+        std::fs::read(&manifest).unwrap(),
+        before,
+        "the same checkpoint, the same files"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(exported.parent().unwrap())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
     assert_eq!(
         assisted,
         std::fs::read_to_string(out2.join("assisted.csv")).unwrap()

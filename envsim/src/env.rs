@@ -56,6 +56,57 @@ pub struct TaskOutcome {
     pub request_to_capture_steps: Option<u32>,
     /// The inspection ended because the pilot gave up waiting for a capture.
     pub timed_out: bool,
+    /// Why the task failed (`None` for a success).
+    #[serde(default)]
+    pub failure: Option<FailureCause>,
+}
+
+/// Why a task failed: the first of its success conditions that it missed, in the order they
+/// are checked (the goal platform, the position on it, the yaw; for tasks that did not end
+/// with a landing or a capture: why not).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureCause {
+    /// Came to rest on, or captured over, a platform other than the goal.
+    WrongPlatform,
+    /// Came to rest with fewer than four feet on the goal, or captured without the goal's four
+    /// corners in view.
+    Position,
+    /// Landed or captured with the yaw error beyond the threshold.
+    Yaw,
+    /// A landing still open at the time limit with the UAV touching down, never at rest.
+    NotAtRest,
+    /// Still open at the episode's time limit, or never reached.
+    TimeLimit,
+    /// The pilot gave up waiting for a capture of its request.
+    GaveUp,
+    /// An inspection still open at the time limit that the pilot never requested.
+    NeverRequested,
+}
+
+impl FailureCause {
+    /// Every cause, in the order of [`FailureCause::name`]'s columns.
+    pub const ALL: [FailureCause; 7] = [
+        FailureCause::WrongPlatform,
+        FailureCause::Position,
+        FailureCause::Yaw,
+        FailureCause::NotAtRest,
+        FailureCause::TimeLimit,
+        FailureCause::GaveUp,
+        FailureCause::NeverRequested,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureCause::WrongPlatform => "wrong_platform",
+            FailureCause::Position => "position",
+            FailureCause::Yaw => "yaw",
+            FailureCause::NotAtRest => "not_at_rest",
+            FailureCause::TimeLimit => "time_limit",
+            FailureCause::GaveUp => "gave_up",
+            FailureCause::NeverRequested => "never_requested",
+        }
+    }
 }
 
 /// Per-step extras (Gymnasium's `info`).
@@ -77,6 +128,20 @@ pub struct StepInfo {
     pub final_observation: Option<Box<Observation>>,
     /// Totals of the episode that ended this step.
     pub episode: Option<EpisodeSummary>,
+    /// The kind of the task the step was flown for (`None` once the mission is over).
+    #[serde(default)]
+    pub task: Option<TaskKind>,
+    /// After the step the UAV is within the task's success tolerance of its goal
+    /// ([`EnvState::placed`]).
+    #[serde(default)]
+    pub placed: bool,
+    /// After the step the pilot heads for a platform that is not its goal
+    /// ([`EnvState::misdirected`]).
+    #[serde(default)]
+    pub misdirected: bool,
+    /// The task still open when the episode hit its time limit, and why it failed.
+    #[serde(default)]
+    pub cut_off: Option<(TaskKind, FailureCause)>,
 }
 
 /// Totals of one episode.
@@ -167,6 +232,9 @@ pub struct TaskEvents {
     pub landing: Option<bool>,
     /// Steps since the photo request still pending after this step.
     pub pending_request_steps: Option<u32>,
+    /// After the step: the UAV is placed for the task, the pilot heads for another platform.
+    pub placed: bool,
+    pub misdirected: bool,
 }
 
 /// Whether the episode is over after stage `mission`.
@@ -176,6 +244,8 @@ pub struct Ending {
     pub terminated: bool,
     /// The episode hit the time limit.
     pub truncated: bool,
+    /// The task the time limit cut off, and why it failed.
+    pub cut_off: Option<(TaskKind, FailureCause)>,
 }
 
 impl EnvState {
@@ -372,7 +442,10 @@ impl EnvState {
             });
             if requested && let (Some(t), Some(g)) = (task, goal) {
                 let waited = step_now - 1 - self.pending_since.unwrap();
-                outcome = Some(self.outcome(cfg, t, &g, &pose, success, Some(waited), false));
+                let mut o = self.outcome(cfg, t, &g, &pose, success, Some(waited), false);
+                o.failure = (!success)
+                    .then(|| self.miss(t, &pose, || !rig.corners_visible(&pose, &g), yaw_thr));
+                outcome = Some(o);
             }
         }
         if outcome.is_none()
@@ -380,7 +453,9 @@ impl EnvState {
             && step_now - since >= cfg.pilot.photo_timeout_steps
             && let (Some(t), Some(g)) = (task, self.goal().copied())
         {
-            outcome = Some(self.outcome(cfg, t, &g, &pose, false, None, true));
+            let mut o = self.outcome(cfg, t, &g, &pose, false, None, true);
+            o.failure = Some(FailureCause::GaveUp);
+            outcome = Some(o);
         }
         let resting = s.linear_velocity.length() < cfg.controller.rest_speed
             && s.angular_velocity.z.abs() < cfg.controller.rest_yaw_rate
@@ -396,7 +471,10 @@ impl EnvState {
                         && s.feet_on_goal == 4
                         && yaw_error(&g).abs() <= yaw_thr;
                     landing = Some(success);
-                    outcome = Some(self.outcome(cfg, t, &g, &pose, success, None, false));
+                    let mut o = self.outcome(cfg, t, &g, &pose, success, None, false);
+                    o.failure =
+                        (!success).then(|| self.miss(t, &pose, || s.feet_on_goal < 4, yaw_thr));
+                    outcome = Some(o);
                 }
                 // Coming to rest during an inspection is a failed landing (the pilot did not
                 // intend to land), but the inspection goes on.
@@ -407,6 +485,10 @@ impl EnvState {
         if outcome.is_some() {
             self.pending_since = None;
         }
+        let (placed, misdirected) = match (task, self.goal().copied()) {
+            (Some(t), Some(g)) => (self.placed(cfg, rig, t, &g, &pose), self.misdirected(t)),
+            _ => (false, false),
+        };
         TaskEvents {
             task,
             pilot: applied_pilot,
@@ -414,6 +496,73 @@ impl EnvState {
             capture,
             landing,
             pending_request_steps: self.pending_since.map(|since| step_now - 1 - since),
+            placed,
+            misdirected,
+        }
+    }
+
+    /// Whether the UAV at `pose` is within task `t`'s success tolerance of its goal `g`: yaw
+    /// within the threshold and, for an inspection, the goal's four corners in view (a capture
+    /// now would succeed); for a landing, all four feet above the goal's top (a descent now
+    /// would land on it).
+    pub fn placed(
+        &self,
+        cfg: &EnvConfig,
+        rig: &CameraRig,
+        t: Task,
+        g: &Platform,
+        pose: &UavPose,
+    ) -> bool {
+        if wrap_angle(pose.yaw - g.yaw).abs() > cfg.yaw_threshold_deg.to_radians() {
+            return false;
+        }
+        match t.kind {
+            TaskKind::Inspect => rig.corners_visible(pose, g),
+            TaskKind::Land => {
+                let u = &cfg.uav;
+                [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+                    .iter()
+                    .all(|&(sx, sy)| {
+                        let foot = pose.to_env(Vec3::new(sx * u.leg_x_m, sy * u.leg_y_m, 0.0));
+                        g.contains_xy(Vec2::new(foot.x, foot.y), 0.0)
+                    })
+            }
+        }
+    }
+
+    /// Whether the pilot heads for a platform other than task `t`'s goal: the platform nearest
+    /// to its goal estimate is another.
+    pub fn misdirected(&self, t: Task) -> bool {
+        self.scene
+            .nearest_platform(self.pilot.estimate.position)
+            .is_some_and(|i| i != t.platform)
+    }
+
+    /// The first success condition that a failed landing or capture of task `t` at `pose`
+    /// missed: the platform under the UAV, then `position_missed`, then the yaw.
+    fn miss(
+        &self,
+        t: Task,
+        pose: &UavPose,
+        position_missed: impl FnOnce() -> bool,
+        yaw_threshold: f32,
+    ) -> FailureCause {
+        let xy = Vec2::new(pose.position.x, pose.position.y);
+        let goal_yaw = self.scene.platforms[t.platform].yaw;
+        if self
+            .scene
+            .platform_under(xy)
+            .is_some_and(|i| i != t.platform)
+        {
+            FailureCause::WrongPlatform
+        } else if position_missed() {
+            FailureCause::Position
+        } else if wrap_angle(pose.yaw - goal_yaw).abs() > yaw_threshold {
+            FailureCause::Yaw
+        } else {
+            // Every geometric condition held: the pilot did not mean it (a landing the pilot
+            // did not intend); counted with the position, the condition the assistant controls.
+            FailureCause::Position
         }
     }
 
@@ -483,9 +632,24 @@ impl EnvState {
         }
         let truncated = !terminated && self.step >= cfg.max_steps;
         self.done = terminated || truncated;
+        let cut_off = if truncated {
+            self.task().map(|t| {
+                let cause = match t.kind {
+                    TaskKind::Land if s.feet_touching > 0 => FailureCause::NotAtRest,
+                    TaskKind::Inspect if self.tracker.pilot_requests == 0 => {
+                        FailureCause::NeverRequested
+                    }
+                    _ => FailureCause::TimeLimit,
+                };
+                (t.kind, cause)
+            })
+        } else {
+            None
+        };
         Ending {
             terminated,
             truncated,
+            cut_off,
         }
     }
 
@@ -499,8 +663,8 @@ impl EnvState {
             velocity: s.linear_velocity,
             height_above_goal: self.height_above_goal(cfg, s.pose.position),
             assistant: assistant_cmd.map(|a| (a.velocity, a.yaw_rate)),
-            red_shown: assistant_cmd.is_some_and(|a| a.red),
-            green_shown: assistant_cmd.is_some_and(|a| a.green),
+            red_shown: cfg.pilot.sees_lights && assistant_cmd.is_some_and(|a| a.red),
+            green_shown: cfg.pilot.sees_lights && assistant_cmd.is_some_and(|a| a.green),
             request_pending: self.pending_since.is_some(),
         };
         self.prev_pilot = self.pilot_action;
@@ -536,6 +700,10 @@ impl EnvState {
                 inactive: false,
                 final_observation: None,
                 episode: self.done.then_some(self.summary),
+                task: events.task.map(|t| t.kind),
+                placed: events.placed,
+                misdirected: events.misdirected,
+                cut_off: ending.cut_off,
             },
         }
     }
@@ -564,6 +732,7 @@ impl EnvState {
             assistant_captures: self.tracker.captures,
             request_to_capture_steps,
             timed_out,
+            failure: None,
         }
     }
 

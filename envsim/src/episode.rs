@@ -77,7 +77,7 @@ impl EpisodeSpec {
             beta,
             0.5,
             0.5,
-            Some(cfg.pilot.validation_feedback),
+            cfg.pilot.validation_feedback.fixed(),
             pilot_det_seed,
         );
         Self {

@@ -22,6 +22,7 @@ pub mod math;
 pub mod mission;
 pub mod obs;
 pub mod pilot;
+pub mod reference;
 pub mod scene;
 pub mod stage;
 pub mod validation;

@@ -48,6 +48,33 @@ pub enum FeedbackType {
     MayReact,
 }
 
+/// The feedback type of validation pilots: one type for all, or `mixed`, the training
+/// population (each pilot's type drawn from its deterministic stream with `feedback_weights`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValidationFeedback {
+    Ignores,
+    NeedsGreen,
+    MayReact,
+    Mixed,
+}
+
+impl ValidationFeedback {
+    /// The one type every pilot has (`None` for `mixed`).
+    pub fn fixed(self) -> Option<FeedbackType> {
+        match self {
+            ValidationFeedback::Ignores => Some(FeedbackType::Ignores),
+            ValidationFeedback::NeedsGreen => Some(FeedbackType::NeedsGreen),
+            ValidationFeedback::MayReact => Some(FeedbackType::MayReact),
+            ValidationFeedback::Mixed => None,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
+}
+
 /// Pilot model constants (config table `[env.pilot]`). The paper leaves these open; the
 /// defaults are calibrated so that the unassisted validation baseline lands near the paper's
 /// 48.8 % landing and 22.6 % inspection success (see `docs/calibration.md`).
@@ -104,9 +131,16 @@ pub struct PilotConfig {
     /// Relative frequencies of the feedback types in training populations
     /// (ignores, needs-green, may-react).
     pub feedback_weights: [f32; 3],
-    /// Feedback type of every validation pilot (see `docs/calibration.md`: an unassisted pilot
-    /// that needs green never lands, so validation uses may-react).
-    pub validation_feedback: FeedbackType,
+    /// Feedback type of the validation pilots (see `docs/calibration.md`: an unassisted pilot
+    /// that needs green never lands, so validation uses may-react; `mixed` flies the training
+    /// population).
+    pub validation_feedback: ValidationFeedback,
+    /// Whether the pilot sees the assistant's lights (false: the assistant still acts and
+    /// shows them, but no pilot reacts; the user study's Assisted condition beside
+    /// Assisted-Lights). Not a config key: `trainer eval --lights hidden` sets it for one
+    /// evaluation.
+    #[serde(skip, default = "yes")]
+    pub sees_lights: bool,
 }
 
 impl Default for PilotConfig {
@@ -139,7 +173,8 @@ impl Default for PilotConfig {
             patience_decay: 0.08,
             patience_recovery: 0.04,
             feedback_weights: [1.0, 1.0, 1.0],
-            validation_feedback: FeedbackType::MayReact,
+            validation_feedback: ValidationFeedback::MayReact,
+            sees_lights: true,
         }
     }
 }

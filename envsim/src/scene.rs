@@ -76,6 +76,22 @@ pub struct Scene {
     pub platforms: Vec<Platform>,
 }
 
+impl Scene {
+    /// The platform whose footprint holds the env-frame horizontal point `p`, if any.
+    pub fn platform_under(&self, p: Vec2) -> Option<usize> {
+        self.platforms.iter().position(|pl| pl.contains_xy(p, 0.0))
+    }
+
+    /// The platform whose footprint centre is nearest to `p` (none in an empty scene).
+    pub fn nearest_platform(&self, p: Vec2) -> Option<usize> {
+        self.platforms
+            .iter()
+            .enumerate()
+            .min_by(|(_, a), (_, b)| (a.center - p).length().total_cmp(&(b.center - p).length()))
+            .map(|(i, _)| i)
+    }
+}
+
 /// How training scenes are generated.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

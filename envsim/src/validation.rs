@@ -17,12 +17,27 @@
 //! - **request to capture steps**: steps from a pilot's request to the capture that ended the
 //!   inspection, over the inspections that ended so.
 //!
+//! - **failure causes**: for every failed task, the first success condition it missed
+//!   ([`FailureCause`]: wrong platform, position, yaw; or not at rest, time limit, given up,
+//!   never requested); they add up to the failed tasks.
+//! - **lights**: over the steps flown for tasks of the kind, the steps the assistant showed
+//!   red and green; the steps the UAV was placed (within the task's success tolerance of the
+//!   goal, [`crate::env::EnvState::placed`]) and those of them with green (green recall; green
+//!   precision: placed green steps over green steps); the steps the pilot headed for another
+//!   platform and those of them with red.
+//!
+//! With `pilot_seeds` K > 1 every mission is flown by K pilots of the same traits drawn from
+//! seeds apart (K = 1 is the paper's protocol). Every task's result is kept in the order of the
+//! work list ([`TaskRecord`]), which does not depend on the assistant, so two assistants'
+//! flights pair task by task.
+//!
 //! A mean over no tasks is NaN (JSON: null); averages over betas skip NaNs.
 
 use crate::config::{ConfigError, EnvConfig};
-use crate::env::TaskOutcome;
+use crate::env::{FailureCause, TaskOutcome};
 use crate::episode::EpisodeSpec;
 use crate::obs::{AssistantAction, Observation, TaskKind};
+pub use crate::reference::{Mirror, Zero};
 use crate::vector::{AutoReset, VecEnv};
 use serde::{Deserialize, Serialize};
 
@@ -31,13 +46,18 @@ pub fn paper_betas() -> Vec<f32> {
     (0..=100).map(|i| i as f32 / 100.0).collect()
 }
 
-/// What the protocol flies: the betas, and the seed base of its pilots
-/// ([`EpisodeSpec::VALIDATION_SEEDS`] for the paper's protocol).
+/// What the protocol flies: the betas, the seed base of its pilots
+/// ([`EpisodeSpec::VALIDATION_SEEDS`] for the paper's protocol) and how many pilots fly each
+/// mission at each beta (1 in the paper's protocol).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Protocol {
     pub betas: Vec<f32>,
     pub seeds: u64,
+    pub pilot_seeds: u32,
 }
+
+/// The distance between the seed bases of a protocol's pilot seeds (more than the missions).
+pub const PILOT_SEED_STRIDE: u64 = 10;
 
 impl Protocol {
     /// The paper's protocol on these betas.
@@ -45,13 +65,146 @@ impl Protocol {
         Self {
             betas,
             seeds: EpisodeSpec::VALIDATION_SEEDS,
+            pilot_seeds: 1,
+        }
+    }
+
+    /// The protocol with `k` pilots per mission and beta.
+    pub fn with_pilot_seeds(self, k: u32) -> Self {
+        Self {
+            pilot_seeds: k,
+            ..self
         }
     }
 
     /// Episodes the protocol flies.
     pub fn episodes(&self) -> usize {
-        self.betas.len() * EpisodeSpec::validation_count()
+        self.betas.len() * EpisodeSpec::validation_count() * self.pilot_seeds.max(1) as usize
     }
+
+    /// The seed base of pilot seed `k`.
+    pub fn seed_base(&self, k: u32) -> u64 {
+        self.seeds + u64::from(k) * PILOT_SEED_STRIDE
+    }
+}
+
+/// Failed tasks by the first success condition they missed ([`FailureCause`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FailureCounts {
+    pub wrong_platform: u32,
+    pub position: u32,
+    pub yaw: u32,
+    pub not_at_rest: u32,
+    pub time_limit: u32,
+    pub gave_up: u32,
+    pub never_requested: u32,
+}
+
+impl FailureCounts {
+    fn slot(&mut self, c: FailureCause) -> &mut u32 {
+        match c {
+            FailureCause::WrongPlatform => &mut self.wrong_platform,
+            FailureCause::Position => &mut self.position,
+            FailureCause::Yaw => &mut self.yaw,
+            FailureCause::NotAtRest => &mut self.not_at_rest,
+            FailureCause::TimeLimit => &mut self.time_limit,
+            FailureCause::GaveUp => &mut self.gave_up,
+            FailureCause::NeverRequested => &mut self.never_requested,
+        }
+    }
+
+    pub fn get(&self, c: FailureCause) -> u32 {
+        *self.clone().slot(c)
+    }
+
+    pub fn add(&mut self, c: FailureCause, n: u32) {
+        *self.slot(c) += n;
+    }
+
+    pub fn total(&self) -> u32 {
+        FailureCause::ALL.iter().map(|&c| self.get(c)).sum()
+    }
+
+    pub fn merge(&mut self, o: &FailureCounts) {
+        for c in FailureCause::ALL {
+            self.add(c, o.get(c));
+        }
+    }
+}
+
+/// The assistant's lights over the steps flown for one kind of task (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LightCounts {
+    pub steps: u32,
+    pub red_steps: u32,
+    pub green_steps: u32,
+    pub placed_steps: u32,
+    pub green_placed_steps: u32,
+    pub misdirected_steps: u32,
+    pub red_misdirected_steps: u32,
+}
+
+impl LightCounts {
+    fn add_step(&mut self, red: bool, green: bool, placed: bool, misdirected: bool) {
+        self.steps += 1;
+        self.red_steps += red as u32;
+        self.green_steps += green as u32;
+        self.placed_steps += placed as u32;
+        self.green_placed_steps += (green && placed) as u32;
+        self.misdirected_steps += misdirected as u32;
+        self.red_misdirected_steps += (red && misdirected) as u32;
+    }
+
+    pub fn merge(&mut self, o: &LightCounts) {
+        self.steps += o.steps;
+        self.red_steps += o.red_steps;
+        self.green_steps += o.green_steps;
+        self.placed_steps += o.placed_steps;
+        self.green_placed_steps += o.green_placed_steps;
+        self.misdirected_steps += o.misdirected_steps;
+        self.red_misdirected_steps += o.red_misdirected_steps;
+    }
+
+    fn ratio(a: u32, b: u32) -> Option<f32> {
+        (b > 0).then(|| a as f32 / b as f32)
+    }
+
+    /// Share of the steps with red, and with green.
+    pub fn red_share(&self) -> Option<f32> {
+        Self::ratio(self.red_steps, self.steps)
+    }
+    pub fn green_share(&self) -> Option<f32> {
+        Self::ratio(self.green_steps, self.steps)
+    }
+    /// Green steps that were placed (`None` without green).
+    pub fn green_precision(&self) -> Option<f32> {
+        Self::ratio(self.green_placed_steps, self.green_steps)
+    }
+    /// Placed steps that showed green (`None` never placed).
+    pub fn green_recall(&self) -> Option<f32> {
+        Self::ratio(self.green_placed_steps, self.placed_steps)
+    }
+    /// Red steps while the pilot headed for another platform (`None` without red).
+    pub fn red_precision(&self) -> Option<f32> {
+        Self::ratio(self.red_misdirected_steps, self.red_steps)
+    }
+    /// Steps with the pilot heading for another platform that showed red.
+    pub fn red_recall(&self) -> Option<f32> {
+        Self::ratio(self.red_misdirected_steps, self.misdirected_steps)
+    }
+}
+
+/// One task of the protocol: where in the work list it was flown, and how it ended.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskRecord {
+    pub beta_index: u32,
+    pub mission: u32,
+    pub pilot_seed: u32,
+    /// The task's index in its mission.
+    pub task: u32,
+    pub kind: TaskKind,
+    pub success: bool,
+    pub failure: Option<FailureCause>,
 }
 
 /// One task kind's figures at one beta (see the module docs for their definitions).
@@ -71,6 +224,15 @@ pub struct TaskFigures {
     pub yaw_error_deg: f32,
     pub time_per_initial_distance_s_per_m: f32,
     pub distance_per_initial_distance: f32,
+    /// Failed tasks by cause (they add up to `tasks - successes`).
+    #[serde(default)]
+    pub failures: FailureCounts,
+    /// The assistant's lights over the steps flown for these tasks.
+    #[serde(default)]
+    pub lights: LightCounts,
+    /// Tasks cut off by the time limit whose cause is already counted.
+    #[serde(skip)]
+    cut_off: u32,
 }
 
 impl TaskFigures {
@@ -81,6 +243,9 @@ impl TaskFigures {
 
     fn add(&mut self, o: &TaskOutcome) {
         self.successes += o.success as u32;
+        if let Some(c) = o.failure {
+            self.failures.add(c, 1);
+        }
         if o.timed_out {
             self.gave_up += 1;
             return;
@@ -93,6 +258,21 @@ impl TaskFigures {
         self.distance_per_initial_distance += o.distance_travelled_m / d0;
     }
 
+    /// Adds another part's sums (before [`TaskFigures::finish`]).
+    fn absorb(&mut self, o: &TaskFigures) {
+        self.tasks += o.tasks;
+        self.successes += o.successes;
+        self.attempts += o.attempts;
+        self.gave_up += o.gave_up;
+        self.position_error_m += o.position_error_m;
+        self.yaw_error_deg += o.yaw_error_deg;
+        self.time_per_initial_distance_s_per_m += o.time_per_initial_distance_s_per_m;
+        self.distance_per_initial_distance += o.distance_per_initial_distance;
+        self.failures.merge(&o.failures);
+        self.lights.merge(&o.lights);
+        self.cut_off += o.cut_off;
+    }
+
     fn finish(&mut self) {
         let n = self.attempts as f32;
         let mean = |sum: &mut f32| *sum = if n > 0.0 { *sum / n } else { f32::NAN };
@@ -102,6 +282,11 @@ impl TaskFigures {
         mean(&mut self.distance_per_initial_distance);
         // Every task ends once: as an attempt (successful or not), given up, or unfinished.
         self.unfinished = self.tasks.saturating_sub(self.attempts + self.gave_up);
+        // Unfinished tasks not cut off while open were never reached.
+        self.failures.add(
+            FailureCause::TimeLimit,
+            self.unfinished.saturating_sub(self.cut_off),
+        );
     }
 }
 
@@ -132,15 +317,37 @@ impl BetaResult {
         self.inspection.rate()
     }
 
-    fn add(&mut self, o: &TaskOutcome) {
-        match o.task.kind {
-            TaskKind::Land => self.landing.add(o),
-            TaskKind::Inspect => self.inspection.add(o),
+    /// The figures of one task kind.
+    pub fn kind(&self, k: TaskKind) -> &TaskFigures {
+        match k {
+            TaskKind::Land => &self.landing,
+            TaskKind::Inspect => &self.inspection,
         }
+    }
+
+    fn kind_mut(&mut self, k: TaskKind) -> &mut TaskFigures {
+        match k {
+            TaskKind::Land => &mut self.landing,
+            TaskKind::Inspect => &mut self.inspection,
+        }
+    }
+
+    fn add(&mut self, o: &TaskOutcome) {
+        self.kind_mut(o.task.kind).add(o);
         if let Some(s) = o.request_to_capture_steps {
             self.served += 1;
             self.served_steps += s;
         }
+    }
+
+    /// Adds another part's sums of the same beta (before [`BetaResult::finish`]).
+    fn absorb(&mut self, o: &BetaResult) {
+        self.landing.absorb(&o.landing);
+        self.inspection.absorb(&o.inspection);
+        self.pilot_requests += o.pilot_requests;
+        self.assistant_captures += o.assistant_captures;
+        self.served += o.served;
+        self.served_steps += o.served_steps;
     }
 
     fn finish(&mut self, assisted: bool) {
@@ -168,6 +375,9 @@ pub struct ValidationReport {
     pub inspection_success: f32,
     pub episodes: u32,
     pub env_steps: u64,
+    /// Every task flown, in the order of the work list (the same for every assistant).
+    #[serde(skip)]
+    pub tasks: Vec<TaskRecord>,
 }
 
 impl ValidationReport {
@@ -222,79 +432,126 @@ pub trait Assistant {
     fn begin_episode(&mut self, _slot: usize, _spec: &EpisodeSpec) {}
 }
 
-/// A reference assistant that repeats the pilot's own action: its velocity and yaw rate (in
-/// the assistant's normalised units, clamped to its [-1, 1] range) and its photo request; no
-/// lights. Blended half and half with the pilot's, the command is the pilot's own whenever the
-/// pilot stays within the assistant's range, and a photo is captured exactly when the pilot
-/// requests it, so the protocol reproduces the unassisted pilot's figures: it checks the
-/// assisted path itself. One rule of assisted flight remains: the pilot's goal estimate moves
-/// with the difference between the assistant's motion and its own stick (the paper's alpha
-/// term), and the applied action the mirror repeats carries the stick's jitter, so the
-/// estimate drifts by `alpha * jitter / K_alpha` a step (nothing without jitter).
-#[derive(Clone, Debug)]
-pub struct Mirror {
-    speed_scale: f32,
-    yaw_rate_scale: f32,
-}
-
-impl Mirror {
-    pub fn new(cfg: &EnvConfig) -> Self {
-        Self {
-            speed_scale: cfg.controller.assistant_speed_scale,
-            yaw_rate_scale: cfg.controller.assistant_yaw_rate_scale,
-        }
-    }
-}
-
-impl Assistant for Mirror {
-    fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
-        let c = |x: f32| x.clamp(-1.0, 1.0);
-        obs.iter()
-            .map(|o| {
-                let p = o.actor.pilot;
-                let v = p.velocity / self.speed_scale;
-                AssistantAction {
-                    velocity: crate::math::Vec3::new(c(v.x), c(v.y), c(v.z)),
-                    yaw_rate: c(p.yaw_rate / self.yaw_rate_scale),
-                    photo: if p.photo { 1.0 } else { -1.0 },
-                    red: -1.0,
-                    green: -1.0,
-                }
-            })
-            .collect()
-    }
-}
-
-/// A reference assistant that does nothing: no motion, no lights, no photo. Blending halves
-/// the pilot's command and no photo is ever captured, so it shows what blending alone costs.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Zero;
-
-impl Assistant for Zero {
-    fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
-        let off = AssistantAction {
-            photo: -1.0,
-            red: -1.0,
-            green: -1.0,
-            ..AssistantAction::default()
-        };
-        vec![off; obs.len()]
-    }
-}
-
 /// Runs the protocol on `cfg.num_envs` parallel envs (a finished episode frees its env for the
 /// next), with the given assistant or unassisted (`None`). Calls `progress(done, total)` after
 /// every finished episode.
 pub fn run(
     cfg: &EnvConfig,
     protocol: &Protocol,
-    mut assistant: Option<&mut dyn Assistant>,
+    assistant: Option<&mut dyn Assistant>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<ValidationReport, ConfigError> {
+    let total = protocol.episodes();
+    let mut assistant = assistant;
+    let mut parts = Vec::new();
+    for k in 0..protocol.pilot_seeds.max(1) {
+        let before = parts.len() * protocol.betas.len() * EpisodeSpec::validation_count();
+        let a = assistant.as_deref_mut();
+        parts.push(run_seed(cfg, protocol, k, a, &mut |d| {
+            progress(before + d, total)
+        })?);
+    }
+    Ok(finish(parts))
+}
+
+/// [`run`] with the pilot seeds flown on `assistants.len()` threads at once, each with its
+/// own assistant (`None`: unassisted): seed `k` on thread `k % n`. Every seed is flown on its
+/// own envs as [`run`] flies it, so the report is the same for any number of threads.
+pub fn run_parallel(
+    cfg: &EnvConfig,
+    protocol: &Protocol,
+    assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<ValidationReport, ConfigError> {
+    let seeds = protocol.pilot_seeds.max(1);
+    let n = assistants.len().max(1) as u32;
+    let total = protocol.episodes();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<Vec<(u32, Part)>, ConfigError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = assistants
+            .into_iter()
+            .enumerate()
+            .map(|(j, mut a)| {
+                let done = &done;
+                scope.spawn(move || {
+                    let mut out = Vec::new();
+                    for k in (j as u32..seeds).step_by(n as usize) {
+                        let mut last = 0;
+                        let assistant = a.as_mut().map(|a| &mut **a as &mut dyn Assistant);
+                        let part = run_seed(cfg, protocol, k, assistant, &mut |d| {
+                            let new = d - last;
+                            last = d;
+                            let all = done.fetch_add(new, std::sync::atomic::Ordering::Relaxed);
+                            progress(all + new, total);
+                        })?;
+                        out.push((k, part));
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("a validation thread panicked"))
+            .collect()
+    });
+    let mut parts: Vec<(u32, Part)> = Vec::new();
+    for r in results {
+        parts.extend(r?);
+    }
+    parts.sort_by_key(|(k, _)| *k);
+    Ok(finish(parts.into_iter().map(|(_, p)| p).collect()))
+}
+
+/// One pilot seed's flight of the protocol, its figures not yet averaged.
+struct Part {
+    per_beta: Vec<BetaResult>,
+    tasks: Vec<TaskRecord>,
+    episodes: u32,
+    steps: u64,
+    assisted: bool,
+}
+
+/// The parts' sums merged (in seed order) and averaged into the report.
+fn finish(parts: Vec<Part>) -> ValidationReport {
+    let mut parts = parts.into_iter();
+    let mut all = parts.next().expect("at least one pilot seed");
+    for p in parts {
+        for (a, b) in all.per_beta.iter_mut().zip(&p.per_beta) {
+            a.absorb(b);
+        }
+        all.tasks.extend(p.tasks);
+        all.episodes += p.episodes;
+        all.steps += p.steps;
+    }
+    let mut per_beta = all.per_beta;
+    for b in &mut per_beta {
+        b.finish(all.assisted);
+    }
+    let k = per_beta.len().max(1) as f32;
+    ValidationReport {
+        landing_success: per_beta.iter().map(|b| b.landing_rate()).sum::<f32>() / k,
+        inspection_success: per_beta.iter().map(|b| b.inspection_rate()).sum::<f32>() / k,
+        per_beta,
+        episodes: all.episodes,
+        env_steps: all.steps,
+        tasks: all.tasks,
+    }
+}
+
+/// Pilot seed `k` of `protocol`: every beta and mission, a finished episode freeing its env
+/// for the next; `progress(done)` after every finished episode.
+fn run_seed<'a>(
+    cfg: &EnvConfig,
+    protocol: &Protocol,
+    k: u32,
+    mut assistant: Option<&mut (dyn Assistant + 'a)>,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Part, ConfigError> {
     let betas = &protocol.betas;
     let missions = EpisodeSpec::validation_count();
-    let work: Vec<(usize, usize)> = (0..betas.len())
-        .flat_map(|b| (0..missions).map(move |m| (b, m)))
+    let work: Vec<(usize, usize, u32)> = (0..betas.len())
+        .flat_map(|b| (0..missions).map(move |m| (b, m, k)))
         .collect();
     let mut cfg = cfg.clone();
     cfg.num_envs = cfg.num_envs.min(work.len()).max(1);
@@ -308,22 +565,36 @@ pub fn run(
             ..BetaResult::default()
         })
         .collect();
-    let mut slot_work: Vec<Option<(usize, usize)>> = vec![None; cfg.num_envs];
+    let mut slot_work: Vec<Option<(usize, usize, u32)>> = vec![None; cfg.num_envs];
+    // Each slot's first task record and the tasks of its episode that have ended.
+    let mut slot_tasks: Vec<(usize, usize, usize)> = vec![(0, 0, 0); cfg.num_envs];
+    let mut tasks: Vec<TaskRecord> = Vec::new();
     let mut next = 0;
     let mut finished = 0;
     let mut steps = 0u64;
     let assisted = assistant.is_some();
     let start_work = |env: &mut VecEnv,
                       slot: usize,
-                      item: (usize, usize),
+                      item: (usize, usize, u32),
                       per_beta: &mut [BetaResult],
-                      assistant: &mut Option<&mut dyn Assistant>| {
-        let spec = EpisodeSpec::validation_seeded(&cfg, item.1, betas[item.0], protocol.seeds);
-        for t in &spec.mission.tasks {
-            match t.kind {
-                TaskKind::Land => per_beta[item.0].landing.tasks += 1,
-                TaskKind::Inspect => per_beta[item.0].inspection.tasks += 1,
-            }
+                      tasks: &mut Vec<TaskRecord>,
+                      slot_tasks: &mut [(usize, usize, usize)],
+                      assistant: &mut Option<&mut (dyn Assistant + 'a)>| {
+        let (beta, mission, pilot) = item;
+        let seeds = protocol.seed_base(pilot);
+        let spec = EpisodeSpec::validation_seeded(&cfg, mission, betas[beta], seeds);
+        slot_tasks[slot] = (tasks.len(), 0, spec.mission.tasks.len());
+        for (i, t) in spec.mission.tasks.iter().enumerate() {
+            per_beta[beta].kind_mut(t.kind).tasks += 1;
+            tasks.push(TaskRecord {
+                beta_index: beta as u32,
+                mission: mission as u32,
+                pilot_seed: pilot,
+                task: i as u32,
+                kind: t.kind,
+                success: false,
+                failure: None,
+            });
         }
         if let Some(a) = assistant.as_mut() {
             a.begin_episode(slot, &spec);
@@ -331,7 +602,15 @@ pub fn run(
         env.reset_with(slot, &spec)
     };
     for slot in 0..cfg.num_envs {
-        obs[slot] = start_work(&mut env, slot, work[next], &mut per_beta, &mut assistant);
+        obs[slot] = start_work(
+            &mut env,
+            slot,
+            work[next],
+            &mut per_beta,
+            &mut tasks,
+            &mut slot_tasks,
+            &mut assistant,
+        );
         slot_work[slot] = Some(work[next]);
         next += 1;
     }
@@ -350,38 +629,70 @@ pub fn run(
             let b = &mut per_beta[item.0];
             b.pilot_requests += r.info.pilot_requested_photo as u32;
             b.assistant_captures += (assisted && r.info.capture.is_some()) as u32;
+            if let Some(kind) = r.info.task {
+                let a = actions.as_ref().map(|a| a[slot]);
+                b.kind_mut(kind).lights.add_step(
+                    a.is_some_and(|a| a.red_on()),
+                    a.is_some_and(|a| a.green_on()),
+                    r.info.placed,
+                    r.info.misdirected,
+                );
+            }
+            let (first, ended, _) = &mut slot_tasks[slot];
             if let Some(o) = &r.info.outcome {
                 b.add(o);
+                let t = &mut tasks[*first + *ended];
+                t.success = o.success;
+                t.failure = o.failure;
+                *ended += 1;
+            }
+            if let Some((kind, cause)) = r.info.cut_off {
+                let f = b.kind_mut(kind);
+                f.failures.add(cause, 1);
+                f.cut_off += 1;
+                tasks[*first + *ended].failure = Some(cause);
+                *ended += 1;
+            }
+            if r.terminated || r.truncated {
+                // Tasks never reached.
+                let (first, ended, count) = slot_tasks[slot];
+                for t in &mut tasks[first + ended..first + count] {
+                    t.failure = Some(FailureCause::TimeLimit);
+                }
             }
             if r.terminated || r.truncated {
                 finished += 1;
-                progress(finished, work.len());
+                progress(finished);
                 slot_work[slot] = None;
                 if next < work.len() {
-                    obs[slot] =
-                        start_work(&mut env, slot, work[next], &mut per_beta, &mut assistant);
+                    obs[slot] = start_work(
+                        &mut env,
+                        slot,
+                        work[next],
+                        &mut per_beta,
+                        &mut tasks,
+                        &mut slot_tasks,
+                        &mut assistant,
+                    );
                     slot_work[slot] = Some(work[next]);
                     next += 1;
                 }
             }
         }
     }
-    for b in &mut per_beta {
-        b.finish(assisted);
-    }
-    let k = per_beta.len().max(1) as f32;
-    Ok(ValidationReport {
-        landing_success: per_beta.iter().map(|b| b.landing_rate()).sum::<f32>() / k,
-        inspection_success: per_beta.iter().map(|b| b.inspection_rate()).sum::<f32>() / k,
+    Ok(Part {
         per_beta,
+        tasks,
         episodes: work.len() as u32,
-        env_steps: steps,
+        steps,
+        assisted,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reference::{Mirror, Zero};
 
     fn quick() -> (EnvConfig, Protocol) {
         let cfg = EnvConfig {
@@ -438,6 +749,112 @@ mod tests {
             }
             assert_eq!(b.landing.tasks, 6);
             assert_eq!(b.inspection.tasks, 7);
+        }
+    }
+
+    #[test]
+    fn every_failure_has_one_cause() {
+        let (cfg, protocol) = quick();
+        for report in [
+            run(&cfg, &protocol, None, |_, _| {}).unwrap(),
+            run(&cfg, &protocol, Some(&mut Zero), |_, _| {}).unwrap(),
+        ] {
+            for b in &report.per_beta {
+                for f in [&b.landing, &b.inspection] {
+                    assert_eq!(f.failures.total(), f.tasks - f.successes, "{f:?}");
+                    assert_eq!(f.failures.gave_up, f.gave_up, "{f:?}");
+                }
+            }
+            assert_eq!(report.tasks.len(), 2 * 13);
+            let failed = report.tasks.iter().filter(|t| !t.success).count() as u32;
+            let counted: u32 = report
+                .per_beta
+                .iter()
+                .map(|b| b.landing.failures.total() + b.inspection.failures.total())
+                .sum();
+            assert_eq!(failed, counted);
+            assert!(
+                report
+                    .tasks
+                    .iter()
+                    .all(|t| t.success != t.failure.is_some())
+            );
+        }
+        // The zero assistant never captures: its inspections are given up or never requested
+        // or cut off, none is judged on its geometry.
+        let zero = run(&cfg, &protocol, Some(&mut Zero), |_, _| {}).unwrap();
+        for b in &zero.per_beta {
+            let f = &b.inspection.failures;
+            assert_eq!(f.position + f.yaw + f.wrong_platform, 0, "{f:?}");
+        }
+    }
+
+    #[test]
+    fn lights_are_counted_on_the_steps_they_are_shown() {
+        /// Green on every step.
+        struct Green;
+        impl Assistant for Green {
+            fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
+                let a = AssistantAction {
+                    photo: -1.0,
+                    red: -1.0,
+                    green: 1.0,
+                    ..AssistantAction::default()
+                };
+                vec![a; obs.len()]
+            }
+        }
+        let (cfg, protocol) = quick();
+        let alone = run(&cfg, &protocol, None, |_, _| {}).unwrap();
+        let green = run(&cfg, &protocol, Some(&mut Green), |_, _| {}).unwrap();
+        for (a, g) in alone.per_beta.iter().zip(&green.per_beta) {
+            for k in [TaskKind::Land, TaskKind::Inspect] {
+                let (a, g) = (a.kind(k).lights, g.kind(k).lights);
+                assert_eq!(
+                    (a.red_steps, a.green_steps),
+                    (0, 0),
+                    "unassisted: no lights"
+                );
+                assert!(g.steps > 0);
+                assert_eq!(g.green_steps, g.steps, "{g:?}");
+                assert_eq!(g.red_steps, 0);
+                assert_eq!(g.green_recall(), (g.placed_steps > 0).then_some(1.0));
+                assert!(g.green_placed_steps <= g.placed_steps);
+            }
+        }
+        let placed: u32 = alone
+            .per_beta
+            .iter()
+            .map(|b| b.landing.lights.placed_steps)
+            .sum();
+        assert!(placed > 0, "the pilot alone gets placed over its goal");
+    }
+
+    #[test]
+    fn more_pilot_seeds_fly_more_pilots_in_the_same_order() {
+        let (cfg, protocol) = quick();
+        let one = run(&cfg, &protocol, None, |_, _| {}).unwrap();
+        let three = protocol.clone().with_pilot_seeds(3);
+        assert_eq!(three.episodes(), 3 * protocol.episodes());
+        let three = run(&cfg, &three, None, |_, _| {}).unwrap();
+        assert_eq!(three.tasks.len(), 3 * one.tasks.len());
+        assert_eq!(three.per_beta[0].landing.tasks, 18);
+        // Seed 0 of three flies the one-seed protocol's tasks.
+        let seed0: Vec<_> = three.tasks.iter().filter(|t| t.pilot_seed == 0).collect();
+        assert_eq!(seed0.len(), one.tasks.len());
+        for (a, b) in seed0.iter().zip(&one.tasks) {
+            assert_eq!(
+                (a.beta_index, a.mission, a.task),
+                (b.beta_index, b.mission, b.task)
+            );
+        }
+        // The order does not depend on the assistant.
+        let zero = run(&cfg, &protocol, Some(&mut Zero), |_, _| {}).unwrap();
+        for (a, b) in zero.tasks.iter().zip(&one.tasks) {
+            assert_eq!(
+                (a.beta_index, a.mission, a.pilot_seed, a.task, a.kind),
+                (b.beta_index, b.mission, b.pilot_seed, b.task, b.kind)
+            );
         }
     }
 

@@ -102,6 +102,103 @@ impl Loaded {
     }
 }
 
+/// Seals the directory `dir` (files in subdirectories too): writes its `manifest.json` with
+/// every other file's length and CRC-32 under its relative path (`/`-separated), so that
+/// [`verify_dir`] finds any flipped bit or truncation. The caller makes the directory's
+/// appearance atomic (write it under a temp name, seal, rename).
+pub fn seal_dir(dir: &Path, step: u64) -> Result<Manifest, CheckpointError> {
+    let mut manifest = Manifest {
+        step,
+        files: BTreeMap::new(),
+    };
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in io(std::fs::read_dir(&d), "listing", &d)? {
+            let path = io(entry, "listing", &d)?.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let rel = path
+                .strip_prefix(dir)
+                .expect("under dir")
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join("/");
+            if rel == MANIFEST {
+                continue;
+            }
+            let bytes = io(std::fs::read(&path), "reading", &path)?;
+            manifest.files.insert(
+                rel,
+                FileEntry {
+                    len: bytes.len() as u64,
+                    crc32: crc32fast::hash(&bytes),
+                },
+            );
+        }
+    }
+    let text = serde_json::to_vec_pretty(&manifest).expect("a manifest serialises");
+    write_synced(&dir.join(MANIFEST), &text)?;
+    sync_dir(dir);
+    Ok(manifest)
+}
+
+/// Verifies a directory sealed by [`seal_dir`]: the manifest is there and every file it
+/// names has its length and CRC-32.
+pub fn verify_dir(dir: &Path) -> Result<Manifest, CheckpointError> {
+    let text = std::fs::read(dir.join(MANIFEST)).map_err(|e| CheckpointError::Manifest {
+        dir: dir.to_path_buf(),
+        why: e.to_string(),
+    })?;
+    let manifest: Manifest =
+        serde_json::from_slice(&text).map_err(|e| CheckpointError::Manifest {
+            dir: dir.to_path_buf(),
+            why: e.to_string(),
+        })?;
+    for (name, entry) in &manifest.files {
+        if name.split('/').any(|c| c.is_empty() || c == "..") {
+            return Err(CheckpointError::InvalidName {
+                dir: dir.to_path_buf(),
+                file: name.clone(),
+            });
+        }
+        let bytes = std::fs::read(dir.join(name)).map_err(|e| CheckpointError::Missing {
+            dir: dir.to_path_buf(),
+            file: name.clone(),
+            why: e.to_string(),
+        })?;
+        check_entry(dir, name, &bytes, entry)?;
+    }
+    Ok(manifest)
+}
+
+/// One file's bytes against its manifest entry.
+fn check_entry(
+    dir: &Path,
+    name: &str,
+    bytes: &[u8],
+    entry: &FileEntry,
+) -> Result<(), CheckpointError> {
+    if bytes.len() as u64 != entry.len {
+        return Err(CheckpointError::Corrupt {
+            dir: dir.to_path_buf(),
+            file: name.to_string(),
+            why: format!("{} bytes, manifest says {}", bytes.len(), entry.len),
+        });
+    }
+    let crc = crc32fast::hash(bytes);
+    if crc != entry.crc32 {
+        return Err(CheckpointError::Corrupt {
+            dir: dir.to_path_buf(),
+            file: name.to_string(),
+            why: format!("crc32 {crc:08x}, manifest says {:08x}", entry.crc32),
+        });
+    }
+    Ok(())
+}
+
 /// The checkpoints of one run directory.
 #[derive(Clone, Debug)]
 pub struct Store {
@@ -222,21 +319,7 @@ impl Store {
                 file: name.clone(),
                 why: e.to_string(),
             })?;
-            if bytes.len() as u64 != entry.len {
-                return Err(CheckpointError::Corrupt {
-                    dir,
-                    file: name.clone(),
-                    why: format!("{} bytes, manifest says {}", bytes.len(), entry.len),
-                });
-            }
-            let crc = crc32fast::hash(&bytes);
-            if crc != entry.crc32 {
-                return Err(CheckpointError::Corrupt {
-                    dir,
-                    file: name.clone(),
-                    why: format!("crc32 {crc:08x}, manifest says {:08x}", entry.crc32),
-                });
-            }
+            check_entry(&dir, name, &bytes, entry)?;
             files.insert(name.clone(), bytes);
         }
         Ok(Loaded { step, dir, files })

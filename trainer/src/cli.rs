@@ -6,8 +6,8 @@ use crate::commands::{self, bench};
 use crate::config;
 use crate::error::bad_input;
 use crate::train::run_dir::RunDir;
-use clap::{Args, Parser, Subcommand};
-use std::path::PathBuf;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
 
 /// wingman: a headless, parallel RL training server for a shared-autonomy UAV assistant.
 #[derive(Debug, Parser)]
@@ -196,8 +196,42 @@ pub struct EvalArgs {
     /// runs/eval/<name>-<assistant>].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// How the validation pilots respond to the lights: `may-react` (the default of the
+    /// target's config, the paper's protocol), `needs-green` (no photo request or final descent
+    /// without green), `ignores`, or `mixed` (the training population, each pilot's type drawn
+    /// from its seed with `env.pilot.feedback_weights`).
+    #[arg(long, value_enum, value_name = "TYPE")]
+    pub feedback: Option<FeedbackArg>,
+    /// `hidden`: the assistant acts and shows its lights, but the pilots never see them (the
+    /// user study's Assisted condition; `shown` is Assisted-Lights).
+    #[arg(long, value_enum, value_name = "SHOWN|HIDDEN")]
+    pub lights: Option<LightsArg>,
+    /// Pilots per mission and beta, from seeds apart (1: the paper's protocol).
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub pilot_seeds: u32,
+    /// A second assistant flown on the same pilots and seeds: a run directory, an exported
+    /// assistant or a reference (`none`, `mirror`, `zero`, `guide`); reports the paired
+    /// difference with McNemar's exact test.
+    #[arg(long, value_name = "TARGET")]
+    pub against: Option<String>,
     #[command(flatten)]
     pub json: JsonArg,
+}
+
+/// `trainer eval --feedback`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FeedbackArg {
+    MayReact,
+    NeedsGreen,
+    Ignores,
+    Mixed,
+}
+
+/// `trainer eval --lights`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LightsArg {
+    Shown,
+    Hidden,
 }
 
 #[derive(Debug, Args)]
@@ -207,9 +241,13 @@ pub struct ExportArgs {
     /// Checkpoint step (default: the newest valid one).
     #[arg(long, value_name = "STEP")]
     pub checkpoint: Option<u64>,
-    /// The assistant's directory (created; e.g. `assets/assistant`).
+    /// The assistant's directory (created; e.g. `assets/assistant`); it must be absent or
+    /// empty unless --force.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Replace the assistant (or whatever else) in a non-empty --out.
+    #[arg(long)]
+    pub force: bool,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -454,7 +492,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(a) => commands::report::run(&a.run_dir, a.out.as_deref(), a.json.json),
         Command::Eval(a) => {
             use crate::evaluation::Reference;
-            use commands::eval::AssistantChoice;
+            use commands::eval::{AssistantChoice, Target};
+            use envsim::pilot::ValidationFeedback;
             let assistant = match a.assistant {
                 AssistantArg::Policy => AssistantChoice::Policy,
                 AssistantArg::None => AssistantChoice::Reference(Reference::None),
@@ -462,6 +501,20 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 AssistantArg::Zero => AssistantChoice::Reference(Reference::Zero),
                 AssistantArg::Guide => AssistantChoice::Reference(Reference::Guide),
             };
+            if a.pilot_seeds == 0 {
+                return Err(bad_input("--pilot-seeds must be at least 1"));
+            }
+            // A reference's name, unless a directory of that name exists.
+            let against = a.against.map(|t| match Reference::parse(&t) {
+                Some(r) if !Path::new(&t).exists() => Target::Reference(r),
+                _ => Target::Dir(PathBuf::from(t)),
+            });
+            let feedback = a.feedback.map(|f| match f {
+                FeedbackArg::MayReact => ValidationFeedback::MayReact,
+                FeedbackArg::NeedsGreen => ValidationFeedback::NeedsGreen,
+                FeedbackArg::Ignores => ValidationFeedback::Ignores,
+                FeedbackArg::Mixed => ValidationFeedback::Mixed,
+            });
             commands::eval::run(&commands::eval::EvalRequest {
                 target: a.target,
                 assistant,
@@ -470,10 +523,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 overrides: a.overrides,
                 beta_step: a.beta_step,
                 out: a.out,
+                feedback,
+                lights_hidden: a.lights == Some(LightsArg::Hidden),
+                pilot_seeds: a.pilot_seeds,
+                against,
                 json: a.json.json,
             })
         }
-        Command::Export(a) => commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.json.json),
+        Command::Export(a) => {
+            commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.force, a.json.json)
+        }
         Command::Baseline(a) => {
             let env = a.config.env()?;
             commands::baseline::run(

@@ -184,7 +184,7 @@ mod tests {
         let cfg = load_env(None, &["env.pilot.validation_feedback=ignores".into()]).unwrap();
         assert_eq!(
             cfg.pilot.validation_feedback,
-            envsim::pilot::FeedbackType::Ignores
+            envsim::pilot::ValidationFeedback::Ignores
         );
     }
 

@@ -1,142 +1,55 @@
 //! Evaluation: the paper's validation protocol flown twice on the same env config and seeds,
 //! once with an assistant beside the simulated pilot and once by the pilot alone, so that every
-//! assisted figure has its unassisted counterpart measured in the same command. The figures
-//! are defined in `envsim::validation`.
+//! assisted figure has its unassisted counterpart measured in the same command, and the two
+//! flights pair task by task. The figures are defined in `envsim::validation`; the trainer's
+//! summaries of them (intervals, skill bands, failure causes, lights, paired tests) in
+//! [`crate::protocol`].
 //!
-//! The assistants: a trained policy ([`PolicyAssistant`]: the actor of a checkpoint or of an
-//! exported assistant, acting deterministically on the training perception: low-fidelity
-//! cameras, the frozen encoder, `n`-lag windows), or a reference that checks the assisted
-//! path itself ([`Reference`]). [`evaluate_checkpoint`] flies a run directory's checkpoint and
-//! writes the outputs ([`write_outputs`], [`EvalSummary`]) that `trainer eval` writes and a
-//! sweep's final evaluation. An exported assistant ([`AssistantDir`]) is what a trained
-//! policy needs to fly and nothing else: the acting networks, the frozen encoder and the
-//! resolved training config.
+//! The assistants ([`Flier`]): a trained policy ([`PolicyAssistant`], the policy runtime), a
+//! reference ([`Reference`]) or any other [`Assistant`]. [`evaluate`] is the one function that
+//! flies them: `trainer eval`, a sweep's final evaluation, `trainer baseline` and evaluation
+//! during training all call it; [`write_outputs`] writes what `trainer eval` and a sweep's
+//! final evaluation leave in their output directory, [`EvalSummary`] its `--json` line.
 
 use crate::fsio::write_atomic;
-use crate::metrics::{EVAL_BETA_TOPIC, EVAL_SUMMARY_TOPIC, EvalBetaRecord, EvalSummaryRecord};
-use crate::plot::{Line, Panel, write_plot};
-use crate::protocol::{self, Figures, PaperFigures};
-use crate::rl::shared_td3::{Policy, SharedTd3};
-use crate::train::acting::{ACT, Acting, EnvInput, push_lag};
-use crate::train::config::TrainConfig;
-use crate::train::run_dir::RunDir;
-use anyhow::Context;
+use crate::metrics::{
+    EVAL_BAND_TOPIC, EVAL_BETA_TOPIC, EVAL_SUMMARY_TOPIC, EvalBandRecord, EvalBetaRecord,
+    EvalSummaryRecord,
+};
+use crate::plot::{Band, Line, Panel, Stack, write_plot};
+use crate::protocol::{self, BandFigures, Figures, PairedFigures, PaperFigures};
+pub use crate::runtime::PolicyAssistant;
 use envsim::EnvConfig;
-use envsim::EpisodeSpec;
-use envsim::obs::{AssistantAction, LATENT_DIM, Observation};
-use envsim::scene::Scene;
-use envsim::validation::{self, Assistant, Mirror, Protocol, ValidationReport, Zero};
+use envsim::env::FailureCause;
+use envsim::obs::TaskKind;
+pub use envsim::reference::Reference;
+use envsim::validation::{self, Assistant, Protocol, ValidationReport};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
-
-/// The reference assistants.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reference {
-    /// No assistant: both flights are the pilot alone (`trainer baseline`'s figures).
-    None,
-    /// Repeats the pilot's own action ([`validation::Mirror`]).
-    Mirror,
-    /// No motion, no lights, no photo ([`validation::Zero`]).
-    Zero,
-    /// The privileged scripted guide ([`envsim::guide::Guide`]), acting everywhere: the upper
-    /// reference.
-    Guide,
-}
-
-impl Reference {
-    pub fn name(self) -> &'static str {
-        match self {
-            Reference::None => "none",
-            Reference::Mirror => "mirror",
-            Reference::Zero => "zero",
-            Reference::Guide => "guide",
-        }
-    }
-}
-
-/// A trained policy as a validation assistant.
-pub struct PolicyAssistant {
-    acting: Acting,
-    policy: Policy,
-    scenes: Vec<Option<Scene>>,
-    windows: Vec<Vec<f32>>,
-    prev_latent: Vec<[f32; LATENT_DIM]>,
-    /// The first failure of a step (rendering, encoding): the protocol cannot fail, so the
-    /// error waits here and is reported after the run.
-    error: Option<anyhow::Error>,
-}
-
-impl PolicyAssistant {
-    /// The policy acting through `acting` in up to `envs` envs at once.
-    pub fn new(acting: Acting, policy: Policy, envs: usize) -> Self {
-        Self {
-            acting,
-            policy,
-            scenes: vec![None; envs],
-            windows: vec![Vec::new(); envs],
-            prev_latent: vec![[0.0; LATENT_DIM]; envs],
-            error: None,
-        }
-    }
-
-    /// Flies `policy` from now on.
-    pub fn set_policy(&mut self, policy: Policy) {
-        self.policy = policy;
-    }
-
-    /// The first error of a step, if any (the protocol's actions after it were zeros).
-    pub fn take_error(&mut self) -> Option<anyhow::Error> {
-        self.error.take()
-    }
-}
-
-impl Assistant for PolicyAssistant {
-    fn begin_episode(&mut self, slot: usize, spec: &EpisodeSpec) {
-        self.scenes[slot] = Some(spec.scene.clone());
-        self.windows[slot].clear();
-        self.prev_latent[slot] = [0.0; LATENT_DIM];
-    }
-
-    fn act(&mut self, obs: &[Observation]) -> Vec<AssistantAction> {
-        let mut actions = vec![AssistantAction::default(); obs.len()];
-        if self.error.is_some() {
-            return actions;
-        }
-        let slots: Vec<usize> = (0..obs.len())
-            .filter(|&i| self.scenes[i].is_some())
-            .collect();
-        let inputs: Vec<EnvInput> = slots
-            .iter()
-            .map(|&i| EnvInput {
-                scene: self.scenes[i].as_ref().expect("filtered"),
-                obs: &obs[i],
-                window: &self.windows[i],
-                prev_latent: &self.prev_latent[i],
-                appearance_seed: i as u64,
-            })
-            .collect();
-        let acted = match self.acting.act(&self.policy, &inputs) {
-            Ok(a) => a,
-            Err(e) => {
-                self.error = Some(e);
-                return actions;
-            }
-        };
-        let n = self.acting.seq_len();
-        for (row, &i) in slots.iter().enumerate() {
-            push_lag(&mut self.windows[i], &acted.records[row].lag, n);
-            self.prev_latent[i] = acted.latents[row];
-            actions[i] = AssistantAction::from_slice(&acted.actions[row * ACT..(row + 1) * ACT]);
-        }
-        actions
-    }
-}
 
 /// What flies beside the pilot in the assisted flight.
 pub enum Flier<'a> {
-    Policy(&'a mut PolicyAssistant),
+    /// A trained policy: one runtime per thread; the protocol's pilot seeds are flown on as
+    /// many threads at once as there are runtimes (the figures do not depend on how many).
+    Policy(&'a mut [PolicyAssistant]),
     Reference(Reference),
+    /// Any other assistant (the guide with a reach, for `trainer baseline --guide-reach`).
+    Other(&'a mut (dyn Assistant + Send)),
+}
+
+/// Threads for the pilot seeds of `protocol`: one per seed, at most the machine's cores.
+pub fn seed_threads(protocol: &Protocol) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (protocol.pilot_seeds.max(1) as usize).min(cores)
+}
+
+/// One flight of the protocol and its wall time.
+#[derive(Clone, Debug)]
+pub struct Flight {
+    pub report: ValidationReport,
+    pub seconds: f64,
 }
 
 /// Both flights of the protocol.
@@ -146,7 +59,8 @@ pub struct Evaluation {
     pub unassisted: ValidationReport,
     pub assisted_seconds: f64,
     pub unassisted_seconds: f64,
-    /// Flights flown: 2, or 1 for [`Reference::None`], whose assisted flight is the pilot alone.
+    /// Flights flown: 2, or 1 for [`Reference::None`], whose assisted flight is the pilot alone
+    /// (0 more when the pilot alone was given).
     pub flights: usize,
 }
 
@@ -163,7 +77,7 @@ impl Evaluation {
     }
 }
 
-/// Flights [`evaluate`] flies for `flier`.
+/// Flights [`evaluate`] flies for `flier` when it flies the pilot alone too.
 pub fn flights(flier: &Flier<'_>) -> usize {
     match flier {
         Flier::Reference(Reference::None) => 1,
@@ -171,176 +85,137 @@ pub fn flights(flier: &Flier<'_>) -> usize {
     }
 }
 
-/// One flight of the protocol; `progress(done)` after every finished episode.
-pub fn fly(
+/// One flight of the protocol, its pilot seeds on `assistants.len()` threads (`None`: the
+/// pilot alone); `progress(done)` after every finished episode.
+fn fly(
     env: &EnvConfig,
     protocol: &Protocol,
-    assistant: Option<&mut dyn Assistant>,
-    progress: &mut dyn FnMut(usize),
-) -> anyhow::Result<(ValidationReport, f64)> {
+    assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    progress: &(dyn Fn(usize) + Sync),
+) -> anyhow::Result<Flight> {
     let start = Instant::now();
-    let report = validation::run(env, protocol, assistant, |done, _| progress(done))
-        .map_err(|e| anyhow::anyhow!("field `env.{}`: {}", e.field, e.reason))?;
-    Ok((report, start.elapsed().as_secs_f64()))
+    let report = validation::run_parallel(env, protocol, assistants, &|done, _| progress(done))
+        .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
+    Ok(Flight {
+        report,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
-/// Flies `protocol` on `env` by the pilot alone, then with `flier` (unless it is
-/// [`Reference::None`], whose flight is the same). `progress(done, total)` counts the episodes
-/// of the flights flown ([`flights`] of them).
+/// One flight of the protocol with `flier` (the pilot alone for [`Reference::None`]).
+pub fn fly_with(
+    env: &EnvConfig,
+    protocol: &Protocol,
+    flier: Flier<'_>,
+    progress: &(dyn Fn(usize) + Sync),
+) -> anyhow::Result<Flight> {
+    match flier {
+        Flier::Policy(ps) => {
+            let assistants = ps
+                .iter_mut()
+                .map(|p| Some(p as &mut (dyn Assistant + Send)))
+                .collect();
+            let flown = fly(env, protocol, assistants, progress)?;
+            if let Some(e) = ps.iter_mut().find_map(|p| p.take_error()) {
+                return Err(e.context("the assistant failed during the validation protocol"));
+            }
+            Ok(flown)
+        }
+        Flier::Reference(r) => {
+            let mut built: Vec<_> = (0..seed_threads(protocol)).map(|_| r.build(env)).collect();
+            let assistants = built
+                .iter_mut()
+                .map(|b| {
+                    b.as_mut()
+                        .map(|a| a.as_mut() as &mut (dyn Assistant + Send))
+                })
+                .collect();
+            fly(env, protocol, assistants, progress)
+        }
+        Flier::Other(a) => fly(env, protocol, vec![Some(a)], progress),
+    }
+}
+
+/// Flies `protocol` on `env` with `flier` and by the pilot alone (unless `alone` gives that
+/// flight, or `flier` is [`Reference::None`], whose flight is the same); the pilot alone flies
+/// on a thread of its own beside the assisted flight. `progress(done, total)` counts the
+/// episodes of the flights flown.
 pub fn evaluate(
     env: &EnvConfig,
     protocol: &Protocol,
     flier: Flier<'_>,
-    mut progress: impl FnMut(usize, usize),
+    alone: Option<&Flight>,
+    progress: impl Fn(usize, usize) + Sync,
 ) -> anyhow::Result<Evaluation> {
     let episodes = protocol.episodes();
-    let flights = flights(&flier);
-    let total = flights * episodes;
-    let (unassisted, unassisted_seconds) = fly(env, protocol, None, &mut |d| progress(d, total))?;
-    let mut tick = |d: usize| progress(episodes + d, total);
-    let (assisted, assisted_seconds) = match flier {
-        Flier::Policy(p) => {
-            let flown = fly(env, protocol, Some(&mut *p), &mut tick)?;
-            if let Some(e) = p.take_error() {
-                return Err(e.context("the assistant failed during the validation protocol"));
-            }
-            flown
-        }
-        Flier::Reference(Reference::None) => (unassisted.clone(), unassisted_seconds),
-        Flier::Reference(Reference::Mirror) => {
-            fly(env, protocol, Some(&mut Mirror::new(env)), &mut tick)?
-        }
-        Flier::Reference(Reference::Zero) => fly(env, protocol, Some(&mut Zero), &mut tick)?,
-        Flier::Reference(Reference::Guide) => fly(
-            env,
-            protocol,
-            Some(&mut envsim::guide::Guide::new(env)),
-            &mut tick,
-        )?,
+    let none = matches!(flier, Flier::Reference(Reference::None));
+    let flights = if alone.is_some() {
+        usize::from(!none)
+    } else {
+        flights(&flier)
     };
+    let total = flights.max(1) * episodes;
+    let (done_alone, done_assisted) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let tick = || {
+        progress(
+            done_alone.load(Ordering::Relaxed) + done_assisted.load(Ordering::Relaxed),
+            total,
+        )
+    };
+    let (unassisted, assisted) = std::thread::scope(|scope| -> anyhow::Result<_> {
+        let pilot_alone = match alone {
+            Some(_) => None,
+            None => Some(scope.spawn(|| {
+                let alone = (0..seed_threads(protocol)).map(|_| None).collect();
+                fly(env, protocol, alone, &|d| {
+                    done_alone.store(d, Ordering::Relaxed);
+                    tick()
+                })
+            })),
+        };
+        let assisted = if none {
+            None
+        } else {
+            Some(fly_with(env, protocol, flier, &|d| {
+                done_assisted.store(d, Ordering::Relaxed);
+                tick()
+            }))
+        };
+        let unassisted = match (pilot_alone, alone) {
+            (Some(h), _) => h.join().expect("the pilot-alone flight panicked")?,
+            (None, Some(f)) => f.clone(),
+            (None, None) => unreachable!(),
+        };
+        Ok((unassisted, assisted.transpose()?))
+    })?;
+    let assisted = assisted.unwrap_or_else(|| unassisted.clone());
     Ok(Evaluation {
-        assisted,
-        unassisted,
-        assisted_seconds,
-        unassisted_seconds,
+        assisted: assisted.report,
+        unassisted: unassisted.report,
+        assisted_seconds: assisted.seconds,
+        unassisted_seconds: unassisted.seconds,
         flights,
     })
 }
 
-/// `assistant.json` of an exported assistant.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AssistantMeta {
-    /// The learner variant (`shared-td3`, `no-temporal-decoder`, `standard-td3`).
-    pub variant: String,
-    /// Learner iterations behind the policy.
-    pub iteration: u64,
-    /// Where it was exported from: the run directory and the checkpoint step.
-    pub run_dir: String,
-    pub checkpoint: u64,
-}
-
-/// An exported assistant: `assistant.json`, `config.toml` (the run's resolved config),
-/// `encoder/` (the frozen encoder) and the acting policy's networks
-/// (`policy_encoder.bpk`, `policy_actor.bpk`). No replay, no optimiser state.
-#[derive(Clone, Debug)]
-pub struct AssistantDir {
-    root: PathBuf,
-}
-
-impl AssistantDir {
-    const META: &'static str = "assistant.json";
-    const CONFIG: &'static str = "config.toml";
-
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-
-    /// Whether `dir` holds an exported assistant.
-    pub fn is_assistant(dir: &Path) -> bool {
-        dir.join(Self::META).is_file()
-    }
-
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    pub fn config(&self) -> PathBuf {
-        self.root.join(Self::CONFIG)
-    }
-
-    pub fn encoder(&self) -> PathBuf {
-        self.root.join("encoder")
-    }
-
-    /// Writes the assistant: every file atomically, `assistant.json` last (its presence marks
-    /// a complete export).
-    pub fn write(
-        &self,
-        cfg: &TrainConfig,
-        policy: &Policy,
-        encoder: &crate::perception::FrozenEncoder,
-        meta: &AssistantMeta,
-    ) -> anyhow::Result<()> {
-        std::fs::create_dir_all(&self.root)
-            .with_context(|| format!("creating {}", self.root.display()))?;
-        let _ = std::fs::remove_file(self.root.join(Self::META));
-        write_atomic(&self.config(), toml::to_string(cfg)?.as_bytes())?;
-        encoder
-            .save(&self.encoder())
-            .with_context(|| format!("writing {}", self.encoder().display()))?;
-        for (name, bytes) in policy.state_files()? {
-            write_atomic(&self.root.join(name), &bytes)?;
+/// [`evaluate`] with the pilot alone, behind a progress bar of its episodes named `label`.
+pub fn evaluate_with_progress(
+    label: &str,
+    env: &EnvConfig,
+    protocol: &Protocol,
+    flier: Flier<'_>,
+) -> anyhow::Result<Evaluation> {
+    let total = (flights(&flier) * protocol.episodes()) as u64;
+    let progress = std::sync::Mutex::new(crate::progress::Progress::new(label, total));
+    let e = evaluate(env, protocol, flier, None, |done, _| {
+        if let Ok(mut p) = progress.lock() {
+            p.set(done as u64)
         }
-        write_atomic(
-            &self.root.join(Self::META),
-            serde_json::to_string_pretty(meta)?.as_bytes(),
-        )
+    })?;
+    if let Ok(p) = progress.into_inner() {
+        p.finish();
     }
-
-    /// The assistant's metadata and resolved config (validated), and `overrides` (only
-    /// `env.*`) applied to it.
-    pub fn read(&self, overrides: &[String]) -> anyhow::Result<(AssistantMeta, TrainConfig)> {
-        let meta_path = self.root.join(Self::META);
-        let text = std::fs::read_to_string(&meta_path)
-            .map_err(|e| crate::error::bad_input(format!("{}: {e}", meta_path.display())))?;
-        let meta: AssistantMeta = serde_json::from_str(&text)
-            .map_err(|e| crate::error::bad_input(format!("{}: {e}", meta_path.display())))?;
-        let cfg =
-            crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)?;
-        Ok((meta, cfg))
-    }
-
-    /// The acting policy, on the plain device.
-    pub fn policy(&self, cfg: &TrainConfig) -> anyhow::Result<Policy> {
-        let device =
-            crate::rl::device::plain_device(Default::default()).map_err(crate::error::bad_input)?;
-        let mut policy = SharedTd3::new(cfg.learner_config(), &device).policy();
-        // The policy's own table of files names them.
-        let files: Vec<(String, Vec<u8>)> = policy
-            .state_files()?
-            .into_iter()
-            .map(|(n, _)| {
-                let path = self.root.join(&n);
-                std::fs::read(&path)
-                    .map(|b| (n, b))
-                    .map_err(|e| crate::error::bad_input(format!("{}: {e}", path.display())))
-            })
-            .collect::<anyhow::Result<_>>()?;
-        policy
-            .load_state_files(|name| {
-                files
-                    .iter()
-                    .find(|(n, _)| n == name)
-                    .map(|(_, b)| b.as_slice())
-                    .ok_or_else(|| crate::checkpoint::CheckpointError::Missing {
-                        dir: self.root.clone(),
-                        file: name.to_string(),
-                        why: "not in the exported assistant".into(),
-                    })
-            })
-            .map_err(|e| crate::error::bad_input(format!("{}: {e}", self.root.display())))?;
-        Ok(policy)
-    }
+    Ok(e)
 }
 
 /// Where a trained policy came from.
@@ -351,18 +226,116 @@ pub struct PolicyOrigin {
     pub checkpoint: u64,
 }
 
+/// The label of a trained policy in logs and plots.
+pub fn policy_label(t: &PolicyOrigin) -> String {
+    format!("{} after {} iterations", t.variant, t.iteration)
+}
+
+/// How the protocol's pilots were set up: their feedback type, whether they saw the lights,
+/// how many pilots flew each mission and beta, the skill bands' edges.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pilots {
+    pub feedback: String,
+    pub lights: String,
+    pub pilot_seeds: u32,
+    pub band_edges: [f32; 2],
+}
+
+impl Pilots {
+    pub fn of(env: &EnvConfig, protocol: &Protocol, band_edges: [f32; 2]) -> Self {
+        let feedback = serde_json::to_value(env.pilot.validation_feedback)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        Self {
+            feedback,
+            lights: if env.pilot.sees_lights {
+                "shown"
+            } else {
+                "hidden"
+            }
+            .into(),
+            pilot_seeds: protocol.pilot_seeds,
+            band_edges,
+        }
+    }
+}
+
+impl Default for Pilots {
+    fn default() -> Self {
+        Self {
+            feedback: "may-react".into(),
+            lights: "shown".into(),
+            pilot_seeds: 1,
+            band_edges: protocol::DEFAULT_BAND_EDGES,
+        }
+    }
+}
+
+/// A second assistant flown on the same pilots and seeds (`trainer eval A --against B`) and
+/// the paired comparison of the first against it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Against {
+    pub assistant: String,
+    pub target: Option<String>,
+    pub landing_success: f32,
+    pub inspection_success: f32,
+    pub landing_success_ci: [f32; 2],
+    pub inspection_success_ci: [f32; 2],
+    pub seconds: f64,
+    /// First: the evaluated assistant; second: this one.
+    pub paired: PairedFigures,
+    pub figures: Figures,
+}
+
+impl Against {
+    pub fn new(
+        assistant: &str,
+        target: Option<String>,
+        first: &ValidationReport,
+        other: &Flight,
+    ) -> anyhow::Result<Self> {
+        let figures = Figures::of(&other.report);
+        let paired = protocol::paired(&first.tasks, &other.report.tasks)
+            .map_err(|e| anyhow::anyhow!("--against: {e}"))?;
+        Ok(Self {
+            assistant: assistant.into(),
+            target,
+            landing_success: figures.landing.success,
+            inspection_success: figures.inspection.success,
+            landing_success_ci: figures.landing.success_ci,
+            inspection_success_ci: figures.inspection.success_ci,
+            seconds: other.seconds,
+            paired,
+            figures,
+        })
+    }
+}
+
 /// An evaluation's figures and what was flown: `trainer eval`'s `--json` line and
 /// `summary.json`, which a sweep's final evaluation writes too and `trainer compare` reads.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalSummary {
-    /// The assisted flight's figures, averaged over betas.
+    /// The assisted flight's figures, averaged over betas, with their 95 % Wilson intervals
+    /// over the tasks flown.
     pub landing_success: f32,
     pub inspection_success: f32,
+    #[serde(default)]
+    pub landing_success_ci: [f32; 2],
+    #[serde(default)]
+    pub inspection_success_ci: [f32; 2],
     pub capture_request_ratio: Option<f32>,
     pub request_to_capture_steps: Option<f32>,
     /// The pilot alone on the same env config and seeds, measured in the same command.
     pub unassisted_landing_success: f32,
     pub unassisted_inspection_success: f32,
+    #[serde(default)]
+    pub unassisted_landing_success_ci: [f32; 2],
+    #[serde(default)]
+    pub unassisted_inspection_success_ci: [f32; 2],
+    /// The assisted flight against the pilot alone, task by task (McNemar's exact test).
+    #[serde(default)]
+    pub vs_unassisted: Option<PairedFigures>,
     /// The paper's unassisted pilot.
     pub paper_unassisted_landing_success: f32,
     pub paper_unassisted_inspection_success: f32,
@@ -378,6 +351,8 @@ pub struct EvalSummary {
     pub betas: usize,
     #[serde(default)]
     pub beta_values: Vec<f32>,
+    #[serde(default)]
+    pub pilots: Pilots,
     pub episodes: u32,
     pub seconds: f64,
     pub assisted_seconds: f64,
@@ -385,28 +360,40 @@ pub struct EvalSummary {
     pub out: String,
     pub assisted: Figures,
     pub unassisted: Figures,
+    /// Both flights per skill band.
+    #[serde(default)]
+    pub bands: Vec<BandFigures>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub against: Option<Against>,
 }
 
 impl EvalSummary {
     /// The figures of `e`, flown on `protocol` by `assistant` (`policy` or a reference's
-    /// name) of `target`; `trained` for a policy.
+    /// name) of `target` with `pilots`; `trained` for a policy.
     pub fn new(
         assistant: &str,
         target: Option<String>,
         trained: Option<&PolicyOrigin>,
         protocol: &Protocol,
+        pilots: Pilots,
         e: &Evaluation,
         out: &Path,
     ) -> Self {
         let (assisted, unassisted) = (Figures::of(&e.assisted), Figures::of(&e.unassisted));
         let (episodes, seconds) = e.flown();
+        let bands = protocol::bands(&e.assisted, &e.unassisted, pilots.band_edges);
         Self {
             landing_success: assisted.landing.success,
             inspection_success: assisted.inspection.success,
+            landing_success_ci: assisted.landing.success_ci,
+            inspection_success_ci: assisted.inspection.success_ci,
             capture_request_ratio: assisted.capture_request_ratio,
             request_to_capture_steps: assisted.request_to_capture_steps,
             unassisted_landing_success: unassisted.landing.success,
             unassisted_inspection_success: unassisted.inspection.success,
+            unassisted_landing_success_ci: unassisted.landing.success_ci,
+            unassisted_inspection_success_ci: unassisted.inspection.success_ci,
+            vs_unassisted: protocol::paired(&e.assisted.tasks, &e.unassisted.tasks).ok(),
             paper_unassisted_landing_success: protocol::PAPER_LANDING_SUCCESS,
             paper_unassisted_inspection_success: protocol::PAPER_INSPECTION_SUCCESS,
             paper: trained.and_then(|t| protocol::paper_figures(&t.variant)),
@@ -417,6 +404,7 @@ impl EvalSummary {
             checkpoint: trained.map(|t| t.checkpoint),
             betas: protocol.betas.len(),
             beta_values: protocol.betas.clone(),
+            pilots,
             episodes,
             seconds,
             assisted_seconds: e.assisted_seconds,
@@ -424,6 +412,8 @@ impl EvalSummary {
             out: out.display().to_string(),
             assisted,
             unassisted,
+            bands,
+            against: None,
         }
     }
 
@@ -439,88 +429,9 @@ impl EvalSummary {
 /// The summary's file name in an evaluation's output directory.
 pub const SUMMARY_FILE: &str = "summary.json";
 
-/// A checkpoint's acting policy (the learner's current actor) and where it came from
-/// (default: the newest valid checkpoint).
-pub fn checkpoint_policy(
-    run: &RunDir,
-    cfg: &TrainConfig,
-    step: Option<u64>,
-) -> anyhow::Result<(Policy, PolicyOrigin)> {
-    let store = run.store();
-    let loaded = match step {
-        Some(step) => store
-            .load(step)
-            .map_err(|e| crate::error::bad_input(e.to_string()))?,
-        None => {
-            let (l, skipped) = store.load_newest_valid();
-            for e in &skipped {
-                tracing::warn!("skipping checkpoint: {e}");
-            }
-            l.ok_or_else(|| {
-                crate::error::bad_input(format!(
-                    "{}: no valid checkpoint to evaluate",
-                    run.checkpoints().display()
-                ))
-            })?
-        }
-    };
-    let device = crate::rl::device::training_device(cfg.run.device, cfg.run.seed)
-        .map_err(crate::error::bad_input)?;
-    let mut learner = SharedTd3::new(cfg.learner_config(), &device);
-    learner
-        .load_state_files(|name| loaded.file(name))
-        .with_context(|| format!("loading the learner of {}", loaded.dir.display()))
-        .map_err(|e| crate::error::bad_input(format!("{e:#}")))?;
-    let origin = PolicyOrigin {
-        variant: cfg.learner.variant.name().to_string(),
-        iteration: learner.iteration(),
-        checkpoint: loaded.step,
-    };
-    Ok((learner.policy(), origin))
-}
-
-/// The label of a trained policy in logs and plots.
-pub fn policy_label(t: &PolicyOrigin) -> String {
-    format!("{} after {} iterations", t.variant, t.iteration)
-}
-
-/// Flies `protocol` on the env of `cfg` (the run's config) with the policy of checkpoint
-/// `step` of `run` beside the pilot, and by the pilot alone, and writes the outputs to `out`
-/// ([`write_outputs`]).
-pub fn evaluate_checkpoint(
-    run: &RunDir,
-    cfg: &TrainConfig,
-    step: Option<u64>,
-    protocol: &Protocol,
-    out: &Path,
-) -> anyhow::Result<EvalSummary> {
-    let (policy, origin) = checkpoint_policy(run, cfg, step)?;
-    let acting = crate::train::open_acting(&run.encoder(), &run.config(), cfg)?;
-    let mut assistant = PolicyAssistant::new(acting, policy, cfg.env.num_envs);
-    let label = policy_label(&origin);
-    tracing::info!(
-        "validation protocol, {label} and the pilot alone: {} missions x {} betas on {} envs",
-        EpisodeSpec::validation_count(),
-        protocol.betas.len(),
-        cfg.env.num_envs
-    );
-    let flier = Flier::Policy(&mut assistant);
-    let total = (flights(&flier) * protocol.episodes()) as u64;
-    let mut progress = crate::progress::Progress::new("eval episodes", total);
-    let e = evaluate(&cfg.env, protocol, flier, |done, _| {
-        progress.set(done as u64)
-    })?;
-    progress.finish();
-    std::fs::create_dir_all(out)
-        .map_err(|err| crate::error::bad_input(format!("{}: {err}", out.display())))?;
-    let target = Some(run.root().display().to_string());
-    let summary = EvalSummary::new("policy", target, Some(&origin), protocol, &e, out);
-    write_outputs(out, &e, &summary, &label)?;
-    Ok(summary)
-}
-
-/// The outputs of an evaluation in `out`: `assisted.csv` and `unassisted.csv`, `eval.mcap`,
-/// `success.png` and `summary.json`.
+/// The outputs of an evaluation in `out`: `assisted.csv` and `unassisted.csv` (per beta),
+/// `bands.csv`, `failures.csv`, `eval.mcap`, `success.png`, `lights.png`, `failures.png` and
+/// `summary.json`.
 pub fn write_outputs(
     out: &Path,
     e: &Evaluation,
@@ -534,12 +445,20 @@ pub fn write_outputs(
     };
     write("assisted.csv", protocol::csv(&e.assisted).as_bytes())?;
     write("unassisted.csv", protocol::csv(&e.unassisted).as_bytes())?;
+    write("bands.csv", protocol::bands_csv(&summary.bands).as_bytes())?;
+    write(
+        "failures.csv",
+        protocol::failures_csv(&summary.assisted, &summary.unassisted, &summary.bands).as_bytes(),
+    )?;
     let mut log = crate::mcaplog::Logger::new(&out.join("eval.mcap"))?;
     for (flight, report) in [("assisted", &e.assisted), ("unassisted", &e.unassisted)] {
         for (i, b) in report.per_beta.iter().enumerate() {
             let record = EvalBetaRecord::of(flight, b);
             log.log(EVAL_BETA_TOPIC, i as u64, &record)?;
         }
+    }
+    for (i, b) in summary.bands.iter().enumerate() {
+        log.log(EVAL_BAND_TOPIC, i as u64, &EvalBandRecord::of(b))?;
     }
     log.log(
         EVAL_SUMMARY_TOPIC,
@@ -548,6 +467,8 @@ pub fn write_outputs(
     )?;
     log.finish()?;
     write_plot(&out.join("success.png"), &success_panels(e, summary, label))?;
+    write_plot(&out.join("lights.png"), &light_panels(&e.assisted, label))?;
+    write_plot(&out.join("failures.png"), &failure_panels(summary))?;
     // Last: its presence marks a complete evaluation.
     write(
         SUMMARY_FILE,
@@ -555,23 +476,30 @@ pub fn write_outputs(
     )
 }
 
-/// Success against beta, as the paper's ablation figure: the assisted and unassisted flights,
-/// the paper's averages as flat reference lines.
+/// Success against beta, as the paper's ablation figure: the assisted and unassisted flights
+/// with their 95 % Wilson intervals per beta, the paper's averages as flat reference lines.
 fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
-    let curve = |r: &ValidationReport, f: fn(&validation::BetaResult) -> f32| {
+    let curve = |r: &ValidationReport, k: TaskKind| {
         r.per_beta
             .iter()
-            .map(|b| (b.beta as f64, 100.0 * f(b) as f64))
+            .map(|b| (b.beta as f64, 100.0 * b.kind(k).rate() as f64))
+            .collect::<Vec<_>>()
+    };
+    let interval = |r: &ValidationReport, k: TaskKind| {
+        r.per_beta
+            .iter()
+            .map(|b| {
+                let f = b.kind(k);
+                let [lo, hi] = crate::stats::wilson(f.successes, f.tasks, crate::stats::Z95);
+                (b.beta as f64, 100.0 * lo, 100.0 * hi)
+            })
             .collect::<Vec<_>>()
     };
     let flat = |y: f32| vec![(0.0, 100.0 * y as f64), (1.0, 100.0 * y as f64)];
-    let panel = |title: &'static str,
-                 f: fn(&validation::BetaResult) -> f32,
-                 paper: Option<f32>,
-                 paper_alone: f32| {
+    let panel = |title: &'static str, k: TaskKind, paper: Option<f32>, paper_alone: f32| {
         let mut lines: Vec<Line> = vec![
-            (format!("assisted ({label})"), curve(&e.assisted, f)),
-            ("pilot alone".into(), curve(&e.unassisted, f)),
+            (format!("assisted ({label})"), curve(&e.assisted, k)),
+            ("pilot alone".into(), curve(&e.unassisted, k)),
         ];
         if let Some(p) = paper {
             lines.push((
@@ -583,23 +511,121 @@ fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
             format!("paper: pilot alone average {:.1} %", 100.0 * paper_alone),
             flat(paper_alone),
         ));
+        let bands = vec![
+            Band {
+                line: 0,
+                name: "assisted, 95 % interval".into(),
+                points: interval(&e.assisted, k),
+            },
+            Band {
+                line: 1,
+                name: "pilot alone, 95 % interval".into(),
+                points: interval(&e.unassisted, k),
+            },
+        ];
         Panel {
             y_range: Some((0.0, 100.0)),
+            bands,
             ..Panel::new(title, "beta (pilot skill)", "success rate, %", lines)
         }
     };
     vec![
         panel(
             "landing success",
-            |b| b.landing_rate(),
+            TaskKind::Land,
             s.paper.map(|p| p.paper_landing_success),
             protocol::PAPER_LANDING_SUCCESS,
         ),
         panel(
             "inspection success",
-            |b| b.inspection_rate(),
+            TaskKind::Inspect,
             s.paper.map(|p| p.paper_inspection_success),
             protocol::PAPER_INSPECTION_SUCCESS,
         ),
+    ]
+}
+
+/// The assisted flight's lights against beta, per task kind: the share of steps with green
+/// and with red, green precision and recall, red precision.
+fn light_panels(r: &ValidationReport, label: &str) -> Vec<Panel> {
+    let panel = |title: &'static str, k: TaskKind| {
+        type Ratio = fn(&validation::LightCounts) -> Option<f32>;
+        let series: [(&str, Ratio); 5] = [
+            ("green, share of steps", |l| l.green_share()),
+            ("red, share of steps", |l| l.red_share()),
+            ("green precision (placed when green)", |l| {
+                l.green_precision()
+            }),
+            ("green recall (green when placed)", |l| l.green_recall()),
+            ("red precision (misdirected when red)", |l| {
+                l.red_precision()
+            }),
+        ];
+        let lines = series
+            .iter()
+            .map(|(name, f)| {
+                let pts = r
+                    .per_beta
+                    .iter()
+                    .filter_map(|b| f(&b.kind(k).lights).map(|v| (b.beta as f64, 100.0 * v as f64)))
+                    .collect();
+                (name.to_string(), pts)
+            })
+            .collect();
+        Panel {
+            y_range: Some((0.0, 100.0)),
+            ..Panel::new(title, "beta (pilot skill)", "%", lines)
+        }
+    };
+    let _ = label;
+    vec![
+        panel("lights during landings (assisted)", TaskKind::Land),
+        panel("lights during inspections (assisted)", TaskKind::Inspect),
+    ]
+}
+
+/// Failed tasks by cause as stacked bars, per task kind: the assisted and the unassisted
+/// flight side by side for all betas and for each skill band.
+fn failure_panels(s: &EvalSummary) -> Vec<Panel> {
+    let panel = |title: &'static str, k: TaskKind| {
+        let kind = |f: &Figures| match k {
+            TaskKind::Land => f.landing.clone(),
+            TaskKind::Inspect => f.inspection.clone(),
+        };
+        let mut groups: Vec<(String, &Figures, &Figures)> =
+            vec![("all".into(), &s.assisted, &s.unassisted)];
+        for b in &s.bands {
+            groups.push((b.band.clone(), &b.assisted, &b.unassisted));
+        }
+        let mut stacks = Vec::new();
+        for (g, (name, a, u)) in groups.iter().enumerate() {
+            for (j, (flight, f)) in [("assisted", a), ("alone", u)].iter().enumerate() {
+                let ks = kind(f);
+                let n = ks.tasks.max(1) as f64;
+                stacks.push(Stack {
+                    x: g as f64 * 3.0 + j as f64,
+                    label: format!("{name}: {flight}"),
+                    segments: FailureCause::ALL
+                        .iter()
+                        .map(|&c| 100.0 * ks.failures.get(c) as f64 / n)
+                        .collect(),
+                });
+            }
+        }
+        Panel {
+            y_range: Some((0.0, 100.0)),
+            stacks,
+            stack_names: FailureCause::ALL.iter().map(|c| c.name().into()).collect(),
+            ..Panel::new(
+                title,
+                "skill band: assisted | pilot alone",
+                "failed tasks, % of tasks",
+                Vec::new(),
+            )
+        }
+    };
+    vec![
+        panel("why landings failed", TaskKind::Land),
+        panel("why inspections failed", TaskKind::Inspect),
     ]
 }

@@ -11,6 +11,7 @@
 //!
 //! Only this crate knows burn.
 
+pub mod assistant;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;
@@ -30,6 +31,7 @@ pub mod progress;
 pub mod protocol;
 pub mod records;
 pub mod rl;
+pub mod runtime;
 pub mod stats;
 pub mod sweep;
 pub mod train;

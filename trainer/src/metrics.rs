@@ -24,6 +24,8 @@ pub const CHECKPOINT_TOPIC: &str = "train/checkpoint";
 pub const EVAL_TOPIC: &str = "eval/protocol";
 /// Topic of [`EvalBetaRecord`] in `trainer eval`'s `eval.mcap`.
 pub const EVAL_BETA_TOPIC: &str = "eval/beta";
+/// Topic of [`EvalBandRecord`] in `trainer eval`'s `eval.mcap`.
+pub const EVAL_BAND_TOPIC: &str = "eval/band";
 /// Topic of [`EvalSummaryRecord`] in `trainer eval`'s `eval.mcap`.
 pub const EVAL_SUMMARY_TOPIC: &str = "eval/summary";
 
@@ -84,6 +86,20 @@ pub struct EvalBetaRecord<'a> {
 impl<'a> EvalBetaRecord<'a> {
     pub fn of(flight: &'a str, result: &'a envsim::validation::BetaResult) -> Self {
         Self { flight, result }
+    }
+}
+
+/// `eval/band`: one skill band of `trainer eval` (step: the band's index, novice first), both
+/// flights' figures over its betas.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalBandRecord<'a> {
+    #[serde(flatten)]
+    pub band: &'a crate::protocol::BandFigures,
+}
+
+impl<'a> EvalBandRecord<'a> {
+    pub fn of(band: &'a crate::protocol::BandFigures) -> Self {
+        Self { band }
     }
 }
 

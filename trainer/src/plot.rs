@@ -37,6 +37,15 @@ pub struct Band {
     pub points: Vec<(f64, f64, f64)>,
 }
 
+/// One stacked bar at `x` (width 0.8): `segments` from the bottom up, in the colours and
+/// names of the panel's `stack_names`; `label` is printed above it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stack {
+    pub x: f64,
+    pub label: String,
+    pub segments: Vec<f64>,
+}
+
 /// One chart of a plot: named lines over one x axis.
 #[derive(Debug)]
 pub struct Panel {
@@ -50,6 +59,9 @@ pub struct Panel {
     pub log_y: bool,
     /// Fixed y range instead of the data's.
     pub y_range: Option<(f64, f64)>,
+    /// Stacked bars drawn under the lines, and the names of their segments.
+    pub stacks: Vec<Stack>,
+    pub stack_names: Vec<String>,
 }
 
 impl Panel {
@@ -62,6 +74,8 @@ impl Panel {
             bands: Vec::new(),
             log_y: false,
             y_range: None,
+            stacks: Vec::new(),
+            stack_names: Vec::new(),
         }
     }
 
@@ -110,7 +124,7 @@ fn span(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow::Result<()> {
     let points = || p.lines.iter().flat_map(|l| l.1.iter());
     let band_points = || p.bands.iter().flat_map(|b| b.points.iter());
-    let empty = points().next().is_none();
+    let empty = points().next().is_none() && p.stacks.is_empty();
     let log = p.log_y
         && !empty
         && points().all(|&(_, y)| y > 0.0)
@@ -137,7 +151,16 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
             (b, top.chain(bottom).collect())
         })
         .collect();
-    let (x0, x1) = span(points().map(|q| q.0), 0.0);
+    let (x0, x1) = if p.stacks.is_empty() {
+        span(points().map(|q| q.0), 0.0)
+    } else {
+        span(p.stacks.iter().map(|s| s.x), 0.0)
+    };
+    let (x0, x1) = if p.stacks.is_empty() {
+        (x0, x1)
+    } else {
+        (x0 - 0.6, x1 + 0.6)
+    };
     let (y0, y1) = p.y_range.unwrap_or_else(|| {
         let ys = lines.iter().flat_map(|l| l.1.iter().map(|q| q.1));
         span(
@@ -176,6 +199,28 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
             .label(band.name.as_str())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
     }
+    for (k, name) in p.stack_names.iter().enumerate() {
+        let fill = COLORS[k % COLORS.len()].filled();
+        let rects = p.stacks.iter().filter_map(|s| {
+            let bottom: f64 = s.segments.iter().take(k).sum();
+            let h = *s.segments.get(k)?;
+            (h > 0.0).then(|| {
+                Rectangle::new([(s.x - 0.4, ty(bottom)), (s.x + 0.4, ty(bottom + h))], fill)
+            })
+        });
+        chart
+            .draw_series(rects)?
+            .label(name.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+    }
+    for s in &p.stacks {
+        let top: f64 = s.segments.iter().sum();
+        chart.draw_series(std::iter::once(Text::new(
+            s.label.clone(),
+            (s.x - 0.4, ty(top) + 0.02 * (y1 - y0)),
+            ("sans-serif", 11),
+        )))?;
+    }
     for (i, (name, pts)) in lines.into_iter().enumerate() {
         let style = COLORS[i % COLORS.len()].stroke_width(2);
         let dots = if pts.len() <= 40 { 3 } else { 0 };
@@ -184,7 +229,7 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
             .label(name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
     }
-    if !p.lines.is_empty() {
+    if !p.lines.is_empty() || !p.stack_names.is_empty() {
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)

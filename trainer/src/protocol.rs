@@ -3,7 +3,12 @@
 //! paper's own figures (the paper, "Policy Module Ablation: Simulated Validation Results").
 //! The protocol itself, and the definition of every figure, is envsim's `validation` module.
 
-use envsim::validation::{BetaResult, TaskFigures, ValidationReport};
+use crate::stats::{Z95, mcnemar_exact, wilson};
+use envsim::env::FailureCause;
+use envsim::obs::TaskKind;
+use envsim::validation::{
+    BetaResult, FailureCounts, LightCounts, TaskFigures, TaskRecord, ValidationReport,
+};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
@@ -61,6 +66,46 @@ pub struct KindSummary {
     pub attempts: u32,
     pub gave_up: u32,
     pub unfinished: u32,
+    /// The 95 % Wilson score interval of the success rate over the tasks flown.
+    #[serde(default)]
+    pub success_ci: [f32; 2],
+    /// Failed tasks by the first success condition they missed.
+    #[serde(default)]
+    pub failures: FailureCounts,
+    /// The assistant's lights over the steps flown for these tasks.
+    #[serde(default)]
+    pub lights: LightSummary,
+}
+
+/// The lights of one task kind: the step counts and their ratios (`None` where undefined).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LightSummary {
+    #[serde(flatten)]
+    pub counts: LightCounts,
+    pub red_share: Option<f32>,
+    pub green_share: Option<f32>,
+    /// Green steps with the UAV placed, over green steps.
+    pub green_precision: Option<f32>,
+    /// Placed steps with green, over placed steps.
+    pub green_recall: Option<f32>,
+    /// Red steps with the pilot heading for another platform, over red steps.
+    pub red_precision: Option<f32>,
+    /// Steps with the pilot heading for another platform that showed red.
+    pub red_recall: Option<f32>,
+}
+
+impl LightSummary {
+    pub fn of(c: LightCounts) -> Self {
+        Self {
+            counts: c,
+            red_share: c.red_share(),
+            green_share: c.green_share(),
+            green_precision: c.green_precision(),
+            green_recall: c.green_recall(),
+            red_precision: c.red_precision(),
+            red_recall: c.red_recall(),
+        }
+    }
 }
 
 /// The figures of one flight of the protocol (assisted, or the pilot alone).
@@ -98,6 +143,21 @@ impl Figures {
                 attempts: sum(|t| t.attempts),
                 gave_up: sum(|t| t.gave_up),
                 unfinished: sum(|t| t.unfinished),
+                success_ci: wilson(sum(|t| t.successes), sum(|t| t.tasks), Z95).map(|x| x as f32),
+                failures: report
+                    .per_beta
+                    .iter()
+                    .fold(FailureCounts::default(), |mut a, b| {
+                        a.merge(&f(b).failures);
+                        a
+                    }),
+                lights: LightSummary::of(report.per_beta.iter().fold(
+                    LightCounts::default(),
+                    |mut a, b| {
+                        a.merge(&f(b).lights);
+                        a
+                    },
+                )),
             }
         };
         Self {
@@ -111,17 +171,183 @@ impl Figures {
     }
 }
 
+/// The skill bands of the pilots: novice below the first edge, skilled from the second on,
+/// intermediate between (betas; default 1/3 and 2/3).
+pub const DEFAULT_BAND_EDGES: [f32; 2] = [1.0 / 3.0, 2.0 / 3.0];
+
+/// The names of the three skill bands, from the lowest beta up.
+pub const BAND_NAMES: [&str; 3] = ["novice", "intermediate", "skilled"];
+
+/// One skill band's figures: its beta range `[low, high)` (the last band's includes 1) and
+/// both flights' figures over its betas.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BandFigures {
+    pub band: String,
+    pub beta_low: f32,
+    pub beta_high: f32,
+    pub betas: usize,
+    pub assisted: Figures,
+    pub unassisted: Figures,
+}
+
+/// The band index of `beta` for `edges`.
+pub fn band_of(beta: f32, edges: [f32; 2]) -> usize {
+    if beta < edges[0] {
+        0
+    } else if beta < edges[1] {
+        1
+    } else {
+        2
+    }
+}
+
+/// `report` restricted to the betas of band `band`.
+fn band_report(report: &ValidationReport, edges: [f32; 2], band: usize) -> ValidationReport {
+    let keep: Vec<usize> = (0..report.per_beta.len())
+        .filter(|&i| band_of(report.per_beta[i].beta, edges) == band)
+        .collect();
+    let per_beta: Vec<BetaResult> = keep.iter().map(|&i| report.per_beta[i].clone()).collect();
+    let k = per_beta.len().max(1) as f32;
+    ValidationReport {
+        landing_success: per_beta.iter().map(|b| b.landing_rate()).sum::<f32>() / k,
+        inspection_success: per_beta.iter().map(|b| b.inspection_rate()).sum::<f32>() / k,
+        episodes: 0,
+        env_steps: 0,
+        tasks: report
+            .tasks
+            .iter()
+            .filter(|t| keep.contains(&(t.beta_index as usize)))
+            .copied()
+            .collect(),
+        per_beta,
+    }
+}
+
+/// Both flights' figures per skill band (bands without betas are left out).
+pub fn bands(
+    assisted: &ValidationReport,
+    unassisted: &ValidationReport,
+    edges: [f32; 2],
+) -> Vec<BandFigures> {
+    let bounds = [0.0, edges[0], edges[1], 1.0];
+    (0..3)
+        .filter_map(|band| {
+            let a = band_report(assisted, edges, band);
+            if a.per_beta.is_empty() {
+                return None;
+            }
+            let u = band_report(unassisted, edges, band);
+            Some(BandFigures {
+                band: BAND_NAMES[band].into(),
+                beta_low: bounds[band],
+                beta_high: bounds[band + 1],
+                betas: a.per_beta.len(),
+                assisted: Figures::of(&a),
+                unassisted: Figures::of(&u),
+            })
+        })
+        .collect()
+}
+
+/// Two flights of the same protocol compared task by task for one task kind: the tasks both,
+/// only the first, only the second and neither succeeded, the difference of the success rates
+/// (first minus second) and McNemar's exact two-sided p-value.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Paired {
+    pub tasks: u32,
+    pub both: u32,
+    pub first_only: u32,
+    pub second_only: u32,
+    pub neither: u32,
+    pub difference: f32,
+    pub mcnemar_p: f64,
+}
+
+/// Both task kinds paired ([`paired`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairedFigures {
+    pub landing: Paired,
+    pub inspection: Paired,
+}
+
+/// The flights `first` and `second` paired task by task, or why they cannot be (not the same
+/// protocol).
+pub fn paired(first: &[TaskRecord], second: &[TaskRecord]) -> Result<PairedFigures, String> {
+    let same = first.len() == second.len()
+        && first.iter().zip(second).all(|(a, b)| {
+            (a.beta_index, a.mission, a.pilot_seed, a.task, a.kind)
+                == (b.beta_index, b.mission, b.pilot_seed, b.task, b.kind)
+        });
+    if !same {
+        return Err("the two flights did not fly the same tasks".into());
+    }
+    let kind = |k: TaskKind| {
+        let mut p = Paired {
+            tasks: 0,
+            both: 0,
+            first_only: 0,
+            second_only: 0,
+            neither: 0,
+            difference: 0.0,
+            mcnemar_p: 1.0,
+        };
+        for (a, b) in first.iter().zip(second).filter(|(a, _)| a.kind == k) {
+            p.tasks += 1;
+            match (a.success, b.success) {
+                (true, true) => p.both += 1,
+                (true, false) => p.first_only += 1,
+                (false, true) => p.second_only += 1,
+                (false, false) => p.neither += 1,
+            }
+        }
+        p.difference = (p.first_only as f32 - p.second_only as f32) / p.tasks.max(1) as f32;
+        p.mcnemar_p = mcnemar_exact(p.first_only, p.second_only);
+        p
+    };
+    Ok(PairedFigures {
+        landing: kind(TaskKind::Land),
+        inspection: kind(TaskKind::Inspect),
+    })
+}
+
 /// The per-beta CSV's header.
 const CSV_HEADER: &str = "beta,\
 landings,landing_successes,landing_rate,landing_attempts,landing_unfinished,\
 landing_position_error_m,landing_yaw_error_deg,landing_time_per_initial_distance_s_per_m,landing_distance_per_initial_distance,\
 inspections,inspection_successes,inspection_rate,inspection_attempts,inspection_gave_up,inspection_unfinished,\
 inspection_position_error_m,inspection_yaw_error_deg,inspection_time_per_initial_distance_s_per_m,inspection_distance_per_initial_distance,\
-pilot_requests,assistant_captures,capture_request_ratio,request_to_capture_steps\n";
+pilot_requests,assistant_captures,capture_request_ratio,request_to_capture_steps";
+
+/// The light columns of each task kind, after its failure columns.
+const LIGHT_COLUMNS: [&str; 7] = [
+    "steps",
+    "red_steps",
+    "green_steps",
+    "placed_steps",
+    "green_placed_steps",
+    "misdirected_steps",
+    "red_misdirected_steps",
+];
+
+/// The per-beta CSV's header: the figures, then per task kind its failures by cause and its
+/// light counts.
+fn csv_header() -> String {
+    let mut h = String::from(CSV_HEADER);
+    for kind in ["landing", "inspection"] {
+        for c in FailureCause::ALL {
+            let _ = write!(h, ",{kind}_failed_{}", c.name());
+        }
+        for l in LIGHT_COLUMNS {
+            let _ = write!(h, ",{kind}_{l}");
+        }
+    }
+    h.push('\n');
+    h
+}
 
 /// One row per beta; undefined figures are empty fields.
 pub fn csv(report: &ValidationReport) -> String {
-    let mut s = String::from(CSV_HEADER);
+    let mut s = csv_header();
     for b in &report.per_beta {
         let _ = write!(s, "{:.2}", b.beta);
         for (f, gave_up) in [(&b.landing, false), (&b.inspection, true)] {
@@ -146,7 +372,7 @@ pub fn csv(report: &ValidationReport) -> String {
                 opt(f.distance_per_initial_distance)
             );
         }
-        let _ = writeln!(
+        let _ = write!(
             s,
             ",{},{},{},{}",
             b.pilot_requests,
@@ -154,6 +380,85 @@ pub fn csv(report: &ValidationReport) -> String {
             opt(b.capture_request_ratio),
             opt(b.request_to_capture_steps)
         );
+        for f in [&b.landing, &b.inspection] {
+            for c in FailureCause::ALL {
+                let _ = write!(s, ",{}", f.failures.get(c));
+            }
+            let l = &f.lights;
+            for v in [
+                l.steps,
+                l.red_steps,
+                l.green_steps,
+                l.placed_steps,
+                l.green_placed_steps,
+                l.misdirected_steps,
+                l.red_misdirected_steps,
+            ] {
+                let _ = write!(s, ",{v}");
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// `bands.csv`: one row per flight and skill band.
+pub fn bands_csv(bands: &[BandFigures]) -> String {
+    let mut s = String::from(
+        "flight,band,beta_low,beta_high,betas,landing_success,landing_ci_low,landing_ci_high,\
+inspection_success,inspection_ci_low,inspection_ci_high,landing_tasks,inspection_tasks,\
+landing_green_precision,landing_green_recall,inspection_green_precision,inspection_green_recall\n",
+    );
+    for b in bands {
+        for (flight, f) in [("assisted", &b.assisted), ("unassisted", &b.unassisted)] {
+            let o = |x: Option<f32>| x.map_or(String::new(), |v| format!("{v:.4}"));
+            let _ = writeln!(
+                s,
+                "{flight},{},{:.4},{:.4},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{}",
+                b.band,
+                b.beta_low,
+                b.beta_high,
+                b.betas,
+                f.landing.success,
+                f.landing.success_ci[0],
+                f.landing.success_ci[1],
+                f.inspection.success,
+                f.inspection.success_ci[0],
+                f.inspection.success_ci[1],
+                f.landing.tasks,
+                f.inspection.tasks,
+                o(f.landing.lights.green_precision),
+                o(f.landing.lights.green_recall),
+                o(f.inspection.lights.green_precision),
+                o(f.inspection.lights.green_recall),
+            );
+        }
+    }
+    s
+}
+
+/// `failures.csv`: failed tasks by cause, one row per flight, band (and `all`), task kind and
+/// cause.
+pub fn failures_csv(assisted: &Figures, unassisted: &Figures, bands: &[BandFigures]) -> String {
+    let mut s = String::from("flight,band,kind,cause,tasks,failed\n");
+    let mut rows = |flight: &str, band: &str, f: &Figures| {
+        for (kind, k) in [("landing", &f.landing), ("inspection", &f.inspection)] {
+            for c in FailureCause::ALL {
+                let _ = writeln!(
+                    s,
+                    "{flight},{band},{kind},{},{},{}",
+                    c.name(),
+                    k.tasks,
+                    k.failures.get(c)
+                );
+            }
+        }
+    };
+    rows("assisted", "all", assisted);
+    rows("unassisted", "all", unassisted);
+    for b in bands {
+        rows("assisted", &b.band, &b.assisted);
+        rows("unassisted", &b.band, &b.unassisted);
     }
     s
 }
@@ -218,7 +523,7 @@ mod tests {
         let report = validation::run(&cfg, &Protocol::paper(vec![0.2, 0.8]), None, |_, _| {})
             .expect("valid config");
         let text = csv(&report);
-        let columns = CSV_HEADER.trim_end().split(',').count();
+        let columns = csv_header().trim_end().split(',').count();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3);
         for l in &lines {

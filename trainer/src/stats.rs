@@ -30,9 +30,79 @@ pub fn mean_sd(values: &[f64]) -> Option<(f64, Option<f64>)> {
     Some((mean, sd))
 }
 
+/// The Wilson score interval of a binomial proportion: `successes` of `n` trials at normal
+/// quantile `z` ([`Z95`] for 95 %), as `[low, high]`; `[0, 1]` for no trials.
+pub fn wilson(successes: u32, n: u32, z: f64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let n = f64::from(n);
+    let p = f64::from(successes) / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The normal quantile of a two-sided 95 % interval.
+pub const Z95: f64 = 1.959_963_984_540_054;
+
+/// McNemar's exact test of paired binary outcomes: `b` pairs where only the first succeeded,
+/// `c` where only the second did. The two-sided p-value of the discordant pairs under the null
+/// (each discordant pair goes either way with probability 1/2): twice the smaller binomial
+/// tail, capped at 1; 1 without discordant pairs.
+pub fn mcnemar_exact(b: u32, c: u32) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    let k = b.min(c);
+    // P(X <= k) for X ~ Binomial(n, 1/2), summed in log space.
+    let ln_half_n = f64::from(n) * 0.5f64.ln();
+    let mut ln_choose = 0.0; // ln C(n, 0)
+    let mut tail = 0.0;
+    for i in 0..=k {
+        if i > 0 {
+            ln_choose += f64::from(n - i + 1).ln() - f64::from(i).ln();
+        }
+        tail += (ln_choose + ln_half_n).exp();
+    }
+    (2.0 * tail).min(1.0)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{mean_sd, median};
+    use super::{Z95, mcnemar_exact, mean_sd, median, wilson};
+
+    #[test]
+    fn wilson_matches_known_intervals() {
+        // 8 of 10: the textbook interval [0.490, 0.943].
+        let [lo, hi] = wilson(8, 10, Z95);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson(0, 20, Z95);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.1611).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson(0, 0, Z95), [0.0, 1.0]);
+        let [lo, hi] = wilson(50, 50, Z95);
+        assert!(hi == 1.0 && lo > 0.9);
+    }
+
+    #[test]
+    fn mcnemar_exact_matches_the_binomial_tail() {
+        assert_eq!(mcnemar_exact(0, 0), 1.0);
+        assert_eq!(mcnemar_exact(3, 3), 1.0);
+        // 1 vs 9: 2 * P(X <= 1), X ~ B(10, 1/2) = 2 * 11 / 1024.
+        assert!((mcnemar_exact(1, 9) - 22.0 / 1024.0).abs() < 1e-12);
+        assert_eq!(mcnemar_exact(9, 1), mcnemar_exact(1, 9));
+        // 0 vs 5: 2 / 32.
+        assert!((mcnemar_exact(0, 5) - 0.0625).abs() < 1e-12);
+        // Large counts stay finite and small.
+        let p = mcnemar_exact(100, 300);
+        assert!(p > 0.0 && p < 1e-20, "{p}");
+    }
 
     #[test]
     fn mean_and_sample_standard_deviation() {

@@ -5,8 +5,9 @@
 //! (`envsim::guide`) as the assistant: an upper reference for what an assistant can add.
 
 use crate::error::bad_input;
+use crate::evaluation::{Flier, Reference, evaluate_with_progress};
 use crate::protocol::{self, Figures};
-use envsim::validation::{self, Protocol};
+use envsim::validation::Protocol;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -51,23 +52,14 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let fly = |label: &str, assistant: Option<&mut dyn validation::Assistant>| {
-        let total = protocol.episodes() as u64;
-        let mut progress = crate::progress::Progress::new(label, total);
-        let report = validation::run(env, &protocol, assistant, |done, _| {
-            progress.set(done as u64)
-        })
-        .map_err(|e| bad_input(format!("field `env.{}`: {}", e.field, e.reason)));
-        progress.finish();
-        report
+    let mut guide = guide_reach.map(|reach| envsim::guide::Guide::new(env).with_reach(reach));
+    let flier = match guide.as_mut() {
+        Some(g) => Flier::Other(g),
+        None => Flier::Reference(Reference::None),
     };
-    let report = fly("baseline episodes", None)?;
-    let guided = if let Some(reach) = guide_reach {
-        let mut g = envsim::guide::Guide::new(env).with_reach(reach);
-        Some(Figures::of(&fly("guided episodes", Some(&mut g))?))
-    } else {
-        None
-    };
+    let e = evaluate_with_progress("baseline episodes", env, &protocol, flier)?;
+    let report = e.unassisted;
+    let guided = guide.is_some().then(|| Figures::of(&e.assisted));
     let seconds = start.elapsed().as_secs_f64();
     if let Some(path) = out {
         crate::fsio::write_atomic(path, protocol::csv(&report).as_bytes())

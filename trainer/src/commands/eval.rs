@@ -2,25 +2,30 @@
 //! flown for every beta in 0.00..=1.00 with alpha = Psi = Phi = 0.5) flown twice on the same env
 //! config and seeds: once with an assistant beside the simulated pilot, once by the pilot
 //! alone. The assistant is a trained policy (TARGET a run directory: a checkpoint's actor; or
-//! an exported assistant) acting deterministically on the training perception, or a reference
-//! (`--assistant none|mirror|zero|guide`). The figures are defined in `envsim::validation`.
+//! an exported assistant, verified against its manifest) acting deterministically on the
+//! training perception, or a reference (`--assistant none|mirror|zero|guide`). The pilots:
+//! their feedback type (`--feedback`), whether they see the lights (`--lights`), how many fly
+//! each mission and beta (`--pilot-seeds`). `--against` flies a second assistant on the same
+//! pilots and pairs the two task by task. The figures are defined in `envsim::validation`.
 //!
 //! Outputs, in `--out` (default `RUN_DIR/eval/<step>-<assistant>/`, else
 //! `runs/eval/<name>-<assistant>/`): `assisted.csv` and `unassisted.csv` (one row per beta, the
-//! format of `trainer baseline --out`), `eval.mcap` (topics `eval/beta` and `eval/summary`),
-//! `success.png` (success against beta, both flights, the paper's averages as reference lines)
+//! format of `trainer baseline --out`), `bands.csv`, `failures.csv`, `eval.mcap` (topics
+//! `eval/beta`, `eval/band` and `eval/summary`), `success.png`, `lights.png`, `failures.png`
 //! and `summary.json` (the `--json` line).
 
+use crate::assistant::{AssistantDir, AssistantMeta, checkpoint_policy};
 use crate::error::bad_input;
 use crate::evaluation::{
-    AssistantDir, AssistantMeta, EvalSummary, Flier, PolicyAssistant, PolicyOrigin, Reference,
-    checkpoint_policy, evaluate, policy_label, write_outputs,
+    Against, EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, Reference,
+    evaluate_with_progress, fly_with, policy_label, seed_threads, write_outputs,
 };
 use crate::protocol;
 use crate::rl::shared_td3::Policy;
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
 use envsim::EnvConfig;
+use envsim::pilot::ValidationFeedback;
 use envsim::validation::Protocol;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -30,6 +35,13 @@ use std::path::{Path, PathBuf};
 pub enum AssistantChoice {
     /// The trained policy of the target (a run directory's checkpoint or an exported assistant).
     Policy,
+    Reference(Reference),
+}
+
+/// A second assistant: a run directory or an exported assistant, or a reference.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Target {
+    Dir(PathBuf),
     Reference(Reference),
 }
 
@@ -46,6 +58,12 @@ pub struct EvalRequest {
     pub overrides: Vec<String>,
     pub beta_step: f32,
     pub out: Option<PathBuf>,
+    /// The validation pilots' feedback type (default: the config's).
+    pub feedback: Option<ValidationFeedback>,
+    /// The pilots never see the lights.
+    pub lights_hidden: bool,
+    pub pilot_seeds: u32,
+    pub against: Option<Target>,
     pub json: bool,
 }
 
@@ -56,7 +74,7 @@ struct Trained {
     encoder: PathBuf,
 }
 
-/// What the target resolves to: the env flown, the training config behind it (targets only)
+/// What a target resolves to: the env flown, the training config behind it (targets only)
 /// and the trained policy (policies only).
 struct Resolved {
     cfg: Option<(TrainConfig, PathBuf)>,
@@ -65,23 +83,45 @@ struct Resolved {
     default_out: PathBuf,
 }
 
-fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
-    let policy = req.assistant == AssistantChoice::Policy;
-    let name = match req.assistant {
-        AssistantChoice::Policy => "policy",
-        AssistantChoice::Reference(r) => r.name(),
-    };
-    let Some(target) = &req.target else {
+impl Resolved {
+    /// The assistant's policy runtimes, `n` of them (one per thread), for flying it on
+    /// `env`'s envs.
+    fn assistants(
+        &self,
+        env: &EnvConfig,
+        n: usize,
+    ) -> anyhow::Result<Option<Vec<PolicyAssistant>>> {
+        let Some(t) = &self.trained else {
+            return Ok(None);
+        };
+        let (cfg, cfg_file) = self.cfg.as_ref().expect("a policy has its config");
+        (0..n.max(1))
+            .map(|_| {
+                let acting = cfg.open_acting(&t.encoder, cfg_file)?;
+                Ok(PolicyAssistant::new(acting, t.policy.clone(), env.num_envs))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()
+            .map(Some)
+    }
+}
+
+fn resolve(
+    target: Option<&Path>,
+    policy: bool,
+    name: &str,
+    checkpoint: Option<u64>,
+    config: Option<&Path>,
+    overrides: &[String],
+) -> anyhow::Result<Resolved> {
+    let Some(target) = target else {
         if policy {
             return Err(bad_input(
                 "trainer eval needs a run directory or an exported assistant to fly its policy \
                  (or --assistant none|mirror|zero|guide with --config)",
             ));
         }
-        let env = crate::config::load_env(req.config.as_deref(), &req.overrides)?;
-        let stem = req
-            .config
-            .as_deref()
+        let env = crate::config::load_env(config, overrides)?;
+        let stem = config
             .and_then(Path::file_stem)
             .map_or("defaults".into(), |s| s.to_string_lossy().into_owned());
         return Ok(Resolved {
@@ -91,7 +131,7 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
             default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
         });
     };
-    if req.config.is_some() {
+    if config.is_some() {
         return Err(bad_input(
             "--config is for evaluations without a target: a run directory or an exported \
              assistant brings its own config (change its env with --set env.*)",
@@ -99,7 +139,7 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
     }
     if AssistantDir::is_assistant(target) {
         let dir = AssistantDir::new(target);
-        let (meta, cfg) = dir.read(&req.overrides)?;
+        let (meta, cfg) = dir.read(overrides)?;
         let trained = if policy {
             Some(Trained {
                 policy: dir.policy(&cfg)?,
@@ -125,9 +165,9 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
     }
     let run = RunDir::existing(target)?;
     let cfg: TrainConfig =
-        crate::config::load_valid(Some(&run.config()), &req.overrides, TrainConfig::validate)?;
+        crate::config::load_valid(Some(&run.config()), overrides, TrainConfig::validate)?;
     let (trained, tag) = if policy {
-        let (policy, origin) = checkpoint_policy(&run, &cfg, req.checkpoint)?;
+        let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
         let step = origin.checkpoint;
         let trained = Trained {
             policy,
@@ -146,6 +186,13 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
     })
 }
 
+fn choice_name(c: AssistantChoice) -> &'static str {
+    match c {
+        AssistantChoice::Policy => "policy",
+        AssistantChoice::Reference(r) => r.name(),
+    }
+}
+
 /// `trainer eval`.
 pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     crate::config::only_keys(
@@ -153,19 +200,29 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         &["env."],
         "eval may change only env.* (the assistant is the target's)",
     )?;
-    let protocol = Protocol::paper(protocol::betas(req.beta_step).map_err(bad_input)?);
-    let resolved = resolve(req)?;
+    let protocol = Protocol::paper(protocol::betas(req.beta_step).map_err(bad_input)?)
+        .with_pilot_seeds(req.pilot_seeds);
+    let policy = req.assistant == AssistantChoice::Policy;
+    let name = choice_name(req.assistant);
+    let resolved = resolve(
+        req.target.as_deref(),
+        policy,
+        name,
+        req.checkpoint,
+        req.config.as_deref(),
+        &req.overrides,
+    )?;
     let out = req.out.clone().unwrap_or(resolved.default_out.clone());
     std::fs::create_dir_all(&out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
-    let env = &resolved.env;
-    let mut policy = match &resolved.trained {
-        Some(t) => {
-            let (cfg, cfg_file) = resolved.cfg.as_ref().expect("a policy has its config");
-            let acting = crate::train::open_acting(&t.encoder, cfg_file, cfg)?;
-            Some(PolicyAssistant::new(acting, t.policy.clone(), env.num_envs))
-        }
-        None => None,
-    };
+    let mut env = resolved.env.clone();
+    if let Some(f) = req.feedback {
+        env.pilot.validation_feedback = f;
+    }
+    if req.lights_hidden {
+        env.pilot.sees_lights = false;
+    }
+    let threads = seed_threads(&protocol);
+    let mut policy = resolved.assistants(&env, threads)?;
     let (flier, label) = match (policy.as_mut(), &resolved.trained, req.assistant) {
         (Some(p), Some(t), _) => (Flier::Policy(p), policy_label(&t.origin)),
         (None, None, AssistantChoice::Reference(r)) => (
@@ -174,30 +231,85 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         ),
         _ => unreachable!("resolve gives a trained policy exactly for --assistant policy"),
     };
+    let band_edges = resolved
+        .cfg
+        .as_ref()
+        .map_or(protocol::DEFAULT_BAND_EDGES, |(c, _)| c.eval.band_edges);
+    let pilots = Pilots::of(&env, &protocol, band_edges);
     tracing::info!(
-        "validation protocol, {label} and the pilot alone: {} missions x {} betas on {} envs",
+        "validation protocol, {label} and the pilot alone: {} missions x {} betas x {} pilots on {} envs ({} pilots, lights {})",
         envsim::EpisodeSpec::validation_count(),
         protocol.betas.len(),
-        env.num_envs
+        protocol.pilot_seeds,
+        env.num_envs,
+        pilots.feedback,
+        pilots.lights
     );
-    let total = (crate::evaluation::flights(&flier) * protocol.episodes()) as u64;
-    let mut progress = crate::progress::Progress::new("eval episodes", total);
-    let evaluation = evaluate(env, &protocol, flier, |done, _| progress.set(done as u64))?;
-    progress.finish();
-    let assistant = match req.assistant {
-        AssistantChoice::Policy => "policy",
-        AssistantChoice::Reference(r) => r.name(),
-    };
+    let evaluation = evaluate_with_progress("eval episodes", &env, &protocol, flier)?;
     let target = req.target.as_ref().map(|p| p.display().to_string());
     let origin = resolved.trained.as_ref().map(|t| &t.origin);
-    let summary = EvalSummary::new(assistant, target, origin, &protocol, &evaluation, &out);
+    let mut summary = EvalSummary::new(name, target, origin, &protocol, pilots, &evaluation, &out);
+    if let Some(against) = &req.against {
+        summary.against = Some(fly_against(against, &env, &protocol, &evaluation)?);
+    }
     write_outputs(&out, &evaluation, &summary, &label)?;
+    report(&summary, &label);
+    if req.json {
+        crate::output::print_json_line(&summary)?;
+    }
+    Ok(())
+}
+
+/// Flies the `--against` assistant on the same env, pilots and seeds and pairs it with the
+/// evaluated one.
+fn fly_against(
+    against: &Target,
+    env: &EnvConfig,
+    protocol: &Protocol,
+    first: &crate::evaluation::Evaluation,
+) -> anyhow::Result<Against> {
+    let (name, target, resolved) = match against {
+        Target::Reference(r) => (r.name(), None, None),
+        Target::Dir(dir) => {
+            let r = resolve(Some(dir), true, "policy", None, None, &[])?;
+            ("policy", Some(dir.display().to_string()), Some(r))
+        }
+    };
+    let mut policy = match &resolved {
+        Some(r) => r.assistants(env, seed_threads(protocol))?,
+        None => None,
+    };
+    let flier = match (policy.as_mut(), against) {
+        (Some(p), _) => Flier::Policy(p),
+        (None, Target::Reference(r)) => Flier::Reference(*r),
+        (None, Target::Dir(_)) => unreachable!("a directory resolves to a policy"),
+    };
+    let total = protocol.episodes() as u64;
+    let progress = std::sync::Mutex::new(crate::progress::Progress::new("against episodes", total));
+    let flight = fly_with(env, protocol, flier, &|d| {
+        if let Ok(mut p) = progress.lock() {
+            p.set(d as u64)
+        }
+    })?;
+    if let Ok(p) = progress.into_inner() {
+        p.finish();
+    }
+    Against::new(name, target, &first.assisted, &flight)
+}
+
+/// The figures on stderr.
+fn report(summary: &EvalSummary, label: &str) {
+    let ci = |c: [f32; 2]| format!("[{:.1}, {:.1}]", 100.0 * c[0], 100.0 * c[1]);
     eprintln!(
-        "assisted ({label}): landing {:.1} %, inspection {:.1} %; the pilot alone: landing {:.1} %, inspection {:.1} % (paper: 48.8 % and 22.6 %); {} episodes in {:.1} s; in {}",
+        "assisted ({label}): landing {:.1} % {}, inspection {:.1} % {}; the pilot alone: landing {:.1} % {}, inspection {:.1} % {} (paper: 48.8 % and 22.6 %); 95 % Wilson intervals; {} episodes in {:.1} s; in {}",
         100.0 * summary.landing_success,
+        ci(summary.landing_success_ci),
         100.0 * summary.inspection_success,
+        ci(summary.inspection_success_ci),
         100.0 * summary.unassisted_landing_success,
+        ci(summary.unassisted_landing_success_ci),
         100.0 * summary.unassisted_inspection_success,
+        ci(summary.unassisted_inspection_success_ci),
         summary.episodes,
         summary.seconds,
         summary.out
@@ -207,18 +319,53 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         protocol::describe(&summary.assisted),
         protocol::describe(&summary.unassisted)
     );
-    if req.json {
-        crate::output::print_json_line(&summary)?;
+    for b in &summary.bands {
+        eprintln!(
+            "  {} pilots (beta {:.2}..{:.2}): landing {:.1} % vs {:.1} % alone, inspection {:.1} % vs {:.1} % alone",
+            b.band,
+            b.beta_low,
+            b.beta_high,
+            100.0 * b.assisted.landing.success,
+            100.0 * b.unassisted.landing.success,
+            100.0 * b.assisted.inspection.success,
+            100.0 * b.unassisted.inspection.success
+        );
     }
-    Ok(())
+    if let Some(p) = &summary.vs_unassisted {
+        eprintln!(
+            "  against the pilot alone, task by task: landing {:+.1} points (McNemar p = {:.3}), inspection {:+.1} points (p = {:.3})",
+            100.0 * p.landing.difference,
+            p.landing.mcnemar_p,
+            100.0 * p.inspection.difference,
+            p.inspection.mcnemar_p
+        );
+    }
+    if let Some(a) = &summary.against {
+        eprintln!(
+            "against {} ({}): landing {:.1} % {}, inspection {:.1} % {}; paired difference landing {:+.1} points (McNemar p = {:.3}), inspection {:+.1} points (p = {:.3}); {:.1} s",
+            a.assistant,
+            a.target.as_deref().unwrap_or("reference"),
+            100.0 * a.landing_success,
+            ci(a.landing_success_ci),
+            100.0 * a.inspection_success,
+            ci(a.inspection_success_ci),
+            100.0 * a.paired.landing.difference,
+            a.paired.landing.mcnemar_p,
+            100.0 * a.paired.inspection.difference,
+            a.paired.inspection.mcnemar_p,
+            a.seconds
+        );
+    }
 }
 
-/// `trainer export RUN_DIR --out DIR`: the acting policy of a checkpoint (default the newest
-/// valid one) with the run's frozen encoder and resolved config, as an exported assistant.
+/// `trainer export RUN_DIR --out DIR [--force]`: the acting policy of a checkpoint (default the
+/// newest valid one) with the run's frozen encoder and resolved config, as an exported
+/// assistant sealed by its manifest.
 pub fn export(
     run_dir: &Path,
     checkpoint: Option<u64>,
     out: &Path,
+    force: bool,
     json: bool,
 ) -> anyhow::Result<()> {
     let run = RunDir::existing(run_dir)?;
@@ -235,7 +382,7 @@ pub fn export(
         run_dir: run_dir.display().to_string(),
         checkpoint: step,
     };
-    AssistantDir::new(out).write(&cfg, &policy, &encoder, &meta)?;
+    AssistantDir::new(out).write(&cfg, &policy, &encoder, &meta, force)?;
     let bytes: u64 = walk_size(out);
     eprintln!(
         "exported the {} assistant of {} (checkpoint {step}, {iteration} iterations) to {} ({:.1} MB)",

@@ -14,8 +14,9 @@
 //! process groups of their own and watch the sweep's process: if it dies (kill -9), each stops
 //! as on SIGTERM (a checkpoint), and running the sweep again resumes them.
 
+use crate::assistant::evaluate_checkpoint;
 use crate::error::bad_input;
-use crate::evaluation::{EvalSummary, SUMMARY_FILE, evaluate_checkpoint};
+use crate::evaluation::{EvalSummary, SUMMARY_FILE};
 use crate::sweep::{PlannedRun, RunState, Sweep, checkpoint_step, final_eval_dir};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::{Invocation, RunLock};

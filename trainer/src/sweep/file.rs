@@ -124,6 +124,39 @@ impl Default for SlurmSettings {
     }
 }
 
+/// A Slurm time limit (`--time`) in minutes, rounded up: `M`, `M:S`, `H:M:S`, `D-H`, `D-H:M`
+/// or `D-H:M:S`, every field whole; `None` for anything else or under a minute in all.
+pub fn slurm_minutes(time: &str) -> Option<u64> {
+    let num = |f: &str| -> Option<u64> {
+        (!f.is_empty() && f.len() <= 9 && f.bytes().all(|b| b.is_ascii_digit()))
+            .then(|| f.parse().ok())
+            .flatten()
+    };
+    let (days, rest) = match time.split_once('-') {
+        Some((d, rest)) => (Some(num(d)?), rest),
+        None => (None, time),
+    };
+    let parts: Vec<u64> = rest.split(':').map(num).collect::<Option<_>>()?;
+    let seconds = match (days, parts.as_slice()) {
+        (None, [m]) => m * 60,
+        (None, [m, s]) if *s < 60 => m * 60 + s,
+        (None, [h, m, s]) | (Some(_), [h, m, s]) if *m < 60 && *s < 60 => h * 3600 + m * 60 + s,
+        (Some(_), [h]) => h * 3600,
+        (Some(_), [h, m]) if *m < 60 => h * 3600 + m * 60,
+        _ => return None,
+    } + days.unwrap_or(0) * 86_400;
+    (seconds >= 60).then(|| seconds.div_ceil(60))
+}
+
+/// Whether `mem` is a Slurm `--mem` size: digits and an optional unit K, M, G or T.
+pub fn is_slurm_memory(mem: &str) -> bool {
+    let digits = mem.trim_end_matches(['K', 'M', 'G', 'T']);
+    mem.len() - digits.len() <= 1
+        && !digits.is_empty()
+        && digits.bytes().all(|b| b.is_ascii_digit())
+        && digits.bytes().any(|b| b != b'0')
+}
+
 /// Whether `name` may name a directory of its own: letters, digits, `.`, `_` and `-`, not
 /// starting with `.` or `-`.
 pub fn is_plain_name(name: &str) -> bool {
@@ -198,11 +231,30 @@ impl SweepFile {
         if s.max_parallel == Some(0) {
             return err("slurm.max_parallel".into(), "must be at least 1");
         }
-        if s.time.trim().is_empty() {
+        if slurm_minutes(&s.time).is_none() {
             return err(
                 "slurm.time".into(),
-                "must be a Slurm time limit, e.g. 1-00:00:00",
+                "must be a Slurm time limit: minutes, MM:SS, HH:MM:SS, D-HH, D-HH:MM or \
+                 D-HH:MM:SS (e.g. 1-00:00:00), at least a minute",
             );
+        }
+        if let Some(mem) = &s.mem
+            && !is_slurm_memory(mem)
+        {
+            return err(
+                "slurm.mem".into(),
+                "must be a whole size with an optional unit K, M, G or T (e.g. 8G)",
+            );
+        }
+        for (field, v) in [
+            ("slurm.partition", &s.partition),
+            ("slurm.account", &s.account),
+        ] {
+            if let Some(v) = v
+                && (v.is_empty() || v.chars().any(|c| c.is_whitespace() || c == '#'))
+            {
+                return err(field.into(), "must be one word");
+            }
         }
         if let Some(name) = &s.job_name
             && !is_plain_name(name)
@@ -286,8 +338,36 @@ betas = [0.5]
     }
 
     #[test]
+    fn slurm_times_and_sizes() {
+        assert_eq!(slurm_minutes("1-00:00:00"), Some(1440));
+        assert_eq!(slurm_minutes("90"), Some(90));
+        assert_eq!(slurm_minutes("30:30"), Some(31));
+        assert_eq!(slurm_minutes("02:00:00"), Some(120));
+        assert_eq!(slurm_minutes("2-12"), Some(3600));
+        assert_eq!(slurm_minutes("1-01:30"), Some(1530));
+        for bad in [
+            "half an hour",
+            "",
+            "1h",
+            "1:60",
+            "-5",
+            "1:2:3:4",
+            "0",
+            "0:30",
+            "1--2",
+            "1-2:3:4:5",
+        ] {
+            assert_eq!(slurm_minutes(bad), None, "{bad}");
+        }
+        assert!(is_slurm_memory("8G") && is_slurm_memory("16000") && is_slurm_memory("512M"));
+        for bad in ["8 GB", "G", "", "8GG", "0", "eight", "-1G"] {
+            assert!(!is_slurm_memory(bad), "{bad}");
+        }
+    }
+
+    #[test]
     fn bad_sweep_files_name_the_field() {
-        let cases: [(&str, &str, &str); 7] = [
+        let cases: [(&str, &str, &str); 10] = [
             ("seeds = [1, 2]", "seeds = [1, 1]", "seeds"),
             ("seeds = [1, 2]", "seeds = []", "seeds"),
             (
@@ -301,6 +381,21 @@ betas = [0.5]
                 "variant[1].name",
             ),
             ("betas = [0.5]", "betas = [1.5]", "eval.betas"),
+            (
+                "betas = [0.5]",
+                "betas = [0.5]\n[slurm]\ntime = \"half an hour\"",
+                "slurm.time",
+            ),
+            (
+                "betas = [0.5]",
+                "betas = [0.5]\n[slurm]\nmem = \"8 GB\"",
+                "slurm.mem",
+            ),
+            (
+                "betas = [0.5]",
+                "betas = [0.5]\n[slurm]\npartition = \"gpu cpu\"",
+                "slurm.partition",
+            ),
             ("betas = [0.5]", "betaz = [0.5]", "betaz"),
             (
                 "overrides = [\"learner.variant=standard-td3\"]",

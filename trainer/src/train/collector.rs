@@ -11,11 +11,11 @@
 //! Everything that the next step depends on is in [`CollectorState`] plus the vector env's
 //! snapshot, so a checkpoint taken between two steps resumes the epoch exactly.
 
-use super::acting::{ACT, Acted, Acting, EnvInput, LAG, push_lag};
 use super::config::OuConfig;
 use crate::records::{ACTOR_DIM, CRITIC_DIM, action_record};
 use crate::rl::replay::{SequenceReplay, Transition};
 use crate::rl::shared_td3::Policy;
+use crate::runtime::{ACT, Acted, Acting, EnvInput, LAG, push_lag};
 use anyhow::Context;
 use envsim::costs::CostTerms;
 use envsim::env::EpisodeSummary;

@@ -250,6 +250,14 @@ pub struct EvalConfig {
     /// Seed base of the evaluation's pilots, apart from the final validation's (1000), so that
     /// tuning on these curves never sees the validation protocol's own episodes.
     pub seeds: u64,
+    /// The skill bands' edges in beta (`trainer eval` reports every figure per band: novice
+    /// below the first, skilled from the second on).
+    #[serde(skip_serializing_if = "default_band_edges")]
+    pub band_edges: [f32; 2],
+}
+
+fn default_band_edges(e: &[f32; 2]) -> bool {
+    *e == crate::protocol::DEFAULT_BAND_EDGES
 }
 
 impl Default for EvalConfig {
@@ -258,11 +266,29 @@ impl Default for EvalConfig {
             every_epochs: 10,
             betas: vec![0.1, 0.5, 0.9],
             seeds: 7_000,
+            band_edges: crate::protocol::DEFAULT_BAND_EDGES,
         }
     }
 }
 
 impl TrainConfig {
+    /// The policy runtime of these settings: the frozen encoder in `encoder_dir` checked
+    /// against the env's cameras, the renderer, the learner's window length; `config_file` is
+    /// where these settings were read from (for errors).
+    pub fn open_acting(
+        &self,
+        encoder_dir: &std::path::Path,
+        config_file: &std::path::Path,
+    ) -> anyhow::Result<crate::runtime::Acting> {
+        crate::runtime::open_acting(
+            encoder_dir,
+            &config_file.display().to_string(),
+            &self.env,
+            &self.renderer,
+            self.learner.seq_len,
+        )
+    }
+
     /// The learner's config for these settings.
     pub fn learner_config(&self) -> SharedTd3Config {
         SharedTd3Config::new()
@@ -359,6 +385,13 @@ impl TrainConfig {
         }
         if e.betas.iter().any(|b| !(0.0..=1.0).contains(b)) {
             return err("eval.betas", "every beta must be in [0, 1]");
+        }
+        let [lo, hi] = e.band_edges;
+        if !(0.0 < lo && lo < hi && hi <= 1.0) {
+            return err(
+                "eval.band_edges",
+                "must be two betas with 0 < first < second <= 1",
+            );
         }
         if e.seeds == envsim::EpisodeSpec::VALIDATION_SEEDS {
             return err(

@@ -32,7 +32,6 @@
 //! training with a diagnostic and writes no checkpoint, so the last good one stays the newest
 //! ([`health`]).
 
-pub mod acting;
 pub mod background;
 pub mod bars;
 pub mod checkpoints;
@@ -53,7 +52,6 @@ use self::summary::Summary;
 use crate::error::bad_input;
 use crate::perception::encoder::FrozenEncoder;
 use anyhow::Context;
-use std::path::Path;
 
 /// A new run in `run` (which must not hold one), configured by `cfg` as `invocation` records,
 /// trained to its end or until stopped.
@@ -97,7 +95,7 @@ fn begin(
             cfg.perception.encoder.display()
         ))
     })?;
-    check_encoder(&cfg, &encoder, &origin)?;
+    crate::runtime::check_encoder(&cfg.env, &encoder, &cfg.perception.encoder, &origin)?;
     let existed = root.exists();
     std::fs::create_dir_all(root)
         .with_context(|| format!("creating the run directory {}", root.display()))?;
@@ -171,51 +169,4 @@ pub fn resume_locked(
     let mut segment = Segment::open(run, lock, cfg)?;
     segment.resume_newest()?;
     segment.run_to_end()
-}
-
-/// The perception and acting of a run directory or an exported assistant: the frozen encoder
-/// in `encoder_dir` (checked against the cameras of `cfg`, read from `config_file`) and a
-/// renderer of the config's rig.
-pub fn open_acting(
-    encoder_dir: &Path,
-    config_file: &Path,
-    cfg: &TrainConfig,
-) -> anyhow::Result<acting::Acting> {
-    let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
-    let encoder = FrozenEncoder::load(encoder_dir, &plain)
-        .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
-    check_encoder(cfg, &encoder, &config_file.display().to_string())?;
-    let rig = envsim::camera::CameraRig::new(&cfg.env.camera);
-    let renderer = renderer::Renderer::new(&cfg.renderer, &rig)?;
-    tracing::info!("renderer: {}", renderer.adapter().name);
-    Ok(acting::Acting::new(
-        renderer,
-        encoder,
-        crate::records::Scales::from_env(&cfg.env),
-        cfg.learner.seq_len,
-    ))
-}
-
-/// The encoder must see the cameras the env config describes and produce the env's latent.
-fn check_encoder(cfg: &TrainConfig, enc: &FrozenEncoder, origin: &str) -> anyhow::Result<()> {
-    let d = enc.meta.dims;
-    let cam = &cfg.env.camera;
-    if (d.cam_width, d.cam_height) != (cam.width as usize, cam.height as usize) {
-        return Err(bad_input(format!(
-            "config {origin}: field `env.camera`: the encoder {} was trained on {} x {} images, the env renders {} x {}",
-            cfg.perception.encoder.display(),
-            d.cam_width,
-            d.cam_height,
-            cam.width,
-            cam.height
-        )));
-    }
-    if enc.latent() != envsim::obs::LATENT_DIM {
-        return Err(bad_input(format!(
-            "config {origin}: field `perception.encoder`: latent width {} but the policy expects {}",
-            enc.latent(),
-            envsim::obs::LATENT_DIM
-        )));
-    }
-    Ok(())
 }

@@ -7,7 +7,7 @@
 
 use super::config::TrainConfig;
 use super::run_dir::RunDir;
-use crate::evaluation::{PolicyAssistant, fly};
+use crate::evaluation::{Flier, Flight, PolicyAssistant, evaluate};
 use crate::metrics::EvalRecord;
 use crate::protocol::Figures;
 use crate::rl::shared_td3::Policy;
@@ -18,7 +18,7 @@ pub struct Periodic {
     protocol: Protocol,
     every: u64,
     assistant: Option<PolicyAssistant>,
-    unassisted: Option<Figures>,
+    unassisted: Option<Flight>,
 }
 
 impl Periodic {
@@ -27,6 +27,7 @@ impl Periodic {
             protocol: Protocol {
                 betas: cfg.eval.betas.clone(),
                 seeds: cfg.eval.seeds,
+                pilot_seeds: 1,
             },
             every: cfg.eval.every_epochs,
             assistant: None,
@@ -49,27 +50,34 @@ impl Periodic {
         iteration: u64,
     ) -> anyhow::Result<EvalRecord> {
         let env = &cfg.env;
-        if self.unassisted.is_none() {
-            let (report, _) = fly(env, &self.protocol, None, &mut |_| {})?;
-            self.unassisted = Some(Figures::of(&report));
-        }
         let assistant = match &mut self.assistant {
             Some(a) => {
                 a.set_policy(policy);
                 a
             }
             None => {
-                let acting = super::open_acting(&run.encoder(), &run.config(), cfg)?;
+                let acting = cfg.open_acting(&run.encoder(), &run.config())?;
                 self.assistant
                     .insert(PolicyAssistant::new(acting, policy, env.num_envs))
             }
         };
-        let (report, seconds) = fly(env, &self.protocol, Some(&mut *assistant), &mut |_| {})?;
-        if let Some(e) = assistant.take_error() {
-            return Err(e.context("the assistant failed during the evaluation"));
+        // The pilot alone is flown once: it does not change.
+        let e = evaluate(
+            env,
+            &self.protocol,
+            Flier::Policy(std::slice::from_mut(assistant)),
+            self.unassisted.as_ref(),
+            |_, _| {},
+        )?;
+        if self.unassisted.is_none() {
+            self.unassisted = Some(Flight {
+                report: e.unassisted.clone(),
+                seconds: e.unassisted_seconds,
+            });
         }
-        let f = Figures::of(&report);
-        let alone = self.unassisted.as_ref().expect("flown above");
+        let seconds = e.assisted_seconds;
+        let f = Figures::of(&e.assisted);
+        let alone = Figures::of(&e.unassisted);
         let nan = |x: Option<f32>| x.map_or(f64::NAN, f64::from);
         Ok(EvalRecord {
             epoch,

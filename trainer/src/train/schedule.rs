@@ -140,7 +140,7 @@ impl Segment {
     pub fn open(run: &RunDir, lock: RunLock, cfg: TrainConfig) -> anyhow::Result<Self> {
         let device =
             crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
-        let acting = super::open_acting(&run.encoder(), &run.config(), &cfg)?;
+        let acting = cfg.open_acting(&run.encoder(), &run.config())?;
         let state = State::new(&cfg, &device);
         let collector = Collector::new(
             cfg.env.clone(),

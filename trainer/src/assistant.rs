@@ -1,0 +1,263 @@
+//! Trained assistants outside their run: a checkpoint's acting policy ([`checkpoint_policy`]),
+//! flown through the protocol with its outputs written ([`evaluate_checkpoint`], a sweep's
+//! final evaluation), and exported assistants ([`AssistantDir`]): what a trained policy needs
+//! to fly and nothing else (the acting networks, the frozen encoder, the resolved training
+//! config), sealed by a manifest of CRCs that every reader verifies.
+
+use crate::checkpoint::{seal_dir, verify_dir};
+use crate::error::bad_input;
+use crate::evaluation::{
+    EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, evaluate_with_progress,
+    policy_label, write_outputs,
+};
+use crate::fsio::write_atomic;
+use crate::rl::shared_td3::{Policy, SharedTd3};
+use crate::train::config::TrainConfig;
+use crate::train::run_dir::RunDir;
+use anyhow::Context;
+use envsim::EpisodeSpec;
+use envsim::validation::Protocol;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// `assistant.json` of an exported assistant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AssistantMeta {
+    /// The learner variant (`shared-td3`, `no-temporal-decoder`, `standard-td3`).
+    pub variant: String,
+    /// Learner iterations behind the policy.
+    pub iteration: u64,
+    /// Where it was exported from: the run directory and the checkpoint step.
+    pub run_dir: String,
+    pub checkpoint: u64,
+}
+
+/// An exported assistant: `assistant.json`, `config.toml` (the run's resolved config),
+/// `encoder/` (the frozen encoder), the acting policy's networks (`policy_encoder.bpk`,
+/// `policy_actor.bpk`) and `manifest.json`, the length and CRC-32 of every other file. No
+/// replay, no optimiser state.
+#[derive(Clone, Debug)]
+pub struct AssistantDir {
+    root: PathBuf,
+}
+
+impl AssistantDir {
+    const META: &'static str = "assistant.json";
+    const CONFIG: &'static str = "config.toml";
+
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// Whether `dir` holds an exported assistant.
+    pub fn is_assistant(dir: &Path) -> bool {
+        dir.join(Self::META).is_file()
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn config(&self) -> PathBuf {
+        self.root.join(Self::CONFIG)
+    }
+
+    pub fn encoder(&self) -> PathBuf {
+        self.root.join("encoder")
+    }
+
+    /// Writes the assistant into the root, which must be absent or empty unless `force`
+    /// (then the assistant in it is replaced). Everything is written into a temp directory
+    /// beside the root, sealed and renamed into place, so the root holds either the old
+    /// assistant or the new one, never a half-written one.
+    pub fn write(
+        &self,
+        cfg: &TrainConfig,
+        policy: &Policy,
+        encoder: &crate::perception::FrozenEncoder,
+        meta: &AssistantMeta,
+        force: bool,
+    ) -> anyhow::Result<()> {
+        let root = &self.root;
+        let occupied = std::fs::read_dir(root).is_ok_and(|mut d| d.next().is_some());
+        if occupied && !force {
+            return Err(bad_input(format!(
+                "--out {}: the directory is not empty; pass --force to replace what it holds",
+                root.display()
+            )));
+        }
+        if root.exists() && !root.is_dir() {
+            return Err(bad_input(format!(
+                "--out {}: not a directory",
+                root.display()
+            )));
+        }
+        let name = root
+            .file_name()
+            .map_or("assistant".into(), |n| n.to_string_lossy().into_owned());
+        let parent = match root.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+        let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        let written = (|| -> anyhow::Result<()> {
+            std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+            write_atomic(&tmp.join(Self::CONFIG), toml::to_string(cfg)?.as_bytes())?;
+            let enc = tmp.join("encoder");
+            encoder
+                .save(&enc)
+                .with_context(|| format!("writing {}", enc.display()))?;
+            for (file, bytes) in policy.state_files()? {
+                write_atomic(&tmp.join(file), &bytes)?;
+            }
+            write_atomic(
+                &tmp.join(Self::META),
+                serde_json::to_string_pretty(meta)?.as_bytes(),
+            )?;
+            seal_dir(&tmp, meta.checkpoint)
+                .with_context(|| format!("sealing {}", tmp.display()))?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+        if root.exists() {
+            let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+            std::fs::rename(root, &old)
+                .with_context(|| format!("moving {} aside", root.display()))?;
+            std::fs::rename(&tmp, root)
+                .with_context(|| format!("renaming {} into {}", tmp.display(), root.display()))?;
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&tmp, root)
+                .with_context(|| format!("renaming {} into {}", tmp.display(), root.display()))?;
+        }
+        Ok(())
+    }
+
+    /// Verifies the assistant's manifest (every file's length and CRC), then reads its
+    /// metadata and resolved config (validated) with `overrides` (only `env.*`) applied.
+    pub fn read(&self, overrides: &[String]) -> anyhow::Result<(AssistantMeta, TrainConfig)> {
+        verify_dir(&self.root).map_err(|e| {
+            bad_input(format!(
+                "exported assistant {}: {e} (export it again with `trainer export`)",
+                self.root.display()
+            ))
+        })?;
+        let meta_path = self.root.join(Self::META);
+        let text = std::fs::read_to_string(&meta_path)
+            .map_err(|e| bad_input(format!("{}: {e}", meta_path.display())))?;
+        let meta: AssistantMeta = serde_json::from_str(&text)
+            .map_err(|e| bad_input(format!("{}: {e}", meta_path.display())))?;
+        let cfg =
+            crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)?;
+        Ok((meta, cfg))
+    }
+
+    /// The acting policy, on the plain device.
+    pub fn policy(&self, cfg: &TrainConfig) -> anyhow::Result<Policy> {
+        let device = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
+        let mut policy = SharedTd3::new(cfg.learner_config(), &device).policy();
+        // The policy's own table of files names them.
+        let files: Vec<(String, Vec<u8>)> = policy
+            .state_files()?
+            .into_iter()
+            .map(|(n, _)| {
+                let path = self.root.join(&n);
+                std::fs::read(&path)
+                    .map(|b| (n, b))
+                    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        policy
+            .load_state_files(|name| {
+                files
+                    .iter()
+                    .find(|(n, _)| n == name)
+                    .map(|(_, b)| b.as_slice())
+                    .ok_or_else(|| crate::checkpoint::CheckpointError::Missing {
+                        dir: self.root.clone(),
+                        file: name.to_string(),
+                        why: "not in the exported assistant".into(),
+                    })
+            })
+            .map_err(|e| bad_input(format!("{}: {e}", self.root.display())))?;
+        Ok(policy)
+    }
+}
+
+/// A checkpoint's acting policy (the learner's current actor) and where it came from
+/// (default: the newest valid checkpoint).
+pub fn checkpoint_policy(
+    run: &RunDir,
+    cfg: &TrainConfig,
+    step: Option<u64>,
+) -> anyhow::Result<(Policy, PolicyOrigin)> {
+    let store = run.store();
+    let loaded = match step {
+        Some(step) => store.load(step).map_err(|e| bad_input(e.to_string()))?,
+        None => {
+            let (l, skipped) = store.load_newest_valid();
+            for e in &skipped {
+                tracing::warn!("skipping checkpoint: {e}");
+            }
+            l.ok_or_else(|| {
+                bad_input(format!(
+                    "{}: no valid checkpoint to evaluate",
+                    run.checkpoints().display()
+                ))
+            })?
+        }
+    };
+    let device =
+        crate::rl::device::training_device(cfg.run.device, cfg.run.seed).map_err(bad_input)?;
+    let mut learner = SharedTd3::new(cfg.learner_config(), &device);
+    learner
+        .load_state_files(|name| loaded.file(name))
+        .with_context(|| format!("loading the learner of {}", loaded.dir.display()))
+        .map_err(|e| bad_input(format!("{e:#}")))?;
+    let origin = PolicyOrigin {
+        variant: cfg.learner.variant.name().to_string(),
+        iteration: learner.iteration(),
+        checkpoint: loaded.step,
+    };
+    Ok((learner.policy(), origin))
+}
+
+/// Flies `protocol` on the env of `cfg` (the run's config) with the policy of checkpoint
+/// `step` of `run` beside the pilot, and by the pilot alone, and writes the outputs to `out`
+/// ([`write_outputs`]).
+pub fn evaluate_checkpoint(
+    run: &RunDir,
+    cfg: &TrainConfig,
+    step: Option<u64>,
+    protocol: &Protocol,
+    out: &Path,
+) -> anyhow::Result<EvalSummary> {
+    let (policy, origin) = checkpoint_policy(run, cfg, step)?;
+    let acting = cfg.open_acting(&run.encoder(), &run.config())?;
+    let mut assistant = PolicyAssistant::new(acting, policy, cfg.env.num_envs);
+    let label = policy_label(&origin);
+    tracing::info!(
+        "validation protocol, {label} and the pilot alone: {} missions x {} betas on {} envs",
+        EpisodeSpec::validation_count(),
+        protocol.betas.len(),
+        cfg.env.num_envs
+    );
+    let e = evaluate_with_progress(
+        "eval episodes",
+        &cfg.env,
+        protocol,
+        Flier::Policy(std::slice::from_mut(&mut assistant)),
+    )?;
+    std::fs::create_dir_all(out).map_err(|err| bad_input(format!("{}: {err}", out.display())))?;
+    let target = Some(run.root().display().to_string());
+    let pilots = Pilots::of(&cfg.env, protocol, cfg.eval.band_edges);
+    let summary = EvalSummary::new("policy", target, Some(&origin), protocol, pilots, &e, out);
+    write_outputs(out, &e, &summary, &label)?;
+    Ok(summary)
+}
