@@ -470,8 +470,10 @@ pub fn describe(f: &Figures) -> String {
     for (name, k) in [("landing", &f.landing), ("inspection", &f.inspection)] {
         let _ = writeln!(
             s,
-            "  {name}: {:.1} % ({} of {} tasks; {} attempts, {} given up, {} unfinished); position error {} m, yaw error {} deg, time/initial distance {} s/m, distance/initial distance {}",
+            "  {name}: {:.1} % [{:.1}, {:.1}] ({} of {} tasks; {} attempts, {} given up, {} unfinished); position error {} m, yaw error {} deg, time/initial distance {} s/m, distance/initial distance {}",
             100.0 * k.success,
+            100.0 * k.success_ci[0],
+            100.0 * k.success_ci[1],
             k.successes,
             k.tasks,
             k.attempts,
@@ -481,6 +483,28 @@ pub fn describe(f: &Figures) -> String {
             o(k.yaw_error_deg, 1),
             o(k.time_per_initial_distance_s_per_m, 2),
             o(k.distance_per_initial_distance, 2)
+        );
+    }
+    for (name, k) in [("landings", &f.landing), ("inspections", &f.inspection)] {
+        let failed: Vec<String> = FailureCause::ALL
+            .iter()
+            .filter(|&&c| k.failures.get(c) > 0)
+            .map(|&c| format!("{} {}", c.name(), k.failures.get(c)))
+            .collect();
+        let l = &k.lights;
+        let _ = writeln!(
+            s,
+            "  failed {name}: {}; lights: red {} and green {} of {} steps, green precision {}, green recall {}",
+            if failed.is_empty() {
+                "none".into()
+            } else {
+                failed.join(", ")
+            },
+            l.counts.red_steps,
+            l.counts.green_steps,
+            l.counts.steps,
+            o(l.green_precision, 2),
+            o(l.green_recall, 2)
         );
     }
     let _ = writeln!(
@@ -536,6 +560,56 @@ mod tests {
         let mean = (report.per_beta[0].landing_rate() + report.per_beta[1].landing_rate()) / 2.0;
         assert_eq!(f.landing.success, mean);
         assert_eq!(f.landing.success, report.landing_success);
+    }
+
+    #[test]
+    fn bands_partition_the_betas_and_flights_pair_task_by_task() {
+        let cfg = EnvConfig {
+            num_envs: 6,
+            physics_shards: 2,
+            ..EnvConfig::default()
+        };
+        let protocol = Protocol::paper(vec![0.0, 0.3, 0.5, 0.9, 1.0]);
+        let alone = validation::run(&cfg, &protocol, None, |_, _| {}).unwrap();
+        let zero = validation::run(
+            &cfg,
+            &protocol,
+            Some(&mut envsim::reference::Zero),
+            |_, _| {},
+        )
+        .unwrap();
+        let bands = bands(&zero, &alone, DEFAULT_BAND_EDGES);
+        let names: Vec<&str> = bands.iter().map(|b| b.band.as_str()).collect();
+        assert_eq!(names, BAND_NAMES);
+        assert_eq!(bands.iter().map(|b| b.betas).collect::<Vec<_>>(), [2, 1, 2]);
+        let tasks: u32 = bands.iter().map(|b| b.unassisted.landing.tasks).sum();
+        assert_eq!(tasks, Figures::of(&alone).landing.tasks);
+        let successes: u32 = bands.iter().map(|b| b.unassisted.landing.successes).sum();
+        assert_eq!(successes, Figures::of(&alone).landing.successes);
+        assert_eq!(band_of(1.0 / 3.0, DEFAULT_BAND_EDGES), 1);
+        assert_eq!(band_of(2.0 / 3.0, DEFAULT_BAND_EDGES), 2);
+
+        let same = paired(&alone.tasks, &alone.tasks).unwrap();
+        assert_eq!(same.landing.first_only + same.landing.second_only, 0);
+        assert_eq!(same.landing.mcnemar_p, 1.0);
+        assert_eq!(same.landing.tasks, 5 * 6);
+        let p = paired(&alone.tasks, &zero.tasks).unwrap();
+        let f = Figures::of(&alone);
+        assert_eq!(
+            p.landing.first_only, f.landing.successes,
+            "zero never lands"
+        );
+        assert_eq!(p.inspection.second_only, 0);
+        assert!((p.landing.difference - f.landing.success).abs() < 1e-6);
+        assert!(paired(&alone.tasks, &alone.tasks[1..]).is_err());
+        // The summary's failures and lights add up over the betas.
+        let z = Figures::of(&zero);
+        assert_eq!(
+            z.inspection.failures.total(),
+            z.inspection.tasks - z.inspection.successes
+        );
+        assert!(z.landing.lights.counts.steps > 0);
+        assert_eq!(z.landing.lights.green_share, Some(0.0));
     }
 
     #[test]

@@ -41,7 +41,18 @@ pub fn wilson(successes: u32, n: u32, z: f64) -> [f64; 2] {
     let z2 = z * z;
     let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
     let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
-    [(centre - half).max(0.0), (centre + half).min(1.0)]
+    // At the ends the interval reaches 0 or 1 exactly (not by rounding).
+    let low = if successes == 0 {
+        0.0
+    } else {
+        (centre - half).max(0.0)
+    };
+    let high = if p == 1.0 {
+        1.0
+    } else {
+        (centre + half).min(1.0)
+    };
+    [low, high]
 }
 
 /// The normal quantile of a two-sided 95 % interval.
@@ -50,7 +61,7 @@ pub const Z95: f64 = 1.959_963_984_540_054;
 /// McNemar's exact test of paired binary outcomes: `b` pairs where only the first succeeded,
 /// `c` where only the second did. The two-sided p-value of the discordant pairs under the null
 /// (each discordant pair goes either way with probability 1/2): twice the smaller binomial
-/// tail, capped at 1; 1 without discordant pairs.
+/// tail, capped at 1; 1 without discordant pairs (0 when the tail is below f64's range).
 pub fn mcnemar_exact(b: u32, c: u32) -> f64 {
     let n = b + c;
     if n == 0 {
