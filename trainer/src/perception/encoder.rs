@@ -36,6 +36,16 @@ pub struct EncoderMeta {
     pub dataset_seed: u64,
 }
 
+/// `encoder.json`: the metadata and the CRC-32 of `encoder.bpk` (absent in encoders written
+/// before it was recorded), which loading verifies.
+#[derive(Serialize, Deserialize)]
+struct MetaFile {
+    #[serde(flatten)]
+    meta: EncoderMeta,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    weights_crc32: Option<u32>,
+}
+
 /// The encoder for inference.
 pub struct FrozenEncoder {
     encoder: Encoder,
@@ -93,7 +103,11 @@ impl FrozenEncoder {
                 reason: e.to_string(),
             })?;
         write_file(&weights, &bytes)?;
-        let meta = serde_json::to_string_pretty(&self.meta).expect("encoder metadata serialises");
+        let file = MetaFile {
+            meta: self.meta.clone(),
+            weights_crc32: Some(crc32fast::hash(&bytes)),
+        };
+        let meta = serde_json::to_string_pretty(&file).expect("encoder metadata serialises");
         write_file(&dir.join(META), meta.as_bytes())
     }
 
@@ -107,12 +121,22 @@ impl FrozenEncoder {
         let meta_path = dir.join(META);
         let text =
             std::fs::read_to_string(&meta_path).map_err(|e| bad(&meta_path, e.to_string()))?;
-        let meta: EncoderMeta =
+        let file: MetaFile =
             serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
+        let meta = file.meta;
         let mut rng = ChaCha8Rng::seed_from_u64(meta.model.seed);
         let encoder = Encoder::init(&meta.model, &meta.dims, &mut rng, device);
         let weights = dir.join(WEIGHTS);
         let bytes = std::fs::read(&weights).map_err(|e| bad(&weights, e.to_string()))?;
+        if let Some(want) = file.weights_crc32 {
+            let crc = crc32fast::hash(&bytes);
+            if crc != want {
+                return Err(bad(
+                    &weights,
+                    format!("corrupt: crc32 {crc:08x}, {META} says {want:08x}"),
+                ));
+            }
+        }
         let encoder = modbytes::module_from_bytes(encoder, &bytes)
             .map_err(|e| bad(&weights, format!("the weights do not fit {META}: {e}")))?;
         Ok(Self::new(encoder, meta))
