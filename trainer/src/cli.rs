@@ -424,7 +424,7 @@ impl ConfigArgs {
     }
 
     fn env(&self) -> anyhow::Result<envsim::EnvConfig> {
-        config::load_env(self.config.as_deref(), &self.overrides)
+        crate::train::config::load_env(self.config.as_deref(), &self.overrides)
     }
 }
 

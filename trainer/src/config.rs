@@ -3,18 +3,8 @@
 
 use crate::error::bad_input;
 use anyhow::Context;
-use envsim::EnvConfig;
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// The configuration of commands that only need the environment (`baseline`, `bench env`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EnvOnlyConfig {
-    /// The environment (`[env]`, with `[env.pilot]`, `[env.costs]`, ... sub-tables).
-    pub env: EnvConfig,
-}
 
 /// Loads a config: defaults, then the file (if any), then each `--set` override in order.
 /// Errors are [`crate::error::BadInput`] and name the file and the field.
@@ -60,35 +50,6 @@ pub fn load_valid<T: DeserializeOwned>(
         bad_input(format!("config {origin}: field `{field}`: {why}"))
     })?;
     Ok(cfg)
-}
-
-/// The `[env]` section's check, with its dotted path.
-pub fn validate_env(env: &EnvConfig) -> Result<(), Invalid> {
-    env.validate()
-        .map_err(|e| (format!("env.{}", e.field), e.reason.to_string()))
-}
-
-pub use crate::perception::config::validate_env_and_renderer;
-
-/// Loads the environment of a config file: an [`EnvOnlyConfig`], or the `[env]` of a
-/// training config (a file with other sections is loaded and validated whole as a
-/// [`crate::train::config::TrainConfig`], so `trainer baseline --config configs/smoke.toml`
-/// flies the smoke run's env, and a typo anywhere in it is still an error).
-pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {
-    let training = match file {
-        Some(path) => std::fs::read_to_string(path)
-            .ok()
-            .and_then(|text| text.parse::<toml::Table>().ok())
-            .is_some_and(|t| t.keys().any(|k| k != "env")),
-        None => false,
-    };
-    if training {
-        let cfg: crate::train::config::TrainConfig =
-            load_valid(file, overrides, crate::train::config::TrainConfig::validate)?;
-        return Ok(cfg.env);
-    }
-    let cfg: EnvOnlyConfig = load_valid(file, overrides, |c: &EnvOnlyConfig| validate_env(&c.env))?;
-    Ok(cfg.env)
 }
 
 /// Refuses any `--set` override whose key is not in `allowed` (an entry ending in `.` allows
@@ -142,23 +103,27 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> anyhow::Resu
 mod tests {
     use super::*;
     use crate::error::exit_code;
+    use serde::Deserialize;
 
-    fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
+    #[derive(Debug, Default, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    struct Cfg {
+        size: u32,
+        inner: Inner,
     }
 
-    fn check_err(text: &str, needle: &[&str]) {
-        let dir = tempdir();
-        let p = write(&dir, "bad.toml", text);
-        let err = load_env(Some(&p), &[]).unwrap_err();
-        let msg = format!("{err:#}");
-        assert_eq!(exit_code(&err), 2, "{msg}");
-        for n in needle {
-            assert!(msg.contains(n), "`{msg}` should mention `{n}`");
+    #[derive(Debug, Default, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    struct Inner {
+        rate: f64,
+        name: String,
+    }
+
+    fn positive(c: &Cfg) -> Result<(), Invalid> {
+        match c.size {
+            0 => Err(("size".into(), "must be at least 1".into())),
+            _ => Ok(()),
         }
-        assert!(msg.contains("bad.toml"), "{msg}");
     }
 
     fn tempdir() -> std::path::PathBuf {
@@ -171,39 +136,53 @@ mod tests {
         d
     }
 
+    fn check_err(text: &str, needle: &[&str]) {
+        let p = tempdir().join("bad.toml");
+        std::fs::write(&p, text).unwrap();
+        let err = load_valid(Some(&p), &[], positive).unwrap_err();
+        let msg = format!("{err:#}");
+        assert_eq!(exit_code(&err), 2, "{msg}");
+        for n in needle {
+            assert!(msg.contains(n), "`{msg}` should mention `{n}`");
+        }
+        assert!(msg.contains("bad.toml"), "{msg}");
+    }
+
     #[test]
-    fn defaults_and_overrides() {
-        let cfg = load_env(
+    fn defaults_then_file_then_overrides() {
+        let cfg: Cfg = load(
             None,
-            &["env.num_envs=8".into(), "env.pilot.k_beta=20.5".into()],
+            &["size=8".into(), "inner.rate=20.5".into(), "inner.name=a b".into()],
         )
         .unwrap();
-        assert_eq!(cfg.num_envs, 8);
-        assert_eq!(cfg.pilot.k_beta, 20.5);
-        assert_eq!(cfg.max_steps, EnvConfig::default().max_steps);
-        let cfg = load_env(None, &["env.pilot.validation_feedback=ignores".into()]).unwrap();
-        assert_eq!(
-            cfg.pilot.validation_feedback,
-            envsim::pilot::FeedbackType::Ignores
-        );
+        assert_eq!((cfg.size, cfg.inner.rate), (8, 20.5));
+        assert_eq!(cfg.inner.name, "a b");
+        let p = tempdir().join("ok.toml");
+        std::fs::write(&p, "size = 3\n[inner]\nrate = 1.5\n").unwrap();
+        let cfg: Cfg = load(Some(&p), &["size=4".into()]).unwrap();
+        assert_eq!((cfg.size, cfg.inner.rate), (4, 1.5));
     }
 
     #[test]
     fn malformed_configs_name_the_field() {
-        check_err("[env]\nnum_envz = 3\n", &["num_envz", "env"]);
-        check_err("[env.pilot]\nk_beta = \"fast\"\n", &["env.pilot.k_beta"]);
-        check_err("[env]\nnum_envs = 0\n", &["env.num_envs", "1..=4096"]);
-        check_err(
-            "[env.scene]\nwidth_range_m = [0.9, 0.4]\n",
-            &["env.scene.width_range_m"],
-        );
-        check_err("[env\n", &["bad.toml"]);
+        check_err("sise = 3\n", &["sise"]);
+        check_err("[inner]\nrate = \"fast\"\n", &["inner.rate"]);
+        check_err("size = 0\n", &["size", "at least 1"]);
+        check_err("[inner\n", &["bad.toml"]);
     }
 
     #[test]
     fn missing_file_is_bad_input() {
-        let err = load_env(Some(Path::new("/nonexistent/wingman.toml")), &[]).unwrap_err();
+        let err = load::<Cfg>(Some(Path::new("/nonexistent/wingman.toml")), &[]).unwrap_err();
         assert_eq!(exit_code(&err), 2);
         assert!(format!("{err:#}").contains("/nonexistent/wingman.toml"));
+    }
+
+    #[test]
+    fn only_the_allowed_keys() {
+        let allowed = ["env.", "run.seed"];
+        only_keys(&["env.num_envs=3".into(), "run.seed=1".into()], &allowed, "").unwrap();
+        let err = only_keys(&["run.epochs=1".into()], &allowed, "not that").unwrap_err();
+        assert_eq!(exit_code(&err), 2);
     }
 }

@@ -78,7 +78,7 @@ fn resolve(req: &EvalRequest) -> anyhow::Result<Resolved> {
                  (or --assistant none|mirror|zero|guide with --config)",
             ));
         }
-        let env = crate::config::load_env(req.config.as_deref(), &req.overrides)?;
+        let env = crate::train::config::load_env(req.config.as_deref(), &req.overrides)?;
         let stem = req
             .config
             .as_deref()

@@ -197,12 +197,12 @@ pub fn probe_encoders(cfg: &PerceptionConfig, dirs: &[PathBuf], json: bool) -> a
     let mut encoders = Vec::new();
     for dir in dirs {
         let mut enc = FrozenEncoder::load(dir, &device)?;
-        if enc.meta.dims != dataset::Dims::of(&rig) {
+        if enc.meta.dims != crate::perception::config::Dims::of(&rig) {
             return Err(bad_input(format!(
                 "{}: the encoder was trained on {:?}, the config's cameras are {:?}",
                 dir.display(),
                 enc.meta.dims,
-                dataset::Dims::of(&rig)
+                crate::perception::config::Dims::of(&rig)
             )));
         }
         let report = probe(cfg, &mut enc, &mut renderer)?;

@@ -3,6 +3,7 @@
 //! offending field.
 
 use crate::rl::device::DeviceKind;
+use envsim::camera::CameraRig;
 use envsim::EnvConfig;
 use renderer::RendererConfig;
 use serde::{Deserialize, Serialize};
@@ -20,7 +21,7 @@ pub struct PerceptionConfig {
     pub model: CmSvaeConfig,
     pub train: TrainConfig,
     /// The latent probe run after training and by `trainer probe`.
-    pub probe: super::probe::ProbeConfig,
+    pub probe: ProbeConfig,
 }
 
 /// Dataset generation (`[dataset]`).
@@ -147,6 +148,85 @@ impl Default for TrainConfig {
             grid_poses: 6,
             device: DeviceKind::Flex,
         }
+    }
+}
+
+/// `[probe]`: the held-out poses and the regression.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProbeConfig {
+    /// Scenes rendered for the probe (each with `[dataset] poses_per_scene` hovering poses).
+    pub scenes: usize,
+    /// Seed of the probe's scenes and poses; keep it apart from `[dataset] seed`.
+    pub seed: u64,
+    /// Fraction of the scenes held out for measuring (the rest fit the regression).
+    pub test_fraction: f64,
+    /// Folds of the cross-validation that picks the ridge penalty.
+    pub folds: usize,
+    /// Candidate ridge penalties (on standardised latents, per training pose).
+    pub penalties: Vec<f64>,
+}
+
+impl Default for ProbeConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 150,
+            seed: 0x5052_4f42,
+            test_fraction: 0.3,
+            folds: 5,
+            penalties: vec![1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0],
+        }
+    }
+}
+
+impl ProbeConfig {
+    pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
+        if self.scenes < 4 {
+            return Err(("probe.scenes", "must be at least 4".into()));
+        }
+        if !(self.test_fraction > 0.0 && self.test_fraction < 1.0) {
+            return Err(("probe.test_fraction", "must be in (0, 1)".into()));
+        }
+        if self.folds < 2 {
+            return Err(("probe.folds", "must be at least 2".into()));
+        }
+        if self.penalties.is_empty() || self.penalties.iter().any(|&p| p.is_nan() || p <= 0.0) {
+            return Err(("probe.penalties", "must be positive and non-empty".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The image sizes of a camera rig: the cameras' images and the decoders' targets (the
+/// downsampled combined view). A dataset, the model and the frozen encoder are made for one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dims {
+    /// Camera image size.
+    pub cam_width: usize,
+    pub cam_height: usize,
+    /// Target (downsampled combined view) size.
+    pub target_width: usize,
+    pub target_height: usize,
+}
+
+impl Dims {
+    pub fn of(rig: &CameraRig) -> Self {
+        Self {
+            cam_width: rig.intrinsics.width as usize,
+            cam_height: rig.intrinsics.height as usize,
+            target_width: rig.target_width as usize,
+            target_height: rig.target_height as usize,
+        }
+    }
+
+    /// Pixels of one camera image.
+    pub fn cam_px(&self) -> usize {
+        self.cam_width * self.cam_height
+    }
+
+    /// Pixels of one target image.
+    pub fn target_px(&self) -> usize {
+        self.target_width * self.target_height
     }
 }
 

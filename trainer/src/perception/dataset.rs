@@ -32,7 +32,7 @@
 //! learner trains on the previous batch. Batch `k` is a pure function of `(train seed, k)`, so
 //! a resumed run sees the same batches as an uninterrupted one.
 
-use super::config::{DatasetConfig, PerceptionConfig};
+use super::config::{DatasetConfig, Dims, PerceptionConfig};
 use super::error::{PerceptionError, Result};
 use envsim::camera::CameraRig;
 use envsim::math::{UavPose, Vec3};
@@ -49,39 +49,9 @@ use std::path::{Path, PathBuf};
 pub const FORMAT_VERSION: u32 = 1;
 const META_BYTES: usize = 24;
 
-/// Image sizes of a dataset.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Dims {
-    /// Camera image size.
-    pub cam_width: usize,
-    pub cam_height: usize,
-    /// Target (downsampled combined view) size.
-    pub target_width: usize,
-    pub target_height: usize,
-}
-
-impl Dims {
-    pub fn of(rig: &CameraRig) -> Self {
-        Self {
-            cam_width: rig.intrinsics.width as usize,
-            cam_height: rig.intrinsics.height as usize,
-            target_width: rig.target_width as usize,
-            target_height: rig.target_height as usize,
-        }
-    }
-
-    fn cam_px(&self) -> usize {
-        self.cam_width * self.cam_height
-    }
-
-    fn target_px(&self) -> usize {
-        self.target_width * self.target_height
-    }
-
-    /// Bytes of one record.
-    pub fn record_bytes(&self) -> usize {
-        META_BYTES + 8 * self.cam_px() + 4 * self.target_px()
-    }
+/// Bytes of one record of a dataset of `dims`.
+pub fn record_bytes(dims: &Dims) -> usize {
+    META_BYTES + 8 * dims.cam_px() + 4 * dims.target_px()
 }
 
 /// One shard file of the manifest.
@@ -126,7 +96,7 @@ impl Manifest {
         let path = dir.join("manifest.json");
         let text = std::fs::read_to_string(&path).map_err(|e| dataset_error(&path, e))?;
         let m: Manifest = serde_json::from_str(&text).map_err(|e| dataset_error(&path, e))?;
-        if m.format_version != FORMAT_VERSION || m.record_bytes != m.dims.record_bytes() {
+        if m.format_version != FORMAT_VERSION || m.record_bytes != record_bytes(&m.dims) {
             return Err(dataset_error(
                 &path,
                 format!(
@@ -325,7 +295,7 @@ pub fn generate(
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         dims,
-        record_bytes: dims.record_bytes(),
+        record_bytes: record_bytes(dims),
         records: d.scenes * d.poses_per_scene,
         dataset: d.clone(),
         scene: cfg.env.scene.clone(),
@@ -397,7 +367,7 @@ fn encode_record(
             .iter()
             .map(|&g| quant_u8(g)),
     );
-    debug_assert_eq!(out.len() - start, dims.record_bytes());
+    debug_assert_eq!(out.len() - start, record_bytes(dims));
     Ok(())
 }
 

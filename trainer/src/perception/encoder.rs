@@ -6,10 +6,10 @@
 //! `encoder.json` ([`EncoderMeta`]: the model config, the image sizes it was trained for, the
 //! training steps and dataset seed).
 
-use super::config::CmSvaeConfig;
-use super::dataset::{Dims, push_inputs, write_file};
+use super::config::{CmSvaeConfig, Dims};
+use super::dataset::{push_inputs, write_file};
 use super::error::{PerceptionError, Result};
-use super::fast::FastEncoder;
+use super::fast::{FastEncoder, InputMismatch};
 use super::model::Encoder;
 use crate::modbytes;
 use burn::module::Module;
@@ -20,6 +20,11 @@ use rand_chacha::ChaCha8Rng;
 use renderer::ImageBatch;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Camera images that do not fit the encoder, as a perception error.
+fn input(e: InputMismatch) -> PerceptionError {
+    PerceptionError::Input(e.to_string())
+}
 
 /// The exported files: the weights and their metadata.
 const WEIGHTS: &str = "encoder.bpk";
@@ -151,7 +156,7 @@ impl FrozenEncoder {
     /// Mean latents `[n, latent]` (row-major) of the `n = cams.images / 2` envs, no gradient
     /// (the fast path, [`FastEncoder`]).
     pub fn encode(&mut self, cams: &ImageBatch) -> Result<Vec<f32>> {
-        Ok(self.fast.encode(cams)?.to_vec())
+        Ok(self.fast.encode(cams).map_err(input)?.to_vec())
     }
 
     /// [`encode`](Self::encode) through burn's forward pass (the reference of the fast path).
@@ -180,7 +185,7 @@ impl FrozenEncoder {
                 cams.images
             )));
         }
-        let mu = self.fast.encode(cams)?;
+        let mu = self.fast.encode(cams).map_err(input)?;
         for (row, src) in out.iter_mut().zip(mu.chunks_exact(L)) {
             row.copy_from_slice(src);
         }

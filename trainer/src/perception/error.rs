@@ -43,12 +43,6 @@ pub enum PerceptionError {
     LoaderStopped,
 }
 
-impl From<super::fast::InputMismatch> for PerceptionError {
-    fn from(e: super::fast::InputMismatch) -> Self {
-        Self::Input(e.to_string())
-    }
-}
-
 impl PerceptionError {
     /// Whether the error is about the user's input (exit code 2) rather than an internal failure.
     pub fn is_bad_input(&self) -> bool {

@@ -18,7 +18,7 @@
 //! - The kernels are written once over 8-lane vectors ([`Lanes`]): portable Rust, and on x86-64
 //!   CPUs with AVX2 and FMA the same bodies on AVX2 registers, chosen at run time.
 
-use super::dataset::Dims;
+use super::config::Dims;
 use super::model::{Conv, Encoder};
 use rayon::prelude::*;
 use renderer::ImageBatch;
@@ -887,8 +887,7 @@ impl FastEncoder {
 
 #[cfg(test)]
 mod tests {
-    use super::super::config::CmSvaeConfig;
-    use super::super::dataset::Dims;
+    use super::super::config::{CmSvaeConfig, Dims};
     use super::super::encoder::{EncoderMeta, FrozenEncoder};
     use super::super::model::Encoder;
     use burn::prelude::*;

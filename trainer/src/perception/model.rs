@@ -17,8 +17,7 @@
 //! by the config (uniform in +-1/sqrt(fan_in), as `rl::models` does), so the same config gives
 //! the same weights bit for bit.
 
-use super::config::CmSvaeConfig;
-use super::dataset::Dims;
+use super::config::{CmSvaeConfig, Dims};
 use crate::rl::models::Dense;
 use burn::module::Param;
 use burn::prelude::*;

@@ -29,52 +29,6 @@ use envsim::scene::{Platform, Scene};
 use renderer::{Fidelity, ImageBatch, Renderer};
 use serde::{Deserialize, Serialize};
 
-/// `[probe]`: the held-out poses and the regression.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ProbeConfig {
-    /// Scenes rendered for the probe (each with `[dataset] poses_per_scene` hovering poses).
-    pub scenes: usize,
-    /// Seed of the probe's scenes and poses; keep it apart from `[dataset] seed`.
-    pub seed: u64,
-    /// Fraction of the scenes held out for measuring (the rest fit the regression).
-    pub test_fraction: f64,
-    /// Folds of the cross-validation that picks the ridge penalty.
-    pub folds: usize,
-    /// Candidate ridge penalties (on standardised latents, per training pose).
-    pub penalties: Vec<f64>,
-}
-
-impl Default for ProbeConfig {
-    fn default() -> Self {
-        Self {
-            scenes: 150,
-            seed: 0x5052_4f42,
-            test_fraction: 0.3,
-            folds: 5,
-            penalties: vec![1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0],
-        }
-    }
-}
-
-impl ProbeConfig {
-    pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
-        if self.scenes < 4 {
-            return Err(("probe.scenes", "must be at least 4".into()));
-        }
-        if !(self.test_fraction > 0.0 && self.test_fraction < 1.0) {
-            return Err(("probe.test_fraction", "must be in (0, 1)".into()));
-        }
-        if self.folds < 2 {
-            return Err(("probe.folds", "must be at least 2".into()));
-        }
-        if self.penalties.is_empty() || self.penalties.iter().any(|&p| p.is_nan() || p <= 0.0) {
-            return Err(("probe.penalties", "must be positive and non-empty".into()));
-        }
-        Ok(())
-    }
-}
-
 /// Errors of one predictor on the held-out poses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ProbeErrors {

@@ -3,7 +3,8 @@
 //! cores. Tests that render need Mesa's software Vulkan or GL (as the renderer's tests do).
 
 use super::config::PerceptionConfig;
-use super::dataset::{self, Dims, Records, batch_indices};
+use super::config::Dims;
+use super::dataset::{self, Records, batch_indices};
 use super::encoder::{EncoderMeta, FrozenEncoder};
 use super::model::{CmSvae, dronet_features};
 use super::train::{Trainer, batch_tensors};

@@ -4,8 +4,8 @@
 //! `optim.bpk` (burnpack records) and `state.json`, a manifest of CRC-32s, atomic writes,
 //! resumption from the newest one that verifies, and retention that never deletes the newest.
 
-use super::config::{CmSvaeConfig, TrainConfig};
-use super::dataset::{Batch, Dims};
+use super::config::{CmSvaeConfig, Dims, TrainConfig};
+use super::dataset::Batch;
 use super::error::{PerceptionError, Result};
 use super::model::{CmSvae, Losses, loss};
 use crate::checkpoint::{Loaded, Store};

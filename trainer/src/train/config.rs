@@ -2,12 +2,14 @@
 //! defaults (the paper's settings where the paper gives them); unknown fields are rejected;
 //! [`TrainConfig::validate`] names the offending field and what is allowed.
 
+use crate::config::load_valid;
+use crate::perception::config::validate_env_and_renderer;
 use crate::rl::device::DeviceKind;
 use crate::rl::shared_td3::{LearnerConfig, SharedTd3Config};
 use envsim::EnvConfig;
 use renderer::RendererConfig;
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The whole training run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -262,6 +264,15 @@ impl Default for EvalConfig {
     }
 }
 
+/// The environment of a config file, for the commands that only fly it (`trainer baseline`,
+/// `trainer bench env`, a reference assistant's `trainer eval`): the file is read and validated
+/// as a training config, whose sections all have defaults, so a file of `[env]` alone works as
+/// well as a training run's file (whose env is then the run's), and a typo anywhere in it is an
+/// error.
+pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {
+    Ok(load_valid(file, overrides, TrainConfig::validate)?.env)
+}
+
 impl TrainConfig {
     /// The learner's config for these settings.
     pub fn learner_config(&self) -> SharedTd3Config {
@@ -272,7 +283,7 @@ impl TrainConfig {
 
     /// The first offending field and why, if any.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        crate::config::validate_env_and_renderer(&self.env, &self.renderer)?;
+        validate_env_and_renderer(&self.env, &self.renderer)?;
         let err = |f: &str, why: &str| Err((f.to_string(), why.to_string()));
         let r = &self.run;
         if !(r.update_to_data.is_finite() && r.update_to_data > 0.0) {
@@ -400,14 +411,14 @@ mod tests {
                 }
                 let name = path.file_name().unwrap().to_string_lossy().to_string();
                 if name.starts_with("perception") {
-                    crate::config::load_valid(
+                    load_valid(
                         Some(&path),
                         &[],
                         crate::perception::PerceptionConfig::validate,
                     )
                     .map(|_| ())
                 } else {
-                    crate::config::load_valid(Some(&path), &[], TrainConfig::validate).map(|_| ())
+                    load_valid(Some(&path), &[], TrainConfig::validate).map(|_| ())
                 }
                 .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
                 checked += 1;
@@ -452,6 +463,48 @@ mod tests {
         let mut c = TrainConfig::default();
         c.learner.prior_target = crate::rl::shared_td3::PriorTarget::Guide;
         assert_eq!(c.validate().unwrap_err().0, "learner.prior_target");
+    }
+
+    /// A file and overrides in a fresh directory: the env they resolve to, or the error's
+    /// message (and that it is bad input).
+    fn env_of(text: Option<&str>, overrides: &[&str]) -> Result<EnvConfig, String> {
+        let dir = std::env::temp_dir().join(format!("wingman-env-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = text.map(|t| {
+            let p = dir.join(format!("{:?}.toml", std::thread::current().id()));
+            std::fs::write(&p, t).unwrap();
+            p
+        });
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        load_env(path.as_deref(), &overrides).map_err(|e| {
+            assert_eq!(crate::error::exit_code(&e), 2, "{e:#}");
+            format!("{e:#}")
+        })
+    }
+
+    #[test]
+    fn the_env_of_a_file() {
+        let cfg = env_of(None, &["env.num_envs=8", "env.pilot.k_beta=20.5"]).unwrap();
+        assert_eq!((cfg.num_envs, cfg.pilot.k_beta), (8, 20.5));
+        assert_eq!(cfg.max_steps, EnvConfig::default().max_steps);
+        let cfg = env_of(Some("[env.pilot]\nvalidation_feedback = \"ignores\"\n"), &[]).unwrap();
+        assert_eq!(
+            cfg.pilot.validation_feedback,
+            envsim::pilot::FeedbackType::Ignores
+        );
+        let cfg = env_of(Some("[run]\nseed = 3\n[env]\nnum_envs = 5\n"), &[]).unwrap();
+        assert_eq!(cfg.num_envs, 5);
+        for (text, field) in [
+            ("[env]\nnum_envz = 3\n", "num_envz"),
+            ("[env.pilot]\nk_beta = \"fast\"\n", "env.pilot.k_beta"),
+            ("[env]\nnum_envs = 0\n", "env.num_envs"),
+            ("[env.scene]\nwidth_range_m = [0.9, 0.4]\n", "env.scene.width_range_m"),
+            ("[learner]\ngamma = 1.5\n", "learner.gamma"),
+            ("[runn]\nseed = 1\n", "runn"),
+        ] {
+            let msg = env_of(Some(text), &[]).unwrap_err();
+            assert!(msg.contains(field), "`{msg}` should name `{field}`");
+        }
     }
 
     #[test]

@@ -10,7 +10,7 @@
 
 use super::BatchRuns;
 use crate::perception::PerceptionConfig;
-use crate::perception::dataset::Dims;
+use crate::perception::config::Dims;
 use crate::perception::encoder::FrozenEncoder;
 use envsim::camera::{CameraRig, CameraRigConfig};
 use envsim::scene::{Scene, SceneConfig};
