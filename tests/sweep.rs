@@ -160,11 +160,9 @@ fn the_slurm_array_covers_the_unfinished_runs_and_a_changed_config_is_refused() 
 }
 
 #[test]
+#[ignore = "slow: runs smoke sweeps several times; run with --include-ignored"]
 fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_the_uninterrupted_one()
  {
-    if !slow("an_interrupted_sweep_...") {
-        return;
-    }
     // The uninterrupted sweep, two runs at a time.
     let whole = scratch("sweep-whole");
     let out = sweep(SMOKE, &whole, &["--jobs", "2"]);
@@ -323,10 +321,8 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
 }
 
 #[test]
+#[ignore = "slow: runs smoke sweeps several times; run with --include-ignored"]
 fn a_failed_run_does_not_stop_the_others() {
-    if !slow("a_failed_run_does_not_stop_the_others") {
-        return;
-    }
     // One seed, two variants: the second diverges (its learning rate) and fails.
     let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
     let file = write(

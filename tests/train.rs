@@ -2,8 +2,8 @@
 //! killed, signalled, fed corrupt checkpoints and bad configs, as a user would meet them.
 //!
 //! The tests that take more than about 30 s on a 2-core machine (each runs the smoke training
-//! several times) run only with `WINGMAN_SLOW=1` (CI sets it); without it they say that they
-//! were skipped and pass.
+//! several times) are `#[ignore]`d: `cargo test -- --include-ignored` runs them (CI does, through
+//! `scripts/test --include-ignored`).
 
 mod support;
 
@@ -91,10 +91,8 @@ fn assert_same_result(a: &serde_json::Value, b: &serde_json::Value) {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
-    if !slow("kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit") {
-        return;
-    }
     let (ref_dir, ref_json) = reference();
     let dir = scratch("kill9");
     let args = smoke(&dir, &[]);
@@ -204,10 +202,8 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn sigterm_writes_a_checkpoint_and_exits_0() {
-    if !slow("sigterm_writes_a_checkpoint_and_exits_0") {
-        return;
-    }
     let (_, ref_json) = reference();
     let dir = scratch("sigterm");
     // No periodic checkpoints: whatever is on disk afterwards was written because of the signal.
@@ -249,10 +245,8 @@ fn sigterm_writes_a_checkpoint_and_exits_0() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn sigusr1_stops_for_requeue_with_exit_75_and_the_resume_equals_the_reference() {
-    if !slow("sigusr1_stops_for_requeue_with_exit_75_and_the_resume_equals_the_reference") {
-        return;
-    }
     let (_, ref_json) = reference();
     let dir = scratch("sigusr1");
     let args = smoke(&dir, &["checkpoint.every_iterations=0"]);
@@ -290,13 +284,13 @@ fn sigusr1_stops_for_requeue_with_exit_75_and_the_resume_equals_the_reference() 
 #[test]
 fn a_batch_jobs_end_time_stops_the_run_for_requeue_before_it() {
     let dir = scratch("deadline");
-    // The job ends 65 s from now: within the 60 s floor of the margin plus the measured
-    // figures a few seconds in, long before the 40 epochs are done.
+    // The job ends 30 s from now: within the margin's 60 s floor already, so the loop's first
+    // look at the deadline stops the run, before its first epoch, however fast it runs.
     let end = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_secs()
-        + 65;
+        + 30;
     let mut cmd = command(&smoke(&dir, &["run.epochs=40"]));
     cmd.env("SLURM_JOB_END_TIME", end.to_string());
     let out = cmd.output().unwrap();
@@ -304,12 +298,12 @@ fn a_batch_jobs_end_time_stops_the_run_for_requeue_before_it() {
     let log = stderr(&out);
     assert!(log.contains("(from SLURM_JOB_END_TIME)"), "{log}");
     assert!(
-        log.contains("writing a checkpoint, then stopping for requeue"),
-        "{log}"
+        log.contains("s: writing a checkpoint, then stopping for requeue"),
+        "the deadline stops the run: {log}"
     );
     let j = last_json(&out);
     assert_eq!(j["status"], "requeue", "{j}");
-    assert!(j["epochs_collected"].as_u64().unwrap() < 40, "{j}");
+    assert_eq!(j["epochs_collected"], 0, "stopped at the first check: {j}");
     assert!(
         Path::new(j["checkpoint"].as_str().unwrap())
             .join("manifest.json")
@@ -318,10 +312,8 @@ fn a_batch_jobs_end_time_stops_the_run_for_requeue_before_it() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
-    if !slow("overlapped_mode_is_deterministic_across_a_stop_and_resume") {
-        return;
-    }
     let overlapped = ["run.mode=\"overlapped\""];
     let whole = run_ok(&smoke(&scratch("overlapped-whole"), &overlapped));
     assert_eq!(whole["mode"], "overlapped");
@@ -356,10 +348,8 @@ fn overlapped_mode_is_deterministic_across_a_stop_and_resume() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn kill_9_mid_collection_then_resume_equals_the_uninterrupted_run() {
-    if !slow("kill_9_mid_collection_then_resume_equals_the_uninterrupted_run") {
-        return;
-    }
     let (_, ref_json) = reference();
     let dir = scratch("kill9-collecting");
     // What is timed: checkpoints every 18 ms of wall time, the only ones that can land while
@@ -442,10 +432,8 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
 /// Guided envs and the guide prior keep the run deterministic: a 2-epoch guided run given a
 /// third epoch equals the 3-epoch guided run, and the guide changes what is learned.
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_guided_run_resumes_as_if_it_had_run_at_once() {
-    if !slow("a_guided_run_resumes_as_if_it_had_run_at_once") {
-        return;
-    }
     let guided = [
         "exploration.guide_envs=2",
         "exploration.guide_reach_m=0.6",
@@ -465,10 +453,8 @@ fn a_guided_run_resumes_as_if_it_had_run_at_once() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
-    if !slow("a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once") {
-        return;
-    }
     let (_, ref_json) = reference();
     let dir = scratch("extend");
     let j = run_ok(&smoke(&dir, &["run.epochs=2"]));
@@ -483,10 +469,8 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
 }
 
 #[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
-    if !slow("eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it") {
-        return;
-    }
     let (ref_dir, _) = reference();
     let run = ref_dir.to_str().unwrap();
     let out = scratch("eval");

@@ -265,10 +265,7 @@ impl EnvState {
         let c = &cfg.controller;
         let pilot = self.pilot_action;
         let (mut v, mut w) = match assistant {
-            Some(a) => (
-                0.5 * (pilot.velocity + a.velocity * c.assistant_speed_scale),
-                0.5 * (pilot.yaw_rate + a.yaw_rate * c.assistant_yaw_rate_scale),
-            ),
+            Some(a) => crate::blend::Blend::new(c).command(&pilot, a.velocity, a.yaw_rate),
             None => (pilot.velocity, pilot.yaw_rate),
         };
         let h = self.height_above_surface(cfg, pose.position);

@@ -16,6 +16,7 @@
 //! placed or showing green when placed adds nothing to this, and a learned assistant copes
 //! better with fewer discrete decisions.
 
+use crate::blend::Blend;
 use crate::config::EnvConfig;
 use crate::math::{Vec2, Vec3};
 use crate::obs::{AssistantAction, CriticState, Objective, Observation, TaskKind};
@@ -33,8 +34,7 @@ const STEADY_MPS: f32 = 0.15;
 /// one the pilot itself would give with a perfect goal estimate.
 #[derive(Clone, Debug)]
 pub struct Guide {
-    speed_scale: f32,
-    yaw_rate_scale: f32,
+    blend: Blend,
     position_gain: f32,
     yaw_gain: f32,
     top_speed: f32,
@@ -53,8 +53,7 @@ impl Guide {
         let p = &cfg.pilot;
         let timeout_s = p.photo_timeout_steps as f32 * cfg.step_dt_s;
         Self {
-            speed_scale: cfg.controller.assistant_speed_scale,
-            yaw_rate_scale: cfg.controller.assistant_yaw_rate_scale,
+            blend: Blend::new(&cfg.controller),
             position_gain: p.position_gain,
             yaw_gain: p.yaw_gain,
             top_speed: p.speed_range_mps[1].min(cfg.controller.assistant_speed_scale),
@@ -93,8 +92,7 @@ impl Guide {
         let clamp = |x: f32| x.clamp(-1.0, 1.0);
         // The action whose blend with the pilot's stick is the command `(v, w)`.
         let blend_to = |v: Vec3, w: f32| {
-            let a = (v * 2.0 - pilot.velocity) / self.speed_scale;
-            let aw = (2.0 * w - pilot.yaw_rate) / self.yaw_rate_scale;
+            let (a, aw) = self.blend.assistant_for(&pilot, v, w);
             (Vec3::new(clamp(a.x), clamp(a.y), clamp(a.z)), clamp(aw))
         };
         let (s, co) = c.yaw.sin_cos();

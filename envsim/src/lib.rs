@@ -11,6 +11,7 @@
 // Config validation writes `!(x >= 0.0)` on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod blend;
 pub mod camera;
 pub mod config;
 pub mod controller;

@@ -36,6 +36,19 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+/// How close to the cruise altitude (m) the pilot must be, once aligned, to start the approach.
+const CRUISE_ALTITUDE_TOL_M: f32 = 0.3;
+/// The horizontal speed (m/s) below which the pilot, within the approach tolerance, has arrived.
+const ARRIVED_SPEED_MPS: f32 = 0.25;
+/// An inspection's photo is requested within this many approach tolerances of the goal ...
+const INSPECT_RADIUS_FACTOR: f32 = 2.0;
+/// ... and this close (m) to the inspection height.
+const INSPECT_HEIGHT_TOL_M: f32 = 0.12;
+/// A descent holding at a floor height descends while above it by more than this (m).
+const HOLD_MARGIN_M: f32 = 0.05;
+/// The floor of a descent that holds nowhere: below any goal (m).
+const NO_FLOOR_M: f32 = -1.0;
+
 /// How a pilot responds to the assistant's lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -500,35 +513,36 @@ impl Pilot {
         };
     }
 
-    /// One step of the pilot: lights, goal estimate, state machine, stick. Returns the action
-    /// for the next policy step.
+    /// One step of the pilot: lights, goal estimate, then its three phases: the waypoint state
+    /// machine (`advance`), the command it wants (`wanted`) and the thumbs that
+    /// give it (`thumbs`). Returns the action for the next policy step.
     pub fn act(&mut self, cfg: &PilotConfig, dt: f32, view: &PilotView) -> PilotAction {
         self.update_lights(cfg, view.red_shown, view.green_shown);
         self.update_estimate(cfg, view.assistant);
-        let p = self.params;
-        let top_speed = lerp(cfg.speed_range_mps, p.phi);
-        let top_yaw_rate = lerp(cfg.yaw_rate_range, p.phi);
-        let slew = lerp(cfg.slew_range_mps2, p.psi) * dt;
         let yaw_err = wrap_angle(self.estimate.yaw - view.yaw);
         let aligned = yaw_err.abs() < cfg.yaw_tolerance_deg.to_radians();
-        let g = self.estimate.position;
-        let to_goal = g - Vec2::new(view.position.x, view.position.y);
-        let green = self.light == LightState::Green;
-        let needs_green = p.feedback == FeedbackType::NeedsGreen;
-        let mut photo = false;
+        let photo = self.advance(cfg, view, aligned);
+        let (v_des, w_des) = self.wanted(cfg, view, yaw_err);
+        self.thumbs(cfg, dt, v_des, w_des, photo)
+    }
 
-        // Transitions of the waypoint state machine.
+    /// The waypoint state machine's transitions for this step; returns whether the pilot
+    /// requests the photo.
+    fn advance(&mut self, cfg: &PilotConfig, view: &PilotView, aligned: bool) -> bool {
+        let to_goal = self.estimate.position - Vec2::new(view.position.x, view.position.y);
+        let green = self.light == LightState::Green;
         let kind = self.task.map(|(k, _)| k);
         match (self.phase, kind) {
             (Phase::AlignYaw, Some(_))
-                if aligned && (view.position.z - cfg.cruise_altitude_m).abs() < 0.3 =>
+                if aligned
+                    && (view.position.z - cfg.cruise_altitude_m).abs() < CRUISE_ALTITUDE_TOL_M =>
             {
                 self.phase = Phase::Approach;
             }
             (Phase::Approach, Some(k)) => {
                 let horizontal_speed = Vec2::new(view.velocity.x, view.velocity.y).length();
-                let arrived =
-                    to_goal.length() < cfg.approach_tolerance_m && horizontal_speed < 0.25;
+                let arrived = to_goal.length() < cfg.approach_tolerance_m
+                    && horizontal_speed < ARRIVED_SPEED_MPS;
                 // Green means "do the essential action now" (paper: Simulating Users):
                 // descend on a landing, request the photo on an inspection.
                 if arrived || green {
@@ -543,16 +557,27 @@ impl Pilot {
         }
         if self.phase == Phase::Inspect && !view.request_pending {
             let steady = view.velocity.length() < cfg.photo_speed_mps;
-            let placed = to_goal.length() < 2.0 * cfg.approach_tolerance_m
-                && (view.height_above_goal - cfg.inspect_height_m).abs() < 0.12;
+            let placed = to_goal.length() < INSPECT_RADIUS_FACTOR * cfg.approach_tolerance_m
+                && (view.height_above_goal - cfg.inspect_height_m).abs() < INSPECT_HEIGHT_TOL_M;
             let ready = steady && placed && aligned;
+            let needs_green = self.params.feedback == FeedbackType::NeedsGreen;
             if green || (ready && !needs_green) {
-                photo = true;
                 self.phase = Phase::AwaitCapture;
+                return true;
             }
         }
+        false
+    }
 
-        // Waypoint for this phase: horizontal target and vertical velocity.
+    /// The command the pilot wants in its phase: the velocity toward the phase's waypoint
+    /// (horizontal target and vertical speed) within its top speed, and the yaw rate that turns
+    /// it to the goal's estimated yaw.
+    fn wanted(&self, cfg: &PilotConfig, view: &PilotView, yaw_err: f32) -> (Vec3, f32) {
+        let p = self.params;
+        let top_speed = lerp(cfg.speed_range_mps, p.phi);
+        let top_yaw_rate = lerp(cfg.yaw_rate_range, p.phi);
+        let g = self.estimate.position;
+        let green = self.light == LightState::Green;
         let climb_to = |target_z: f32| {
             (cfg.position_gain * (target_z - view.position.z))
                 .clamp(-cfg.vertical_speed_mps, cfg.vertical_speed_mps)
@@ -561,13 +586,14 @@ impl Pilot {
             Phase::AlignYaw => (None, climb_to(cfg.cruise_altitude_m)),
             Phase::Approach => (Some(g), climb_to(cfg.cruise_altitude_m)),
             Phase::Descent => {
-                let floor = if needs_green && !green {
+                // A pilot who needs green holds above the goal until it is shown.
+                let floor = if p.feedback == FeedbackType::NeedsGreen && !green {
                     cfg.hold_height_m
                 } else {
-                    -1.0
+                    NO_FLOOR_M
                 };
                 let h = view.height_above_goal;
-                let vz = if h > floor + 0.05 {
+                let vz = if h > floor + HOLD_MARGIN_M {
                     -(cfg.position_gain * h).clamp(cfg.touchdown_speed_mps, cfg.vertical_speed_mps)
                 } else {
                     climb_to(view.position.z + (floor - h))
@@ -578,9 +604,9 @@ impl Pilot {
                 let target_z = view.position.z + (cfg.inspect_height_m - view.height_above_goal);
                 (Some(g), climb_to(target_z))
             }
-            Phase::Idle => (None, 0.0),
+            Phase::Idle => return (Vec3::ZERO, 0.0),
         };
-        let mut v_des = match horizontal_target {
+        let v_des = match horizontal_target {
             Some(t) => {
                 let d = t - Vec2::new(view.position.x, view.position.y);
                 let v = cfg.position_gain * d;
@@ -593,17 +619,22 @@ impl Pilot {
             }
             None => Vec3::new(0.0, 0.0, vz),
         };
-        let mut w_des = if self.phase == Phase::Idle {
-            0.0
-        } else {
-            (cfg.yaw_gain * yaw_err).clamp(-top_yaw_rate, top_yaw_rate)
-        };
-        if self.phase == Phase::Idle {
-            v_des = Vec3::ZERO;
-            w_des = 0.0;
-        }
+        let w_des = (cfg.yaw_gain * yaw_err).clamp(-top_yaw_rate, top_yaw_rate);
+        (v_des, w_des)
+    }
 
-        // Thumbs: slew-limited stick plus jitter, then the red-state scaling.
+    /// The thumbs: the stick slews toward the wanted command at the pilot's slew rate, jitter
+    /// is added (from the non-deterministic stream), and red scales what reaches the UAV. The
+    /// stick state itself is kept unscaled.
+    fn thumbs(
+        &mut self,
+        cfg: &PilotConfig,
+        dt: f32,
+        v_des: Vec3,
+        w_des: f32,
+        photo: bool,
+    ) -> PilotAction {
+        let slew = lerp(cfg.slew_range_mps2, self.params.psi) * dt;
         let prev = self.last_action;
         let step = |from: f32, to: f32| from + (to - from).clamp(-slew, slew);
         let jitter = Normal::new(0.0, cfg.stick_jitter_std.max(1e-9)).unwrap();
@@ -626,15 +657,14 @@ impl Pilot {
             yaw_rate: stick_yaw + jw,
             photo,
         };
-        // The stick state itself is unscaled; red scales what reaches the UAV.
         self.last_action = PilotAction {
             velocity: stick,
             yaw_rate: stick_yaw,
             photo,
         };
         if self.light == LightState::Red {
-            action.velocity *= p.red_scale;
-            action.yaw_rate *= p.red_scale;
+            action.velocity *= self.params.red_scale;
+            action.yaw_rate *= self.params.red_scale;
         }
         action
     }

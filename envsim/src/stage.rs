@@ -1,7 +1,7 @@
 //! The stages of a vector step, in the order the vector layer ([`crate::vector`]) runs them,
 //! and the time spent in each (for `trainer bench env`). The stages themselves are methods of
-//! the vector layer (`command` to `sensors`, `reset`) and of [`crate::env::EnvState`] (`tasks`
-//! to `observe`); only the vector layer times them.
+//! [`crate::env::EnvState`] (`command`, and `tasks` to `observe`) and of the vector layer
+//! (`physics`, `sensors`, `reset`); only the vector layer times them.
 
 use std::time::{Duration, Instant};
 

@@ -1,24 +1,11 @@
 //! What the end-to-end tests that run the real `trainer` binary share (`mod support;`).
 #![allow(dead_code)]
 
-use std::io::{BufRead, Write as _};
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// Whether the slow tests run (`WINGMAN_SLOW=1`). Otherwise `test` says on the terminal that it
-/// was skipped (written past the test harness's output capture).
-pub fn slow(test: &str) -> bool {
-    let on = std::env::var("WINGMAN_SLOW").is_ok_and(|v| v == "1");
-    if !on {
-        let _ = writeln!(
-            std::io::stderr(),
-            "skipped {test}: a slow test, run with WINGMAN_SLOW=1"
-        );
-    }
-    on
-}
 
 /// The workspace root: configs and the committed encoder are named relative to it.
 pub fn root() -> PathBuf {

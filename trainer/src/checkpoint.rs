@@ -114,6 +114,11 @@ impl Store {
         Self { root: root.into() }
     }
 
+    /// The store's directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
     pub fn dir(&self, step: u64) -> PathBuf {
         self.root.join(step.to_string())
     }

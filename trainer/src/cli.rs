@@ -451,7 +451,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = run.resumed_config(&a.overrides)?;
             commands::train::resume(&run, cfg, &a.overrides, a.json.json)
         }
-        Command::Report(a) => commands::report::run(&a.run_dir, a.out.as_deref(), a.json.json),
+        Command::Report(a) => {
+            let run = RunDir::new(a.run_dir);
+            let out = a.out.unwrap_or_else(|| run.report());
+            commands::report::run(&run, &out, a.json.json)
+        }
         Command::Eval(a) => {
             use crate::evaluation::Reference;
             use commands::eval::AssistantChoice;
@@ -530,8 +534,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = a
                 .config
                 .resolve(crate::perception::PerceptionConfig::validate)?;
-            let (run, data, export) = (a.run.as_deref(), a.dataset.as_deref(), a.export.as_deref());
-            commands::perception::run(&cfg, run, data, export, a.json.json)
+            let run = a.run.map_or_else(
+                || crate::perception::run::RunDir::default_for(&cfg),
+                crate::perception::run::RunDir::new,
+            );
+            let (data, export) = (a.dataset.as_deref(), a.export.as_deref());
+            commands::perception::run(&cfg, &run, data, export, a.json.json)
         }
         Command::Probe(a) => {
             let cfg = a
@@ -539,18 +547,38 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .resolve(crate::perception::PerceptionConfig::validate)?;
             commands::perception::probe_encoders(&cfg, &a.encoders, a.json.json)
         }
-        Command::Sweep(a) => commands::sweep::run(&commands::sweep::SweepRequest {
-            file: a.file,
-            dir: a.dir,
-            jobs: a.jobs,
-            force: a.force,
-            emit_slurm: a.emit == Some(EmitArg::Slurm),
-            run: a.run,
-            parent: a.parent,
-            verbose,
-            json: a.json.json,
-        }),
-        Command::Compare(a) => commands::compare::run(&a.paths, a.out.as_deref(), a.json.json),
+        Command::Sweep(a) => {
+            use commands::sweep::Mode;
+            if a.jobs == 0 {
+                return Err(bad_input("--jobs must be at least 1"));
+            }
+            let mode = match (a.run, a.emit) {
+                (Some(_), Some(_)) => {
+                    return Err(bad_input(
+                        "--run and --emit are separate uses of trainer sweep",
+                    ));
+                }
+                (Some(name), None) => Mode::One {
+                    name,
+                    parent: a.parent,
+                },
+                (None, Some(EmitArg::Slurm)) => Mode::EmitSlurm,
+                (None, None) => Mode::All,
+            };
+            commands::sweep::run(&commands::sweep::SweepRequest {
+                sweep: crate::sweep::Sweep::open(&a.file, a.dir.as_deref())?,
+                mode,
+                jobs: a.jobs,
+                force: a.force,
+                verbose,
+                json: a.json.json,
+            })
+        }
+        Command::Compare(a) => {
+            let comparison = crate::compare::Comparison::gather(&a.paths)?;
+            let out = a.out.unwrap_or_else(|| comparison.default_out.clone());
+            commands::compare::run(&comparison, &out, a.json.json)
+        }
         Command::Render(a) => commands::render::run(&commands::render::RenderRequest {
             seed: a.seed,
             out: a.out,

@@ -8,7 +8,8 @@
 //! crash yields the messages before the cut (everything up to the logger's last flush); one that
 //! yields nothing is skipped; both are warned about. Messages are read as records (older
 //! segments' missing figures read as absent); unknown topics and fields are ignored. Merging
-//! ([`merge`]) is pure; [`read`] reads the files.
+//! ([`merge`]) is pure; [`read`] reads the files. Several runs' series meet on one step grid
+//! ([`grid`], [`interpolate`]) for their mean and band ([`mean_band`]).
 
 use crate::mcaplog::read_segment;
 use crate::metrics::{
@@ -107,4 +108,80 @@ pub fn read(run: &RunDir) -> anyhow::Result<(Curves, Vec<String>)> {
         }
     }
     Ok((merge(segments), warnings))
+}
+
+/// Series of several runs on one step grid: every step any of them has, or `max_points` even
+/// steps over their span when there are more.
+pub fn grid(series: &[Vec<(f64, f64)>], max_points: usize) -> Vec<f64> {
+    let mut xs: Vec<f64> = series.iter().flatten().map(|p| p.0).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    if xs.len() <= max_points {
+        return xs;
+    }
+    let (lo, hi) = (xs[0], xs[xs.len() - 1]);
+    let k = max_points.max(2) - 1;
+    (0..=k)
+        .map(|i| lo + (hi - lo) * i as f64 / k as f64)
+        .collect()
+}
+
+/// `s` (by x) at `x` by linear interpolation; `None` outside its span.
+pub fn interpolate(s: &[(f64, f64)], x: f64) -> Option<f64> {
+    let (first, last) = (s.first()?, s.last()?);
+    if x < first.0 || x > last.0 {
+        return None;
+    }
+    let i = s.partition_point(|p| p.0 < x);
+    let b = s[i];
+    if b.0 == x || i == 0 {
+        return Some(b.1);
+    }
+    let a = s[i - 1];
+    Some(a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0))
+}
+
+/// A band's `(x, low, high)` points.
+pub type BandPoints = Vec<(f64, f64, f64)>;
+
+/// The mean over `series` at each grid step, and the band of plus and minus one sample
+/// standard deviation where at least two series cover the step.
+pub fn mean_band(series: &[Vec<(f64, f64)>]) -> (Vec<(f64, f64)>, BandPoints) {
+    let (mut mean, mut band) = (Vec::new(), Vec::new());
+    for x in grid(series, 200) {
+        let at: Vec<f64> = series.iter().filter_map(|s| interpolate(s, x)).collect();
+        if let Some((m, sd)) = crate::stats::mean_sd(&at) {
+            mean.push((x, m));
+            if let Some(sd) = sd {
+                band.push((x, m - sd, m + sd));
+            }
+        }
+    }
+    (mean, band)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn curves_meet_on_one_grid() {
+        let a = vec![(0.0, 0.0), (10.0, 1.0)];
+        let b = vec![(0.0, 1.0), (5.0, 1.0), (20.0, 4.0)];
+        assert_eq!(grid(&[a.clone(), b.clone()], 200), [0.0, 5.0, 10.0, 20.0]);
+        assert_eq!(
+            grid(&[a.clone(), b.clone()], 3),
+            [0.0, 10.0, 20.0],
+            "even steps"
+        );
+        assert_eq!(interpolate(&a, 5.0), Some(0.5));
+        assert_eq!(interpolate(&b, 20.0), Some(4.0));
+        assert_eq!(interpolate(&a, 11.0), None);
+        let (mean, band) = mean_band(&[a, b]);
+        assert_eq!(mean, [(0.0, 0.5), (5.0, 0.75), (10.0, 1.5), (20.0, 4.0)]);
+        // Step 20 is covered by one run only: no band there.
+        assert_eq!(band.len(), 3);
+        let sd0 = 0.5f64.sqrt();
+        assert!((band[0].1 - (0.5 - sd0)).abs() < 1e-12 && (band[0].2 - (0.5 + sd0)).abs() < 1e-12);
+    }
 }

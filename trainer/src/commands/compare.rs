@@ -1,6 +1,5 @@
-//! `trainer compare DIR|RUN_DIR...`: several runs side by side, grouped by variant (a sweep
-//! directory's variants, or a run directory's `learner.variant`), the seeds of a variant as
-//! its replicates.
+//! `trainer compare DIR|RUN_DIR...`: several runs side by side ([`crate::compare`]), written
+//! out.
 //!
 //! - Curves: per variant, the mean over seeds of each training curve (success rates and episode
 //!   cost per epoch, losses per learner iteration, evaluation during training), interpolated
@@ -10,282 +9,19 @@
 //!   `eval.png`).
 //! - Results: per variant, each final evaluation figure's mean, sample standard deviation
 //!   (n - 1) and n over seeds, and each seed's value (`results.md`, `results.csv` and the
-//!   long `per_seed.csv`). The deviation is between seeds, never between episodes: each seed's
-//!   value is already a mean over the protocol's betas.
+//!   long `per_seed.csv`).
 //!
-//! A run without a final evaluation (not started, training unfinished, or not evaluated) is
-//! listed as unfinished in the table, its curves drawn as far as they go and counted in the
-//! legend. The final evaluation is `eval/final/summary.json` (a sweep's), else a `trainer eval`
-//! of the run's last checkpoint.
+//! A run without a final evaluation is listed as unfinished in the table, its curves drawn as
+//! far as they go and counted in the legend.
 
-use crate::curves::{Curves, series};
+use crate::compare::{Comparison, METRICS, Member, VariantResults, by_variant, results};
+use crate::curves::{Curves, mean_band, series};
 use crate::error::bad_input;
-use crate::evaluation::{EvalSummary, SUMMARY_FILE};
 use crate::metrics::{EpochRecord, EvalRecord, UpdateRecord};
 use crate::plot::{Band, Line, Panel, num_text, write_plot};
-use crate::sweep::{Manifest, checkpoint_step, final_eval_dir};
-use crate::train::config::TrainConfig;
-use crate::train::run_dir::RunDir;
-use crate::train::summary::Ending;
 use serde::Serialize;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-
-/// One run of the comparison.
-#[derive(Debug)]
-pub struct Member {
-    pub variant: String,
-    pub seed: u64,
-    pub dir: PathBuf,
-    /// Why it has no final evaluation (`None`: it has one).
-    pub unfinished: Option<String>,
-    pub eval: Option<EvalSummary>,
-    pub curves: Curves,
-}
-
-/// The final evaluation figures in the table: name, label, value.
-type Metric = (&'static str, &'static str, fn(&EvalSummary) -> Option<f32>);
-
-const METRICS: [Metric; 8] = [
-    ("landing_success", "landing success", |e| {
-        Some(e.landing_success)
-    }),
-    ("inspection_success", "inspection success", |e| {
-        Some(e.inspection_success)
-    }),
-    ("capture_request_ratio", "captures per request", |e| {
-        e.capture_request_ratio
-    }),
-    (
-        "request_to_capture_steps",
-        "steps from request to capture",
-        |e| e.request_to_capture_steps,
-    ),
-    (
-        "landing_position_error_m",
-        "landing position error, m",
-        |e| e.assisted.landing.position_error_m,
-    ),
-    (
-        "inspection_position_error_m",
-        "inspection position error, m",
-        |e| e.assisted.inspection.position_error_m,
-    ),
-    (
-        "unassisted_landing_success",
-        "the pilot alone: landing success",
-        |e| Some(e.unassisted_landing_success),
-    ),
-    (
-        "unassisted_inspection_success",
-        "the pilot alone: inspection success",
-        |e| Some(e.unassisted_inspection_success),
-    ),
-];
-
-/// One figure of one variant over its seeds.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Row {
-    pub metric: &'static str,
-    pub mean: Option<f64>,
-    /// Sample standard deviation (n - 1) over seeds.
-    pub sd: Option<f64>,
-    /// Seeds with a value.
-    pub n: usize,
-    /// Each seed's value.
-    pub values: Vec<SeedValue>,
-}
-
-/// A run without a final evaluation, and why.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Unfinished {
-    pub seed: u64,
-    pub why: String,
-}
-
-/// One seed's value of a figure (`None`: unfinished, or the figure undefined for that run).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct SeedValue {
-    pub seed: u64,
-    pub value: Option<f64>,
-}
-
-/// A variant's runs and figures.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct VariantResults {
-    pub variant: String,
-    pub seeds: Vec<u64>,
-    /// The runs without a final evaluation.
-    pub unfinished: Vec<Unfinished>,
-    pub rows: Vec<Row>,
-}
-
-/// The final evaluation of `run` at its last checkpoint `step`: the sweep's `eval/final/`, else
-/// a `trainer eval` of that checkpoint (the one with the most betas).
-fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
-    let of_step = |e: &EvalSummary| e.assistant == "policy" && e.checkpoint == step;
-    let fin = EvalSummary::read(&final_eval_dir(run).join(SUMMARY_FILE)).ok();
-    if let Some(e) = fin.filter(of_step) {
-        return Some(e);
-    }
-    let evals = std::fs::read_dir(run.root().join("eval")).ok()?;
-    evals
-        .filter_map(|d| EvalSummary::read(&d.ok()?.path().join(SUMMARY_FILE)).ok())
-        .filter(of_step)
-        .max_by_key(|e| e.betas)
-}
-
-/// A run directory as a member of the comparison.
-fn member(variant: String, seed: u64, dir: PathBuf, warnings: &mut Vec<String>) -> Member {
-    let run = RunDir::new(&dir);
-    let curves = if run.logs().is_dir() {
-        match crate::curves::read(&run) {
-            Ok((c, w)) => {
-                warnings.extend(w);
-                c
-            }
-            Err(e) => {
-                warnings.push(format!("{}: {e:#}", dir.display()));
-                Curves::default()
-            }
-        }
-    } else {
-        Curves::default()
-    };
-    let summary = run.read_summary();
-    let step = summary
-        .as_ref()
-        .and_then(|s| checkpoint_step(&s.checkpoint));
-    let (unfinished, eval) = match &summary {
-        _ if !run.holds_run() => (Some("not started".to_string()), None),
-        None => (Some("training unfinished".to_string()), None),
-        Some(s) if s.status != Ending::Finished => {
-            let how = match s.status {
-                Ending::Requeue => "stopped for requeue",
-                _ => "stopped",
-            };
-            (Some(format!("training unfinished ({how})")), None)
-        }
-        Some(_) => match final_evaluation(&run, step) {
-            Some(e) => (None, Some(e)),
-            None => (Some("trained, no final evaluation".to_string()), None),
-        },
-    };
-    Member {
-        variant,
-        seed,
-        dir,
-        unfinished,
-        eval,
-        curves,
-    }
-}
-
-/// The runs that `paths` name: each sweep directory's runs, and run directories.
-pub fn gather(paths: &[PathBuf], warnings: &mut Vec<String>) -> anyhow::Result<Vec<Member>> {
-    let mut found: Vec<(String, String, u64, PathBuf)> = Vec::new();
-    for path in paths {
-        let source = path
-            .file_name()
-            .map_or(path.display().to_string(), |n| n.to_string_lossy().into());
-        if let Some(m) = Manifest::read(path)? {
-            for r in m.runs {
-                found.push((source.clone(), r.variant, r.seed, path.join(r.dir)));
-            }
-        } else if RunDir::new(path).holds_run() {
-            let cfg: TrainConfig = crate::config::load_valid(
-                Some(&RunDir::new(path).config()),
-                &[],
-                TrainConfig::validate,
-            )?;
-            let variant = cfg.learner.variant.name().to_string();
-            let parent = path
-                .parent()
-                .and_then(Path::file_name)
-                .map_or(source, |n| n.to_string_lossy().into());
-            found.push((parent, variant, cfg.run.seed, path.clone()));
-        } else {
-            return Err(bad_input(format!(
-                "{}: neither a sweep directory (no sweep.json) nor a run directory (no config.toml)",
-                path.display()
-            )));
-        }
-    }
-    // The same variant and seed from two places: name the variants by their place too.
-    let clash = found.iter().enumerate().any(|(i, a)| {
-        found[..i]
-            .iter()
-            .any(|b| a.1 == b.1 && a.2 == b.2 && a.3 != b.3)
-    });
-    Ok(found
-        .into_iter()
-        .map(|(source, variant, seed, dir)| {
-            let name = if clash {
-                format!("{source}/{variant}")
-            } else {
-                variant
-            };
-            member(name, seed, dir, warnings)
-        })
-        .collect())
-}
-
-/// The variants in order of first appearance, each with its members by seed.
-fn by_variant(members: &[Member]) -> Vec<(String, Vec<&Member>)> {
-    let mut out: Vec<(String, Vec<&Member>)> = Vec::new();
-    for m in members {
-        match out.iter_mut().find(|(v, _)| *v == m.variant) {
-            Some((_, ms)) => ms.push(m),
-            None => out.push((m.variant.clone(), vec![m])),
-        }
-    }
-    for (_, ms) in &mut out {
-        ms.sort_by_key(|m| m.seed);
-    }
-    out
-}
-
-/// Each variant's figures.
-pub fn results(members: &[Member]) -> Vec<VariantResults> {
-    by_variant(members)
-        .into_iter()
-        .map(|(variant, ms)| {
-            let rows = METRICS
-                .iter()
-                .map(|&(metric, _, f)| {
-                    let values: Vec<SeedValue> = ms
-                        .iter()
-                        .map(|m| SeedValue {
-                            seed: m.seed,
-                            value: m.eval.as_ref().and_then(f).map(f64::from),
-                        })
-                        .collect();
-                    let present: Vec<f64> = values.iter().filter_map(|v| v.value).collect();
-                    let stats = crate::stats::mean_sd(&present);
-                    Row {
-                        metric,
-                        mean: stats.map(|s| s.0),
-                        sd: stats.and_then(|s| s.1),
-                        n: present.len(),
-                        values,
-                    }
-                })
-                .collect();
-            VariantResults {
-                variant,
-                seeds: ms.iter().map(|m| m.seed).collect(),
-                unfinished: ms
-                    .iter()
-                    .filter_map(|m| {
-                        let why = m.unfinished.clone()?;
-                        Some(Unfinished { seed: m.seed, why })
-                    })
-                    .collect(),
-                rows,
-            }
-        })
-        .collect()
-}
+use std::path::Path;
 
 fn label(metric: &str) -> &'static str {
     METRICS.iter().find(|m| m.0 == metric).map_or("?", |m| m.1)
@@ -437,56 +173,6 @@ pub fn per_seed_csv(members: &[Member]) -> String {
     t
 }
 
-/// Series of several runs on one step grid: every step any of them has, or `max_points` even
-/// steps over their span when there are more.
-pub fn grid(series: &[Vec<(f64, f64)>], max_points: usize) -> Vec<f64> {
-    let mut xs: Vec<f64> = series.iter().flatten().map(|p| p.0).collect();
-    xs.sort_by(f64::total_cmp);
-    xs.dedup();
-    if xs.len() <= max_points {
-        return xs;
-    }
-    let (lo, hi) = (xs[0], xs[xs.len() - 1]);
-    let k = max_points.max(2) - 1;
-    (0..=k)
-        .map(|i| lo + (hi - lo) * i as f64 / k as f64)
-        .collect()
-}
-
-/// `s` (by x) at `x` by linear interpolation; `None` outside its span.
-pub fn interpolate(s: &[(f64, f64)], x: f64) -> Option<f64> {
-    let (first, last) = (s.first()?, s.last()?);
-    if x < first.0 || x > last.0 {
-        return None;
-    }
-    let i = s.partition_point(|p| p.0 < x);
-    let b = s[i];
-    if b.0 == x || i == 0 {
-        return Some(b.1);
-    }
-    let a = s[i - 1];
-    Some(a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0))
-}
-
-/// A band's `(x, low, high)` points.
-pub type BandPoints = Vec<(f64, f64, f64)>;
-
-/// The mean over `series` at each grid step, and the band of plus and minus one sample
-/// standard deviation where at least two series cover the step.
-pub fn mean_band(series: &[Vec<(f64, f64)>]) -> (Vec<(f64, f64)>, BandPoints) {
-    let (mut mean, mut band) = (Vec::new(), Vec::new());
-    for x in grid(series, 200) {
-        let at: Vec<f64> = series.iter().filter_map(|s| interpolate(s, x)).collect();
-        if let Some((m, sd)) = crate::stats::mean_sd(&at) {
-            mean.push((x, m));
-            if let Some(sd) = sd {
-                band.push((x, m - sd, m + sd));
-            }
-        }
-    }
-    (mean, band)
-}
-
 /// One panel: per variant, the mean line and its band of a figure of each member's curves.
 fn panel(
     variants: &[(String, Vec<&Member>)],
@@ -630,26 +316,15 @@ struct CompareJson<'a> {
     warnings: &'a [String],
 }
 
-/// `trainer compare PATH... [--out DIR]`.
-pub fn run(paths: &[PathBuf], out: Option<&Path>, json: bool) -> anyhow::Result<()> {
-    let mut warnings = Vec::new();
-    let members = gather(paths, &mut warnings)?;
-    if members.is_empty() {
-        return Err(bad_input(
-            "no runs to compare (the sweep directories list none)",
-        ));
-    }
-    for w in &warnings {
+/// `trainer compare PATH... [--out DIR]`: the comparison written to `out`.
+pub fn run(comparison: &Comparison, out: &Path, json: bool) -> anyhow::Result<()> {
+    let (members, warnings) = (&comparison.members, &comparison.warnings);
+    for w in warnings {
         tracing::warn!("{w}");
     }
-    let out = match (out, paths) {
-        (Some(o), _) => o.to_path_buf(),
-        (None, [one]) if Manifest::read(one)?.is_some() => one.join("compare"),
-        _ => PathBuf::from("runs/compare"),
-    };
-    std::fs::create_dir_all(&out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
-    let results = results(&members);
-    let text = markdown(&members, &results);
+    std::fs::create_dir_all(out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
+    let results = results(members);
+    let text = markdown(members, &results);
     let write = |name: &str, body: &str| -> anyhow::Result<String> {
         let p = out.join(name);
         crate::fsio::write_atomic(&p, body.as_bytes())?;
@@ -657,9 +332,9 @@ pub fn run(paths: &[PathBuf], out: Option<&Path>, json: bool) -> anyhow::Result<
     };
     let md = write("results.md", &text)?;
     let csv = write("results.csv", &results_csv(&results))?;
-    let per_seed = write("per_seed.csv", &per_seed_csv(&members))?;
+    let per_seed = write("per_seed.csv", &per_seed_csv(members))?;
     let mut written = Vec::new();
-    for (name, panels) in plots(&members) {
+    for (name, panels) in plots(members) {
         let p = out.join(name);
         write_plot(&p, &panels)?;
         written.push(p.display().to_string());
@@ -678,9 +353,9 @@ pub fn run(paths: &[PathBuf], out: Option<&Path>, json: bool) -> anyhow::Result<
             per_seed_csv: per_seed,
             plots: written,
             runs: members.len(),
-            finished: members.iter().filter(|m| m.unfinished.is_none()).count(),
+            finished: comparison.finished(),
             variants: &results,
-            warnings: &warnings,
+            warnings,
         })?;
     }
     Ok(())
@@ -689,75 +364,12 @@ pub fn run(paths: &[PathBuf], out: Option<&Path>, json: bool) -> anyhow::Result<
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn member(variant: &str, seed: u64, landing: Option<f32>) -> Member {
-        let eval = landing.map(|l| {
-            let mut e: EvalSummary = serde_json::from_value(serde_json::json!({
-                "landing_success": l, "inspection_success": 0.5,
-                "capture_request_ratio": null, "request_to_capture_steps": null,
-                "unassisted_landing_success": 0.25, "unassisted_inspection_success": 0.125,
-                "paper_unassisted_landing_success": 0.488,
-                "paper_unassisted_inspection_success": 0.226,
-                "assistant": "policy", "target": null, "variant": variant, "iteration": 10,
-                "checkpoint": 20, "betas": 1, "beta_values": [0.5], "episodes": 12,
-                "seconds": 1.0, "assisted_seconds": 0.5, "unassisted_seconds": 0.5, "out": "o",
-                "assisted": figures(), "unassisted": figures()
-            }))
-            .unwrap();
-            e.assisted.landing.position_error_m = Some(0.5);
-            e
-        });
-        Member {
-            variant: variant.into(),
-            seed,
-            dir: PathBuf::from(format!("s/{variant}/seed-{seed}")),
-            unfinished: landing.is_none().then(|| "training unfinished".into()),
-            eval,
-            curves: Curves::default(),
-        }
-    }
-
-    fn figures() -> serde_json::Value {
-        let kind = serde_json::json!({"success": 0.5, "position_error_m": null,
-            "yaw_error_deg": null, "time_per_initial_distance_s_per_m": null,
-            "distance_per_initial_distance": null, "tasks": 1, "successes": 0, "attempts": 0,
-            "gave_up": 0, "unfinished": 0});
-        serde_json::json!({"landing": kind, "inspection": kind, "capture_request_ratio": null,
-            "request_to_capture_steps": null, "episodes": 6, "env_steps": 60})
-    }
+    use crate::compare::tests::four_members;
 
     #[test]
-    fn results_are_over_seeds_and_mark_the_unfinished() {
-        let members = [
-            member("a", 2, Some(0.5)),
-            member("a", 1, Some(0.25)),
-            member("a", 3, None),
-            member("b", 1, Some(1.0)),
-        ];
+    fn the_table_and_csvs_mark_the_unfinished() {
+        let members = four_members();
         let r = results(&members);
-        assert_eq!(r.len(), 2);
-        let a = &r[0];
-        assert_eq!(a.seeds, [1, 2, 3]);
-        let why = "training unfinished".to_string();
-        assert_eq!(a.unfinished, [Unfinished { seed: 3, why }]);
-        let landing = &a.rows[0];
-        assert_eq!(landing.n, 2);
-        assert_eq!(landing.mean, Some(0.375));
-        let sd = (2.0f64 * 0.125 * 0.125).sqrt();
-        assert!(
-            (landing.sd.unwrap() - sd).abs() < 1e-12,
-            "n - 1: {:?}",
-            landing.sd
-        );
-        let values: Vec<(u64, Option<f64>)> =
-            landing.values.iter().map(|v| (v.seed, v.value)).collect();
-        assert_eq!(values, [(1, Some(0.25)), (2, Some(0.5)), (3, None)]);
-        let b = &r[1];
-        assert_eq!(
-            (b.rows[0].mean, b.rows[0].sd, b.rows[0].n),
-            (Some(1.0), None, 1)
-        );
-        assert_eq!(b.rows[2].n, 0, "captures per request undefined");
         let md = markdown(&members, &r);
         for want in [
             "# Final evaluation of 4 runs (3 finished)",
@@ -785,24 +397,4 @@ mod tests {
         assert_eq!(per.lines().count(), 1 + 4 * METRICS.len());
     }
 
-    #[test]
-    fn curves_meet_on_one_grid() {
-        let a = vec![(0.0, 0.0), (10.0, 1.0)];
-        let b = vec![(0.0, 1.0), (5.0, 1.0), (20.0, 4.0)];
-        assert_eq!(grid(&[a.clone(), b.clone()], 200), [0.0, 5.0, 10.0, 20.0]);
-        assert_eq!(
-            grid(&[a.clone(), b.clone()], 3),
-            [0.0, 10.0, 20.0],
-            "even steps"
-        );
-        assert_eq!(interpolate(&a, 5.0), Some(0.5));
-        assert_eq!(interpolate(&b, 20.0), Some(4.0));
-        assert_eq!(interpolate(&a, 11.0), None);
-        let (mean, band) = mean_band(&[a, b]);
-        assert_eq!(mean, [(0.0, 0.5), (5.0, 0.75), (10.0, 1.5), (20.0, 4.0)]);
-        // Step 20 is covered by one run only: no band there.
-        assert_eq!(band.len(), 3);
-        let sd0 = 0.5f64.sqrt();
-        assert!((band[0].1 - (0.5 - sd0)).abs() < 1e-12 && (band[0].2 - (0.5 + sd0)).abs() < 1e-12);
-    }
 }

@@ -411,10 +411,9 @@ struct ReportJson<'a> {
 }
 
 /// `trainer report RUN_DIR [--out DIR]`.
-pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
-    let run = RunDir::new(run_dir);
+pub fn run(run: &RunDir, out: &Path, json: bool) -> anyhow::Result<()> {
     let logs = run.logs();
-    let (curves, warnings) = crate::curves::read(&run)?;
+    let (curves, warnings) = crate::curves::read(run)?;
     if curves.epochs.is_empty() {
         return Err(bad_input(format!(
             "{}: no {EPOCH_TOPIC} messages in {} readable segment(s)",
@@ -423,9 +422,8 @@ pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()>
         )));
     }
     let summary = summarise(&curves);
-    let out = out.map_or_else(|| run.report(), Path::to_path_buf);
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let text = summary_text(run_dir, &summary, &warnings);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let text = summary_text(run.root(), &summary, &warnings);
     let summary_path = out.join("summary.txt");
     crate::fsio::write_atomic(&summary_path, text.as_bytes())?;
     let mut written = Vec::new();

@@ -30,21 +30,28 @@ use std::time::{Duration, Instant};
 /// What `trainer sweep` was asked.
 #[derive(Debug, Clone)]
 pub struct SweepRequest {
-    pub file: PathBuf,
-    pub dir: Option<PathBuf>,
-    /// Runs at a time.
+    /// The sweep, opened.
+    pub sweep: Sweep,
+    pub mode: Mode,
+    /// Runs at a time (at least 1).
     pub jobs: usize,
     /// Set aside the runs whose config changed and train them afresh.
     pub force: bool,
-    /// Write the Slurm job array script instead of running.
-    pub emit_slurm: bool,
-    /// Only this run, in this process.
-    pub run: Option<String>,
-    /// The sweep process that launched this one (`--run` only).
-    pub parent: Option<u32>,
     /// `-v` count, passed on to the runs' processes.
     pub verbose: u8,
     pub json: bool,
+}
+
+/// What `trainer sweep` does with the sweep.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Every unfinished run, `jobs` at a time, each in its own process.
+    All,
+    /// Only the run `name`, in this process (`--run`); `parent` is the sweep process that
+    /// launched it.
+    One { name: String, parent: Option<u32> },
+    /// Write the Slurm job array script instead of running (`--emit slurm`).
+    EmitSlurm,
 }
 
 /// One run's outcome (a row of the summary, and the `--run` process's `--json` line).
@@ -93,17 +100,11 @@ struct EmitJson {
 
 /// `trainer sweep`.
 pub fn run(req: &SweepRequest) -> anyhow::Result<()> {
-    if req.jobs == 0 {
-        return Err(bad_input("--jobs must be at least 1"));
-    }
-    let sweep = Sweep::open(&req.file, req.dir.as_deref())?;
-    match (&req.run, req.emit_slurm) {
-        (Some(_), true) => Err(bad_input(
-            "--run and --emit are separate uses of trainer sweep",
-        )),
-        (Some(name), false) => run_one(&sweep, name, req.parent, req.json),
-        (None, true) => emit_slurm(&sweep, req.force, req.json),
-        (None, false) => run_all(&sweep, req),
+    let sweep = &req.sweep;
+    match &req.mode {
+        Mode::One { name, parent } => run_one(sweep, name, *parent, req.json),
+        Mode::EmitSlurm => emit_slurm(sweep, req.force, req.json),
+        Mode::All => run_all(sweep, req),
     }
 }
 

@@ -1,7 +1,7 @@
 //! Why a perception operation failed. Files that are not what they should be (a dataset or an
-//! exported encoder that is missing, unreadable or corrupt, a run without a valid checkpoint)
-//! are the user's input ([`PerceptionError::is_bad_input`]); everything else is an internal
-//! failure.
+//! exported encoder that is missing, unreadable or corrupt, a run without a valid checkpoint, a
+//! run directory made with another config) and a device this build lacks are the user's input
+//! ([`PerceptionError::is_bad_input`]); everything else is an internal failure.
 
 use std::path::PathBuf;
 
@@ -38,6 +38,19 @@ pub enum PerceptionError {
     /// Camera images or output rows the encoder cannot take.
     #[error("encoder input: {0}")]
     Input(String),
+    /// A perception run directory that cannot be used: not creatable, or made with another
+    /// config.
+    #[error("run directory {path}: {reason}")]
+    RunDir { path: PathBuf, reason: String },
+    /// A burn device this build cannot give.
+    #[error("{0}")]
+    Device(String),
+    /// Writing the run's MCAP log failed.
+    #[error("log {path}: {reason}")]
+    Log { path: PathBuf, reason: String },
+    /// The training loss is no longer a finite number.
+    #[error("the loss is {loss} at step {step}")]
+    Diverged { step: u64, loss: f32 },
     /// The dataset loader's thread stopped without a batch.
     #[error("the loader thread stopped")]
     LoaderStopped,
@@ -48,7 +61,11 @@ impl PerceptionError {
     pub fn is_bad_input(&self) -> bool {
         matches!(
             self,
-            Self::Dataset { .. } | Self::Encoder { .. } | Self::NoValidCheckpoint { .. }
+            Self::Dataset { .. }
+                | Self::Encoder { .. }
+                | Self::NoValidCheckpoint { .. }
+                | Self::RunDir { .. }
+                | Self::Device(_)
         )
     }
 }

@@ -9,6 +9,7 @@
 //! - [`fast`]: the frozen encoder's forward pass on the CPU without burn, which it runs;
 //! - [`grid`]: the PNG grid of inputs and reconstructions;
 //! - [`probe`]: a ridge probe of what the mean latent tells about the platform below;
+//! - [`run`]: a perception run in its run directory (`trainer perception`);
 //! - [`error`]: [`PerceptionError`], which tells bad input from internal failures.
 
 pub mod config;
@@ -19,6 +20,7 @@ pub mod fast;
 pub mod grid;
 pub mod model;
 pub mod probe;
+pub mod run;
 pub mod train;
 
 pub use config::PerceptionConfig;

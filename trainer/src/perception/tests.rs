@@ -4,6 +4,7 @@
 
 use super::config::PerceptionConfig;
 use super::config::Dims;
+use crate::checkpoint::Store;
 use super::dataset::{self, Records, batch_indices};
 use super::encoder::{EncoderMeta, FrozenEncoder};
 use super::model::{CmSvae, dronet_features};
@@ -385,9 +386,9 @@ fn checkpoints_resume_exactly() {
     let mut first = Trainer::new(&cfg.model, &cfg.train, dims, &device);
     first.step(&batches[0]);
     first.step(&batches[1]);
-    first.save_checkpoint(&dir).unwrap();
+    first.save_checkpoint(&Store::new(&dir)).unwrap();
     let mut resumed = Trainer::new(&cfg.model, &cfg.train, dims, &device);
-    assert_eq!(resumed.load_latest(&dir).unwrap(), Some(2));
+    assert_eq!(resumed.load_latest(&Store::new(&dir)).unwrap(), Some(2));
     let tail: Vec<f32> = batches[2..].iter().map(|b| resumed.step(b).total).collect();
     assert_eq!(
         tail,

@@ -162,13 +162,12 @@ impl Trainer {
         StepStats::of(self.step, scalar(l.total.clone()), &l)
     }
 
-    /// Writes checkpoint `step` into the store at `dir` (a run's `checkpoints/`), then deletes
-    /// the oldest beyond `keep_checkpoints`. Returns the checkpoint's directory.
-    pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf> {
+    /// Writes checkpoint `step` into `store` (a run's `checkpoints/`), then deletes the oldest
+    /// beyond `keep_checkpoints`. Returns the checkpoint's directory.
+    pub fn save_checkpoint(&self, store: &Store) -> Result<PathBuf> {
         let model = modbytes::module_to_bytes(&self.model).map_err(record_error(MODEL))?;
         let optim = modbytes::optimizer_to_bytes(&self.optim).map_err(record_error(OPTIM))?;
         let state = serde_json::to_vec(&State { step: self.step }).expect("a step serialises");
-        let store = Store::new(dir);
         let written = store.write(
             self.step,
             &[(MODEL, &model), (OPTIM, &optim), (STATE, &state)],
@@ -177,11 +176,10 @@ impl Trainer {
         Ok(written)
     }
 
-    /// Restores the newest checkpoint under `dir` that verifies; returns its step (None: no
+    /// Restores the newest checkpoint of `store` that verifies; returns its step (None: no
     /// checkpoint there). Leftovers of a crash mid-write are cleaned up first, and newer
     /// checkpoints that fail their checks are moved aside (logged).
-    pub fn load_latest(&mut self, dir: &Path) -> Result<Option<u64>> {
-        let store = Store::new(dir);
+    pub fn load_latest(&mut self, store: &Store) -> Result<Option<u64>> {
         for note in store.recover()? {
             tracing::warn!("perception checkpoints: {note}");
         }
@@ -194,7 +192,7 @@ impl Trainer {
                 return Ok(None);
             }
             return Err(PerceptionError::NoValidCheckpoint {
-                dir: dir.to_path_buf(),
+                dir: store.root().to_path_buf(),
                 skipped: skipped.len(),
                 newest: skipped.remove(0),
             });
@@ -280,18 +278,18 @@ mod tests {
     #[test]
     fn checkpoints_verify_fall_back_and_keep_the_newest() {
         let dir = scratch("store");
+        let store = Store::new(&dir);
         let (mut a, batch) = tiny();
         let mut saved = Vec::new();
         for _ in 0..3 {
             a.step(&batch);
-            saved.push(a.save_checkpoint(&dir).unwrap());
+            saved.push(a.save_checkpoint(&store).unwrap());
         }
-        let store = Store::new(&dir);
         assert_eq!(store.steps(), vec![2, 3], "keep_checkpoints = 2");
         let next = a.step(&batch);
         std::fs::write(saved[2].join(MODEL), b"damaged").unwrap();
         let (mut b, _) = tiny();
-        assert_eq!(b.load_latest(&dir).unwrap(), Some(2));
+        assert_eq!(b.load_latest(&store).unwrap(), Some(2));
         assert_eq!(
             store.steps(),
             vec![2],
@@ -305,13 +303,13 @@ mod tests {
         );
         std::fs::write(saved[1].join(STATE), b"{}").unwrap();
         let (mut c, _) = tiny();
-        let err = c.load_latest(&dir).unwrap_err();
+        let err = c.load_latest(&store).unwrap_err();
         assert!(
             err.is_bad_input() && err.to_string().contains("no valid checkpoint"),
             "{err}"
         );
         let (mut d, _) = tiny();
-        assert_eq!(d.load_latest(&scratch("empty")).unwrap(), None);
+        assert_eq!(d.load_latest(&Store::new(scratch("empty"))).unwrap(), None);
         std::fs::remove_dir_all(dir).unwrap();
     }
 }

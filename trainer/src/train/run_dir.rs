@@ -25,6 +25,7 @@ const INVOCATION_FILE: &str = "invocation.json";
 const LOCK_FILE: &str = ".lock";
 const SUMMARY_FILE: &str = "summary.json";
 const RUN_LOG_FILE: &str = "run.log";
+const EVAL_DIR: &str = "eval";
 
 /// A run directory (it need not exist yet).
 #[derive(Clone, Debug)]
@@ -129,7 +130,19 @@ impl RunDir {
 
     /// `trainer eval`'s default output directory `eval/<name>`.
     pub fn eval_dir(&self, name: &str) -> PathBuf {
-        self.root.join("eval").join(name)
+        self.root.join(EVAL_DIR).join(name)
+    }
+
+    /// The run's evaluation directories (`eval/<name>/`), in name order; none without `eval/`.
+    pub fn eval_dirs(&self) -> Vec<PathBuf> {
+        let mut dirs: Vec<PathBuf> = std::fs::read_dir(self.root.join(EVAL_DIR))
+            .into_iter()
+            .flatten()
+            .filter_map(|d| Some(d.ok()?.path()))
+            .filter(|p| p.is_dir())
+            .collect();
+        dirs.sort();
+        dirs
     }
 
     /// The last segment's summary, `summary.json`.
