@@ -72,7 +72,10 @@ fn module_of(rel: &Path) -> Vec<String> {
         .iter()
         .map(|p| p.to_string_lossy().trim_end_matches(".rs").to_string())
         .collect();
-    if matches!(parts.last().map(String::as_str), Some("mod" | "lib" | "main")) {
+    if matches!(
+        parts.last().map(String::as_str),
+        Some("mod" | "lib" | "main")
+    ) {
         parts.pop();
     }
     parts
@@ -221,8 +224,7 @@ impl Reader<'_> {
     fn eat(&mut self, s: &str) -> bool {
         self.skip_ws();
         let n = s.chars().count();
-        if self.c.len() >= self.i + n && self.c[self.i..self.i + n].iter().copied().eq(s.chars())
-        {
+        if self.c.len() >= self.i + n && self.c[self.i..self.i + n].iter().copied().eq(s.chars()) {
             self.i += n;
             true
         } else {
@@ -406,7 +408,10 @@ fn scan(code: &str, module: &[String]) -> Scan {
                 }
                 let mut paths = Vec::new();
                 r.path_tail(base, &mut paths);
-                let text: String = c[start..r.i].iter().filter(|c| !c.is_whitespace()).collect();
+                let text: String = c[start..r.i]
+                    .iter()
+                    .filter(|c| !c.is_whitespace())
+                    .collect();
                 for target in paths {
                     scan.refs.push(Ref {
                         text: text.clone(),
@@ -509,7 +514,9 @@ fn violations(src: &Path) -> Vec<String> {
         let name = &f.name;
         let top = f.module[0].as_str();
         let Some(my_tier) = tier(top) else {
-            bad.push(format!("{name}: module `{top}` has no tier in tests/layers.rs"));
+            bad.push(format!(
+                "{name}: module `{top}` has no tier in tests/layers.rs"
+            ));
             continue;
         };
         if !CLI.contains(&top) && uses_crate(&f.code, "clap") {
@@ -533,7 +540,11 @@ fn violations(src: &Path) -> Vec<String> {
             let theirs = unit(&other.module);
             let test = r.test || f.test;
             if !test {
-                edges.entry(i).or_default().entry(j).or_insert(r.text.clone());
+                edges
+                    .entry(i)
+                    .or_default()
+                    .entry(j)
+                    .or_insert(r.text.clone());
             }
             if theirs == mine || !seen.insert((j, r.text.clone())) {
                 continue;
@@ -561,17 +572,17 @@ fn violations(src: &Path) -> Vec<String> {
             } else {
                 continue;
             };
-            bad.push(format!(
-                "{name} uses {} ({}): {why}",
-                other.name, r.text
-            ));
+            bad.push(format!("{name} uses {} ({}): {why}", other.name, r.text));
         }
     }
     for cycle in cycles(&edges) {
         let mut line = String::from("import cycle: ");
         for (k, &a) in cycle.iter().enumerate() {
             let b = cycle[(k + 1) % cycle.len()];
-            line += &format!("{} uses {} ({})", files[a].name, files[b].name, edges[&a][&b]);
+            line += &format!(
+                "{} uses {} ({})",
+                files[a].name, files[b].name, edges[&a][&b]
+            );
             line += if k + 1 < cycle.len() { "; " } else { "" };
         }
         bad.push(line);
@@ -644,7 +655,10 @@ fn paths_resolve_as_the_compiler_does() {
         [("rl::x".into(), false), ("cli::run".into(), false)]
     );
     assert_eq!(
-        targets("use super::config::A; use self::b::C;", &["train", "schedule"]),
+        targets(
+            "use super::config::A; use self::b::C;",
+            &["train", "schedule"]
+        ),
         [
             ("train::config::A".into(), false),
             ("train::schedule::b::C".into(), false)
@@ -710,7 +724,10 @@ fn upward_imports_and_cycles_name_both_files() {
             ("lib.rs", "pub mod rl; pub mod train; pub mod evaluation;"),
             ("rl/mod.rs", "pub mod a; pub mod b;"),
             ("rl/a.rs", "use super::b::B; pub struct A;"),
-            ("rl/b.rs", "use crate::rl::a::A; use crate::train::T; pub struct B;"),
+            (
+                "rl/b.rs",
+                "use crate::rl::a::A; use crate::train::T; pub struct B;",
+            ),
             ("train.rs", "use crate::evaluation::E; pub struct T;"),
             ("evaluation.rs", "use crate::train::T; pub struct E;"),
         ],
@@ -719,13 +736,18 @@ fn upward_imports_and_cycles_name_both_files() {
     std::fs::remove_dir_all(&src).unwrap();
     let has = |needle: &str| bad.iter().any(|l| l.contains(needle));
     assert!(has("rl/b.rs uses train.rs (crate::train::T)"), "{bad:#?}");
-    assert!(has("train.rs uses evaluation.rs (crate::evaluation::E)"), "{bad:#?}");
+    assert!(
+        has("train.rs uses evaluation.rs (crate::evaluation::E)"),
+        "{bad:#?}"
+    );
     assert!(
         has("import cycle: rl/a.rs uses rl/b.rs (super::b::B); rl/b.rs uses rl/a.rs"),
         "{bad:#?}"
     );
     assert!(
-        has("import cycle: evaluation.rs uses train.rs (crate::train::T); train.rs uses evaluation.rs"),
+        has(
+            "import cycle: evaluation.rs uses train.rs (crate::train::T); train.rs uses evaluation.rs"
+        ),
         "{bad:#?}"
     );
     assert_eq!(bad.len(), 4, "{bad:#?}");

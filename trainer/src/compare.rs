@@ -252,7 +252,10 @@ impl Comparison {
 
     /// The runs with a final evaluation.
     pub fn finished(&self) -> usize {
-        self.members.iter().filter(|m| m.unfinished.is_none()).count()
+        self.members
+            .iter()
+            .filter(|m| m.unfinished.is_none())
+            .count()
     }
 }
 

@@ -152,7 +152,11 @@ mod tests {
     fn defaults_then_file_then_overrides() {
         let cfg: Cfg = load(
             None,
-            &["size=8".into(), "inner.rate=20.5".into(), "inner.name=a b".into()],
+            &[
+                "size=8".into(),
+                "inner.rate=20.5".into(),
+                "inner.name=a b".into(),
+            ],
         )
         .unwrap();
         assert_eq!((cfg.size, cfg.inner.rate), (8, 20.5));
@@ -181,7 +185,12 @@ mod tests {
     #[test]
     fn only_the_allowed_keys() {
         let allowed = ["env.", "run.seed"];
-        only_keys(&["env.num_envs=3".into(), "run.seed=1".into()], &allowed, "").unwrap();
+        only_keys(
+            &["env.num_envs=3".into(), "run.seed=1".into()],
+            &allowed,
+            "",
+        )
+        .unwrap();
         let err = only_keys(&["run.epochs=1".into()], &allowed, "not that").unwrap_err();
         assert_eq!(exit_code(&err), 2);
     }

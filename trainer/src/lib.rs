@@ -1,12 +1,14 @@
 //! # trainer
 //!
-//! The wingman training server as a library, in layers (ARCHITECTURE.md; `scripts/check-layers`
-//! enforces them):
-//! - the learning libraries: [`rl`] (Shared-TD3, the sequence replay) and [`perception`] (the
-//!   CM-SVAE, its dataset, the frozen encoder), with [`checkpoint`], [`fsio`], [`stats`]
-//!   and [`records`] below them;
-//! - the training server [`train`] and the evaluation [`protocol`], on top of them, with
-//!   [`config`], [`mcaplog`], [`metrics`], [`curves`], [`progress`] and [`output`];
+//! The wingman training server as a library, in tiers (ARCHITECTURE.md, "Layers";
+//! `tests/layers.rs` enforces them), from the bottom up:
+//! - the foundation: [`fsio`], [`stats`], [`modbytes`], [`checkpoint`], [`mcaplog`],
+//!   [`progress`];
+//! - the learning libraries: [`rl`] (Shared-TD3, the sequence replay), then [`perception`] (the
+//!   CM-SVAE, its dataset, the frozen encoder, a perception run);
+//! - the application: [`error`], [`output`], [`logging`], [`plot`] and the evaluation
+//!   [`protocol`]; [`config`], [`metrics`] and [`records`]; the training server [`train`]; the
+//!   readers of runs, [`evaluation`] and [`curves`]; [`sweep`]; [`compare`];
 //! - the commands ([`commands`]), and the CLI layer ([`cli`]) that alone knows clap.
 //!
 //! Only this crate knows burn.

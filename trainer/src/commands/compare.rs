@@ -396,5 +396,4 @@ mod tests {
         );
         assert_eq!(per.lines().count(), 1 + 4 * METRICS.len());
     }
-
 }

@@ -3,8 +3,8 @@
 //! offending field.
 
 use crate::rl::device::DeviceKind;
-use envsim::camera::CameraRig;
 use envsim::EnvConfig;
+use envsim::camera::CameraRig;
 use renderer::RendererConfig;
 use serde::{Deserialize, Serialize};
 

@@ -2,13 +2,13 @@
 //! narrow widths) so that the whole file runs in well under a minute in release mode on two
 //! cores. Tests that render need Mesa's software Vulkan or GL (as the renderer's tests do).
 
-use super::config::PerceptionConfig;
 use super::config::Dims;
-use crate::checkpoint::Store;
+use super::config::PerceptionConfig;
 use super::dataset::{self, Records, batch_indices};
 use super::encoder::{EncoderMeta, FrozenEncoder};
 use super::model::{CmSvae, dronet_features};
 use super::train::{Trainer, batch_tensors};
+use crate::checkpoint::Store;
 use burn::prelude::*;
 use envsim::camera::CameraRig;
 use renderer::{ImageBatch, Renderer};

@@ -18,7 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// The figures of one step (unweighted loss terms, see [`Losses`]).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]

@@ -487,7 +487,11 @@ mod tests {
         let cfg = env_of(None, &["env.num_envs=8", "env.pilot.k_beta=20.5"]).unwrap();
         assert_eq!((cfg.num_envs, cfg.pilot.k_beta), (8, 20.5));
         assert_eq!(cfg.max_steps, EnvConfig::default().max_steps);
-        let cfg = env_of(Some("[env.pilot]\nvalidation_feedback = \"ignores\"\n"), &[]).unwrap();
+        let cfg = env_of(
+            Some("[env.pilot]\nvalidation_feedback = \"ignores\"\n"),
+            &[],
+        )
+        .unwrap();
         assert_eq!(
             cfg.pilot.validation_feedback,
             envsim::pilot::FeedbackType::Ignores
@@ -498,7 +502,10 @@ mod tests {
             ("[env]\nnum_envz = 3\n", "num_envz"),
             ("[env.pilot]\nk_beta = \"fast\"\n", "env.pilot.k_beta"),
             ("[env]\nnum_envs = 0\n", "env.num_envs"),
-            ("[env.scene]\nwidth_range_m = [0.9, 0.4]\n", "env.scene.width_range_m"),
+            (
+                "[env.scene]\nwidth_range_m = [0.9, 0.4]\n",
+                "env.scene.width_range_m",
+            ),
             ("[learner]\ngamma = 1.5\n", "learner.gamma"),
             ("[runn]\nseed = 1\n", "runn"),
         ] {
