@@ -14,7 +14,6 @@
 //! process groups of their own and watch the sweep's process: if it dies (kill -9), each stops
 //! as on SIGTERM (a checkpoint), and running the sweep again resumes them.
 
-use crate::error::bad_input;
 use crate::evaluation::{EvalSummary, SUMMARY_FILE, evaluate_checkpoint};
 use crate::sweep::{PlannedRun, RunState, Sweep, checkpoint_step, final_eval_dir};
 use crate::train::config::TrainConfig;
@@ -23,12 +22,12 @@ use crate::train::summary::Ending;
 use anyhow::Context;
 use serde::Serialize;
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// What `trainer sweep` was asked.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct SweepRequest {
     /// The sweep, opened.
     pub sweep: Sweep,

@@ -295,7 +295,7 @@ pub fn generate(
     let manifest = Manifest {
         format_version: FORMAT_VERSION,
         dims,
-        record_bytes: record_bytes(dims),
+        record_bytes: record_bytes(&dims),
         records: d.scenes * d.poses_per_scene,
         dataset: d.clone(),
         scene: cfg.env.scene.clone(),
