@@ -565,7 +565,7 @@ fn violations(src: &Path) -> Vec<String> {
                 "a command uses another command".to_string()
             } else if their_tier == my_tier {
                 format!(
-                    "`{their_top}` and `{top}` are both in tier {} ({}), which do not use each other",
+                    "`{their_top}` and `{top}` are both in tier {} ({}): modules of one tier do not use each other",
                     my_tier + 1,
                     TIERS[my_tier].0
                 )

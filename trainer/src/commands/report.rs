@@ -713,8 +713,9 @@ mod tests {
         assert_eq!(cut_seg.messages.len(), 7, "run + epochs and updates 2..=4");
         assert!(cut_seg.error.is_some());
 
-        run(&run_dir, None, true).unwrap();
-        let out = RunDir::new(&run_dir).report();
+        let run_at = RunDir::new(&run_dir);
+        let out = run_at.report();
+        run(&run_at, &out, true).unwrap();
         for (name, panels) in [
             ("success.png", 1),
             ("cost.png", 2),
@@ -778,7 +779,8 @@ mod tests {
     fn missing_or_empty_logs_are_bad_input() {
         let run_dir = temp_dir("bad");
         let check = |what: &str| {
-            let err = run(&run_dir, None, false).unwrap_err();
+            let r = RunDir::new(&run_dir);
+            let err = run(&r, &r.report(), false).unwrap_err();
             assert_eq!(crate::error::exit_code(&err), 2, "{what}: {err:#}");
             assert!(
                 err.to_string().contains("logs"),
