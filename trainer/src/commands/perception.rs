@@ -14,7 +14,8 @@ use renderer::Renderer;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-/// `trainer perception`: the run of `cfg` in `run`.
+/// `trainer perception`: the run of `cfg` in `run`, which must have been made with `cfg` (or
+/// be new).
 pub fn run(
     cfg: &PerceptionConfig,
     run: &RunDir,
@@ -22,6 +23,7 @@ pub fn run(
     export: Option<&Path>,
     json: bool,
 ) -> anyhow::Result<()> {
+    run.pin(cfg)?;
     let summary = train(cfg, run, dataset, export)?;
     eprintln!(
         "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}\n{}",

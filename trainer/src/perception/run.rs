@@ -234,16 +234,15 @@ fn log_error(path: &Path, e: impl std::fmt::Display) -> PerceptionError {
     }
 }
 
-/// Runs `cfg` in `run` (pinned to it first): the dataset in `run`'s `dataset/` or in
-/// `dataset_dir`, training up to `train.steps` from the newest checkpoint, the grid, the
-/// encoder (also exported to `export`, if given) and its probe.
+/// Runs `cfg` in `run`: the dataset in `run`'s `dataset/` or in `dataset_dir`, training up to
+/// `train.steps` from the newest checkpoint, the grid, the encoder (also exported to `export`,
+/// if given) and its probe. `trainer perception` pins the config first ([`RunDir::pin`]).
 pub fn train(
     cfg: &PerceptionConfig,
     run: &RunDir,
     dataset_dir: Option<&Path>,
     export: Option<&Path>,
 ) -> Result<RunSummary> {
-    run.pin(cfg)?;
     let rig = CameraRig::new(&cfg.env.camera);
     let data_dir = dataset_dir.map_or_else(|| run.dataset(), Path::to_path_buf);
     let t0 = Instant::now();
