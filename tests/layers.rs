@@ -411,7 +411,8 @@ fn scan(code: &str, module: &[String]) -> Scan {
                 let text: String = c[start..r.i]
                     .iter()
                     .filter(|c| !c.is_whitespace())
-                    .collect();
+                    .collect::<String>()
+                    .replace(",}", "}");
                 for target in paths {
                     scan.refs.push(Ref {
                         text: text.clone(),
@@ -590,7 +591,7 @@ fn violations(src: &Path) -> Vec<String> {
     bad
 }
 
-/// Cycles of files: the shortest through each file that no cycle found before passes.
+/// Cycles of files: the shortest through each file, each set of files once.
 fn cycles(edges: &BTreeMap<usize, BTreeMap<usize, String>>) -> Vec<Vec<usize>> {
     let next = |a: usize| edges.get(&a).into_iter().flat_map(|m| m.keys().copied());
     let reaches = |from: usize, to: usize| -> Option<Vec<usize>> {
@@ -617,15 +618,15 @@ fn cycles(edges: &BTreeMap<usize, BTreeMap<usize, String>>) -> Vec<Vec<usize>> {
         }
         None
     };
-    let mut done: BTreeSet<usize> = BTreeSet::new();
+    let mut seen: BTreeSet<Vec<usize>> = BTreeSet::new();
     let mut out = Vec::new();
     for &a in edges.keys() {
-        if done.contains(&a) {
-            continue;
-        }
         if let Some(cycle) = reaches(a, a) {
-            done.extend(cycle.iter().copied());
-            out.push(cycle);
+            let mut files = cycle.clone();
+            files.sort();
+            if seen.insert(files) {
+                out.push(cycle);
+            }
         }
     }
     out
