@@ -120,7 +120,7 @@ fn resolve(
                  (or --assistant none|mirror|zero|guide with --config)",
             ));
         }
-        let env = crate::config::load_env(config, overrides)?;
+        let env = crate::train::config::load_env(config, overrides)?;
         let stem = config
             .and_then(Path::file_stem)
             .map_or("defaults".into(), |s| s.to_string_lossy().into_owned());

@@ -411,10 +411,9 @@ struct ReportJson<'a> {
 }
 
 /// `trainer report RUN_DIR [--out DIR]`.
-pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()> {
-    let run = RunDir::new(run_dir);
+pub fn run(run: &RunDir, out: &Path, json: bool) -> anyhow::Result<()> {
     let logs = run.logs();
-    let (curves, warnings) = crate::curves::read(&run)?;
+    let (curves, warnings) = crate::curves::read(run)?;
     if curves.epochs.is_empty() {
         return Err(bad_input(format!(
             "{}: no {EPOCH_TOPIC} messages in {} readable segment(s)",
@@ -423,9 +422,8 @@ pub fn run(run_dir: &Path, out: Option<&Path>, json: bool) -> anyhow::Result<()>
         )));
     }
     let summary = summarise(&curves);
-    let out = out.map_or_else(|| run.report(), Path::to_path_buf);
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let text = summary_text(run_dir, &summary, &warnings);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let text = summary_text(run.root(), &summary, &warnings);
     let summary_path = out.join("summary.txt");
     crate::fsio::write_atomic(&summary_path, text.as_bytes())?;
     let mut written = Vec::new();
@@ -715,8 +713,9 @@ mod tests {
         assert_eq!(cut_seg.messages.len(), 7, "run + epochs and updates 2..=4");
         assert!(cut_seg.error.is_some());
 
-        run(&run_dir, None, true).unwrap();
-        let out = RunDir::new(&run_dir).report();
+        let run_at = RunDir::new(&run_dir);
+        let out = run_at.report();
+        run(&run_at, &out, true).unwrap();
         for (name, panels) in [
             ("success.png", 1),
             ("cost.png", 2),
@@ -780,7 +779,8 @@ mod tests {
     fn missing_or_empty_logs_are_bad_input() {
         let run_dir = temp_dir("bad");
         let check = |what: &str| {
-            let err = run(&run_dir, None, false).unwrap_err();
+            let r = RunDir::new(&run_dir);
+            let err = run(&r, &r.report(), false).unwrap_err();
             assert_eq!(crate::error::exit_code(&err), 2, "{what}: {err:#}");
             assert!(
                 err.to_string().contains("logs"),
