@@ -563,6 +563,7 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
             "--out",
             exported.to_str().unwrap(),
             "--force",
+            "--json",
         ]
         .map(String::from),
     );

@@ -146,13 +146,15 @@ pub struct LightCounts {
 
 impl LightCounts {
     fn add_step(&mut self, red: bool, green: bool, placed: bool, misdirected: bool) {
-        self.steps += 1;
-        self.red_steps += red as u32;
-        self.green_steps += green as u32;
-        self.placed_steps += placed as u32;
-        self.green_placed_steps += (green && placed) as u32;
-        self.misdirected_steps += misdirected as u32;
-        self.red_misdirected_steps += (red && misdirected) as u32;
+        self.merge(&LightCounts {
+            steps: 1,
+            red_steps: red as u32,
+            green_steps: green as u32,
+            placed_steps: placed as u32,
+            green_placed_steps: (green && placed) as u32,
+            misdirected_steps: misdirected as u32,
+            red_misdirected_steps: (red && misdirected) as u32,
+        });
     }
 
     pub fn merge(&mut self, o: &LightCounts) {

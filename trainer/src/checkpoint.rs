@@ -148,15 +148,7 @@ pub fn seal_dir(dir: &Path, step: u64) -> Result<Manifest, CheckpointError> {
 /// Verifies a directory sealed by [`seal_dir`]: the manifest is there and every file it
 /// names has its length and CRC-32.
 pub fn verify_dir(dir: &Path) -> Result<Manifest, CheckpointError> {
-    let text = std::fs::read(dir.join(MANIFEST)).map_err(|e| CheckpointError::Manifest {
-        dir: dir.to_path_buf(),
-        why: e.to_string(),
-    })?;
-    let manifest: Manifest =
-        serde_json::from_slice(&text).map_err(|e| CheckpointError::Manifest {
-            dir: dir.to_path_buf(),
-            why: e.to_string(),
-        })?;
+    let manifest = read_manifest(dir)?;
     for (name, entry) in &manifest.files {
         if name.split('/').any(|c| c.is_empty() || c == "..") {
             return Err(CheckpointError::InvalidName {
@@ -172,6 +164,16 @@ pub fn verify_dir(dir: &Path) -> Result<Manifest, CheckpointError> {
         check_entry(dir, name, &bytes, entry)?;
     }
     Ok(manifest)
+}
+
+/// The manifest of `dir`.
+fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
+    let bad = |why: String| CheckpointError::Manifest {
+        dir: dir.to_path_buf(),
+        why,
+    };
+    let text = std::fs::read(dir.join(MANIFEST)).map_err(|e| bad(e.to_string()))?;
+    serde_json::from_slice(&text).map_err(|e| bad(e.to_string()))
 }
 
 /// One file's bytes against its manifest entry.
@@ -302,15 +304,7 @@ impl Store {
     /// Reads and verifies checkpoint `step`.
     pub fn load(&self, step: u64) -> Result<Loaded, CheckpointError> {
         let dir = self.dir(step);
-        let text = std::fs::read(dir.join(MANIFEST)).map_err(|e| CheckpointError::Manifest {
-            dir: dir.clone(),
-            why: e.to_string(),
-        })?;
-        let manifest: Manifest =
-            serde_json::from_slice(&text).map_err(|e| CheckpointError::Manifest {
-                dir: dir.clone(),
-                why: e.to_string(),
-            })?;
+        let manifest = read_manifest(&dir)?;
         if manifest.step != step {
             return Err(CheckpointError::Manifest {
                 dir,
