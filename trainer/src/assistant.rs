@@ -15,8 +15,8 @@ use crate::rl::shared_td3::{Policy, SharedTd3};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
 use anyhow::Context;
-use envsim::EpisodeSpec;
 use envsim::validation::Protocol;
+use envsim::{EnvConfig, EpisodeSpec};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -260,4 +260,134 @@ pub fn evaluate_checkpoint(
     let summary = EvalSummary::new("policy", target, Some(&origin), protocol, pilots, &e, out);
     write_outputs(out, &e, &summary, &label)?;
     Ok(summary)
+}
+
+/// A trained policy and where it came from.
+pub struct Trained {
+    pub policy: Policy,
+    pub origin: PolicyOrigin,
+    pub encoder: PathBuf,
+}
+
+/// What an evaluation's target resolves to: the env flown, the training config behind it
+/// (targets only) and the trained policy (policies only).
+pub struct EvalTarget {
+    /// The training config and the file it was read from (targets only).
+    pub cfg: Option<(TrainConfig, PathBuf)>,
+    pub env: EnvConfig,
+    /// The trained policy (for `--assistant policy`).
+    pub trained: Option<Trained>,
+    pub default_out: PathBuf,
+}
+
+impl EvalTarget {
+    /// The assistant's policy runtimes, `n` of them (one per thread), for flying it on
+    /// `env`'s envs.
+    pub fn assistants(
+        &self,
+        env: &EnvConfig,
+        n: usize,
+    ) -> anyhow::Result<Option<Vec<PolicyAssistant>>> {
+        let Some(t) = &self.trained else {
+            return Ok(None);
+        };
+        let (cfg, cfg_file) = self.cfg.as_ref().expect("a policy has its config");
+        (0..n.max(1))
+            .map(|_| {
+                let acting = cfg.open_acting(&t.encoder, cfg_file)?;
+                Ok(PolicyAssistant::new(acting, t.policy.clone(), env.num_envs))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()
+            .map(Some)
+    }
+}
+
+/// What `trainer eval` flies: `target` (a run directory, whose checkpoint `checkpoint` or
+/// newest valid one gives the policy; or an exported assistant, verified), or without one the
+/// env of `config`; `overrides` (`env.*` only) change the env; `policy` asks for the trained
+/// policy, `name` names the assistant in the default output directory.
+pub fn resolve_target(
+    target: Option<&Path>,
+    policy: bool,
+    name: &str,
+    checkpoint: Option<u64>,
+    config: Option<&Path>,
+    overrides: &[String],
+) -> anyhow::Result<EvalTarget> {
+    crate::config::only_keys(
+        overrides,
+        &["env."],
+        "eval may change only env.* (the assistant is the target's)",
+    )?;
+    let Some(target) = target else {
+        if policy {
+            return Err(bad_input(
+                "trainer eval needs a run directory or an exported assistant to fly its policy \
+                 (or --assistant none|mirror|zero|guide with --config)",
+            ));
+        }
+        let env = crate::train::config::load_env(config, overrides)?;
+        let stem = config
+            .and_then(Path::file_stem)
+            .map_or("defaults".into(), |s| s.to_string_lossy().into_owned());
+        return Ok(EvalTarget {
+            cfg: None,
+            env,
+            trained: None,
+            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
+        });
+    };
+    if config.is_some() {
+        return Err(bad_input(
+            "--config is for evaluations without a target: a run directory or an exported \
+             assistant brings its own config (change its env with --set env.*)",
+        ));
+    }
+    if AssistantDir::is_assistant(target) {
+        let dir = AssistantDir::new(target);
+        let (meta, cfg) = dir.read(overrides)?;
+        let trained = if policy {
+            Some(Trained {
+                policy: dir.policy(&cfg)?,
+                origin: PolicyOrigin {
+                    variant: meta.variant.clone(),
+                    iteration: meta.iteration,
+                    checkpoint: meta.checkpoint,
+                },
+                encoder: dir.encoder(),
+            })
+        } else {
+            None
+        };
+        let stem = target
+            .file_name()
+            .map_or("assistant".into(), |s| s.to_string_lossy().into_owned());
+        return Ok(EvalTarget {
+            env: cfg.env.clone(),
+            cfg: Some((cfg, dir.config())),
+            trained,
+            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
+        });
+    }
+    let run = RunDir::existing(target)?;
+    let cfg: TrainConfig =
+        crate::config::load_valid(Some(&run.config()), overrides, TrainConfig::validate)?;
+    let (trained, tag) = if policy {
+        let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
+        let step = origin.checkpoint;
+        let trained = Trained {
+            policy,
+            origin,
+            encoder: run.encoder(),
+        };
+        (Some(trained), step.to_string())
+    } else {
+        (None, "env".to_string())
+    };
+    Ok(EvalTarget {
+        env: cfg.env.clone(),
+        default_out: run.eval_dir(&format!("{tag}-{name}")),
+        cfg: Some((cfg, run.config())),
+        trained,
+    })
 }

@@ -496,7 +496,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Eval(a) => {
             use crate::evaluation::Reference;
-            use commands::eval::{AssistantChoice, Target};
+            use commands::eval::{AgainstTarget, AssistantChoice};
             use envsim::pilot::ValidationFeedback;
             let assistant = match a.assistant {
                 AssistantArg::Policy => AssistantChoice::Policy,
@@ -508,11 +508,34 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             if a.pilot_seeds == 0 {
                 return Err(bad_input("--pilot-seeds must be at least 1"));
             }
+            let policy = assistant == AssistantChoice::Policy;
+            let resolved = crate::assistant::resolve_target(
+                a.target.as_deref(),
+                policy,
+                commands::eval::choice_name(assistant),
+                a.checkpoint,
+                a.config.as_deref(),
+                &a.overrides,
+            )?;
             // A reference's name, unless a directory of that name exists.
-            let against = a.against.map(|t| match Reference::parse(&t) {
-                Some(r) if !Path::new(&t).exists() => Target::Reference(r),
-                _ => Target::Dir(PathBuf::from(t)),
-            });
+            let against = match a.against {
+                None => None,
+                Some(t) => Some(match Reference::parse(&t) {
+                    Some(r) if !Path::new(&t).exists() => AgainstTarget::Reference(r),
+                    _ => {
+                        let dir = PathBuf::from(t);
+                        let r = crate::assistant::resolve_target(
+                            Some(&dir),
+                            true,
+                            "policy",
+                            None,
+                            None,
+                            &[],
+                        )?;
+                        AgainstTarget::Dir(dir, Box::new(r))
+                    }
+                }),
+            };
             let feedback = a.feedback.map(|f| match f {
                 FeedbackArg::MayReact => ValidationFeedback::MayReact,
                 FeedbackArg::NeedsGreen => ValidationFeedback::NeedsGreen,
@@ -520,11 +543,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 FeedbackArg::Mixed => ValidationFeedback::Mixed,
             });
             commands::eval::run(&commands::eval::EvalRequest {
+                resolved,
                 target: a.target,
                 assistant,
-                checkpoint: a.checkpoint,
-                config: a.config,
-                overrides: a.overrides,
                 beta_step: a.beta_step,
                 out: a.out,
                 feedback,

@@ -14,14 +14,13 @@
 //! `eval/beta`, `eval/band` and `eval/summary`), `success.png`, `lights.png`, `failures.png`
 //! and `summary.json` (the `--json` line).
 
-use crate::assistant::{AssistantDir, AssistantMeta, checkpoint_policy};
+use crate::assistant::{AssistantDir, AssistantMeta, EvalTarget, checkpoint_policy};
 use crate::error::bad_input;
 use crate::evaluation::{
-    Against, EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, Reference,
-    evaluate_with_progress, fly_with, policy_label, seed_threads, write_outputs,
+    Against, EvalSummary, Flier, Pilots, Reference, evaluate_with_progress, fly_with, policy_label,
+    seed_threads, write_outputs,
 };
 use crate::protocol;
-use crate::rl::shared_td3::Policy;
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
 use envsim::EnvConfig;
@@ -38,24 +37,13 @@ pub enum AssistantChoice {
     Reference(Reference),
 }
 
-/// A second assistant: a run directory or an exported assistant, or a reference.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Target {
-    Dir(PathBuf),
-    Reference(Reference),
-}
-
-/// What to evaluate (`trainer eval`'s options).
-#[derive(Debug, Clone)]
+/// What to evaluate (`trainer eval`'s options, resolved).
 pub struct EvalRequest {
-    /// A run directory or an exported assistant (optional for a reference assistant).
+    /// What flies: the resolved target (its env, config and policy) or a reference's env.
+    pub resolved: EvalTarget,
+    /// The target's path as given (for the summary).
     pub target: Option<PathBuf>,
     pub assistant: AssistantChoice,
-    pub checkpoint: Option<u64>,
-    /// Without a target: the config whose `[env]` is flown.
-    pub config: Option<PathBuf>,
-    /// `env.*` overrides, for the evaluation only.
-    pub overrides: Vec<String>,
     pub beta_step: f32,
     pub out: Option<PathBuf>,
     /// The validation pilots' feedback type (default: the config's).
@@ -63,130 +51,20 @@ pub struct EvalRequest {
     /// The pilots never see the lights.
     pub lights_hidden: bool,
     pub pilot_seeds: u32,
-    pub against: Option<Target>,
+    /// A second assistant flown on the same pilots: a resolved directory (with its path) or a
+    /// reference.
+    pub against: Option<AgainstTarget>,
     pub json: bool,
 }
 
-/// A trained policy and where it came from.
-struct Trained {
-    policy: Policy,
-    origin: PolicyOrigin,
-    encoder: PathBuf,
+/// `--against`: a run directory's or an exported assistant's policy, or a reference.
+pub enum AgainstTarget {
+    Dir(PathBuf, Box<EvalTarget>),
+    Reference(Reference),
 }
 
-/// What a target resolves to: the env flown, the training config behind it (targets only)
-/// and the trained policy (policies only).
-struct Resolved {
-    cfg: Option<(TrainConfig, PathBuf)>,
-    env: EnvConfig,
-    trained: Option<Trained>,
-    default_out: PathBuf,
-}
-
-impl Resolved {
-    /// The assistant's policy runtimes, `n` of them (one per thread), for flying it on
-    /// `env`'s envs.
-    fn assistants(
-        &self,
-        env: &EnvConfig,
-        n: usize,
-    ) -> anyhow::Result<Option<Vec<PolicyAssistant>>> {
-        let Some(t) = &self.trained else {
-            return Ok(None);
-        };
-        let (cfg, cfg_file) = self.cfg.as_ref().expect("a policy has its config");
-        (0..n.max(1))
-            .map(|_| {
-                let acting = cfg.open_acting(&t.encoder, cfg_file)?;
-                Ok(PolicyAssistant::new(acting, t.policy.clone(), env.num_envs))
-            })
-            .collect::<anyhow::Result<Vec<_>>>()
-            .map(Some)
-    }
-}
-
-fn resolve(
-    target: Option<&Path>,
-    policy: bool,
-    name: &str,
-    checkpoint: Option<u64>,
-    config: Option<&Path>,
-    overrides: &[String],
-) -> anyhow::Result<Resolved> {
-    let Some(target) = target else {
-        if policy {
-            return Err(bad_input(
-                "trainer eval needs a run directory or an exported assistant to fly its policy \
-                 (or --assistant none|mirror|zero|guide with --config)",
-            ));
-        }
-        let env = crate::train::config::load_env(config, overrides)?;
-        let stem = config
-            .and_then(Path::file_stem)
-            .map_or("defaults".into(), |s| s.to_string_lossy().into_owned());
-        return Ok(Resolved {
-            cfg: None,
-            env,
-            trained: None,
-            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
-        });
-    };
-    if config.is_some() {
-        return Err(bad_input(
-            "--config is for evaluations without a target: a run directory or an exported \
-             assistant brings its own config (change its env with --set env.*)",
-        ));
-    }
-    if AssistantDir::is_assistant(target) {
-        let dir = AssistantDir::new(target);
-        let (meta, cfg) = dir.read(overrides)?;
-        let trained = if policy {
-            Some(Trained {
-                policy: dir.policy(&cfg)?,
-                origin: PolicyOrigin {
-                    variant: meta.variant.clone(),
-                    iteration: meta.iteration,
-                    checkpoint: meta.checkpoint,
-                },
-                encoder: dir.encoder(),
-            })
-        } else {
-            None
-        };
-        let stem = target
-            .file_name()
-            .map_or("assistant".into(), |s| s.to_string_lossy().into_owned());
-        return Ok(Resolved {
-            env: cfg.env.clone(),
-            cfg: Some((cfg, dir.config())),
-            trained,
-            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
-        });
-    }
-    let run = RunDir::existing(target)?;
-    let cfg: TrainConfig =
-        crate::config::load_valid(Some(&run.config()), overrides, TrainConfig::validate)?;
-    let (trained, tag) = if policy {
-        let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
-        let step = origin.checkpoint;
-        let trained = Trained {
-            policy,
-            origin,
-            encoder: run.encoder(),
-        };
-        (Some(trained), step.to_string())
-    } else {
-        (None, "env".to_string())
-    };
-    Ok(Resolved {
-        env: cfg.env.clone(),
-        default_out: run.eval_dir(&format!("{tag}-{name}")),
-        cfg: Some((cfg, run.config())),
-        trained,
-    })
-}
-
-fn choice_name(c: AssistantChoice) -> &'static str {
+/// The name of an assistant choice in summaries and default directories.
+pub fn choice_name(c: AssistantChoice) -> &'static str {
     match c {
         AssistantChoice::Policy => "policy",
         AssistantChoice::Reference(r) => r.name(),
@@ -195,23 +73,10 @@ fn choice_name(c: AssistantChoice) -> &'static str {
 
 /// `trainer eval`.
 pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
-    crate::config::only_keys(
-        &req.overrides,
-        &["env."],
-        "eval may change only env.* (the assistant is the target's)",
-    )?;
     let protocol = Protocol::paper(protocol::betas(req.beta_step).map_err(bad_input)?)
         .with_pilot_seeds(req.pilot_seeds);
-    let policy = req.assistant == AssistantChoice::Policy;
     let name = choice_name(req.assistant);
-    let resolved = resolve(
-        req.target.as_deref(),
-        policy,
-        name,
-        req.checkpoint,
-        req.config.as_deref(),
-        &req.overrides,
-    )?;
+    let resolved = &req.resolved;
     let out = req.out.clone().unwrap_or(resolved.default_out.clone());
     std::fs::create_dir_all(&out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
     let mut env = resolved.env.clone();
@@ -263,26 +128,23 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
 /// Flies the `--against` assistant on the same env, pilots and seeds and pairs it with the
 /// evaluated one.
 fn fly_against(
-    against: &Target,
+    against: &AgainstTarget,
     env: &EnvConfig,
     protocol: &Protocol,
     first: &crate::evaluation::Evaluation,
 ) -> anyhow::Result<Against> {
-    let (name, target, resolved) = match against {
-        Target::Reference(r) => (r.name(), None, None),
-        Target::Dir(dir) => {
-            let r = resolve(Some(dir), true, "policy", None, None, &[])?;
-            ("policy", Some(dir.display().to_string()), Some(r))
-        }
-    };
-    let mut policy = match &resolved {
-        Some(r) => r.assistants(env, seed_threads(protocol))?,
-        None => None,
+    let (name, target, mut policy) = match against {
+        AgainstTarget::Reference(r) => (r.name(), None, None),
+        AgainstTarget::Dir(dir, r) => (
+            "policy",
+            Some(dir.display().to_string()),
+            r.assistants(env, seed_threads(protocol))?,
+        ),
     };
     let flier = match (policy.as_mut(), against) {
         (Some(p), _) => Flier::Policy(p),
-        (None, Target::Reference(r)) => Flier::Reference(*r),
-        (None, Target::Dir(_)) => unreachable!("a directory resolves to a policy"),
+        (None, AgainstTarget::Reference(r)) => Flier::Reference(*r),
+        (None, AgainstTarget::Dir(..)) => unreachable!("a directory resolves to a policy"),
     };
     let total = protocol.episodes() as u64;
     let progress = std::sync::Mutex::new(crate::progress::Progress::new("against episodes", total));
