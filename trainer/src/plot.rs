@@ -180,11 +180,11 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
         .y_label_area_size(75)
         .build_cartesian_2d(x0..x1, y0..y1)?;
     let y_text = |v: &f64| num_text(if log { 10f64.powf(*v) } else { *v });
-    // Steps are whole: no more x ticks than steps.
+    // Steps are whole: no more x ticks than steps (none under bars, which carry labels).
     let x_ticks = ((x1 - x0).round() as usize + 1).clamp(2, 10);
     chart
         .configure_mesh()
-        .x_labels(x_ticks)
+        .x_labels(if p.stacks.is_empty() { x_ticks } else { 0 })
         .x_desc(p.x_label)
         .y_desc(p.y_label)
         .x_label_formatter(&|v| num_text(*v))
