@@ -4,7 +4,7 @@
 //! to fly and nothing else (the acting networks, the frozen encoder, the resolved training
 //! config), sealed by a manifest of CRCs that every reader verifies.
 
-use crate::checkpoint::{seal_dir, verify_dir};
+use crate::checkpoint::{rename_into_place, seal_dir, verify_dir};
 use crate::error::bad_input;
 use crate::evaluation::{
     EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, evaluate_with_progress,
@@ -125,17 +125,8 @@ impl AssistantDir {
             let _ = std::fs::remove_dir_all(&tmp);
             return Err(e);
         }
-        if root.exists() {
-            let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-            std::fs::rename(root, &old)
-                .with_context(|| format!("moving {} aside", root.display()))?;
-            std::fs::rename(&tmp, root)
-                .with_context(|| format!("renaming {} into {}", tmp.display(), root.display()))?;
-            let _ = std::fs::remove_dir_all(&old);
-        } else {
-            std::fs::rename(&tmp, root)
-                .with_context(|| format!("renaming {} into {}", tmp.display(), root.display()))?;
-        }
+        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+        rename_into_place(&tmp, root, &old)?;
         Ok(())
     }
 

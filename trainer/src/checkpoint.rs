@@ -166,6 +166,23 @@ pub fn verify_dir(dir: &Path) -> Result<Manifest, CheckpointError> {
     Ok(manifest)
 }
 
+/// Renames the complete directory `tmp` to `target`. An existing `target` is moved aside to
+/// `aside` first (so that the rename cannot fail on a non-empty directory) and removed after,
+/// so `target` always names either the old directory or the new one.
+pub fn rename_into_place(tmp: &Path, target: &Path, aside: &Path) -> Result<(), CheckpointError> {
+    if target.exists() {
+        io(std::fs::rename(target, aside), "moving aside", target)?;
+        io(std::fs::rename(tmp, target), "renaming into", target)?;
+        let _ = std::fs::remove_dir_all(aside);
+    } else {
+        io(std::fs::rename(tmp, target), "renaming into", target)?;
+    }
+    if let Some(parent) = target.parent() {
+        sync_dir(parent);
+    }
+    Ok(())
+}
+
 /// The manifest of `dir`.
 fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
     let bad = |why: String| CheckpointError::Manifest {
@@ -235,18 +252,10 @@ impl Store {
             return Err(e);
         }
         let target = self.dir(step);
-        if target.exists() {
-            // Move the old one aside first so that the rename cannot fail on a non-empty dir.
-            let old = self
-                .root
-                .join(format!(".old-{step}-{}", std::process::id()));
-            io(std::fs::rename(&target, &old), "moving aside", &target)?;
-            io(std::fs::rename(&tmp, &target), "renaming into", &target)?;
-            let _ = std::fs::remove_dir_all(&old);
-        } else {
-            io(std::fs::rename(&tmp, &target), "renaming into", &target)?;
-        }
-        sync_dir(&self.root);
+        let old = self
+            .root
+            .join(format!(".old-{step}-{}", std::process::id()));
+        rename_into_place(&tmp, &target, &old)?;
         Ok(target)
     }
 

@@ -206,15 +206,11 @@ pub fn evaluate_with_progress(
     flier: Flier<'_>,
 ) -> anyhow::Result<Evaluation> {
     let total = (flights(&flier) * protocol.episodes()) as u64;
-    let progress = std::sync::Mutex::new(crate::progress::Progress::new(label, total));
+    let progress = crate::progress::Shared::new(label, total);
     let e = evaluate(env, protocol, flier, None, |done, _| {
-        if let Ok(mut p) = progress.lock() {
-            p.set(done as u64)
-        }
+        progress.set(done as u64)
     })?;
-    if let Ok(p) = progress.into_inner() {
-        p.finish();
-    }
+    progress.finish();
     Ok(e)
 }
 
@@ -467,7 +463,7 @@ pub fn write_outputs(
     )?;
     log.finish()?;
     write_plot(&out.join("success.png"), &success_panels(e, summary, label))?;
-    write_plot(&out.join("lights.png"), &light_panels(&e.assisted, label))?;
+    write_plot(&out.join("lights.png"), &light_panels(&e.assisted))?;
     write_plot(&out.join("failures.png"), &failure_panels(summary))?;
     // Last: its presence marks a complete evaluation.
     write(
@@ -547,7 +543,7 @@ fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
 
 /// The assisted flight's lights against beta, per task kind: the share of steps with green
 /// and with red, green precision and recall, red precision.
-fn light_panels(r: &ValidationReport, label: &str) -> Vec<Panel> {
+fn light_panels(r: &ValidationReport) -> Vec<Panel> {
     let panel = |title: &'static str, k: TaskKind| {
         type Ratio = fn(&validation::LightCounts) -> Option<f32>;
         let series: [(&str, Ratio); 5] = [
@@ -577,7 +573,6 @@ fn light_panels(r: &ValidationReport, label: &str) -> Vec<Panel> {
             ..Panel::new(title, "beta (pilot skill)", "%", lines)
         }
     };
-    let _ = label;
     vec![
         panel("lights during landings (assisted)", TaskKind::Land),
         panel("lights during inspections (assisted)", TaskKind::Inspect),

@@ -151,15 +151,12 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
             (b, top.chain(bottom).collect())
         })
         .collect();
+    // Bars are 0.8 wide: room for half of one on either side.
     let (x0, x1) = if p.stacks.is_empty() {
         span(points().map(|q| q.0), 0.0)
     } else {
-        span(p.stacks.iter().map(|s| s.x), 0.0)
-    };
-    let (x0, x1) = if p.stacks.is_empty() {
-        (x0, x1)
-    } else {
-        (x0 - 0.6, x1 + 0.6)
+        let (lo, hi) = span(p.stacks.iter().map(|s| s.x), 0.0);
+        (lo - 0.6, hi + 0.6)
     };
     let (y0, y1) = p.y_range.unwrap_or_else(|| {
         let ys = lines.iter().flat_map(|l| l.1.iter().map(|q| q.1));

@@ -80,3 +80,24 @@ impl Progress {
         }
     }
 }
+
+/// A [`Progress`] that several threads advance (a flight's pilot seeds, both flights at once).
+pub struct Shared(std::sync::Mutex<Progress>);
+
+impl Shared {
+    pub fn new(label: &str, total: u64) -> Self {
+        Self(std::sync::Mutex::new(Progress::new(label, total)))
+    }
+
+    pub fn set(&self, done: u64) {
+        if let Ok(mut p) = self.0.lock() {
+            p.set(done)
+        }
+    }
+
+    pub fn finish(self) {
+        if let Ok(p) = self.0.into_inner() {
+            p.finish();
+        }
+    }
+}

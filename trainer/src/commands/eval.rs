@@ -147,15 +147,9 @@ fn fly_against(
         (None, AgainstTarget::Dir(..)) => unreachable!("a directory resolves to a policy"),
     };
     let total = protocol.episodes() as u64;
-    let progress = std::sync::Mutex::new(crate::progress::Progress::new("against episodes", total));
-    let flight = fly_with(env, protocol, flier, &|d| {
-        if let Ok(mut p) = progress.lock() {
-            p.set(d as u64)
-        }
-    })?;
-    if let Ok(p) = progress.into_inner() {
-        p.finish();
-    }
+    let progress = crate::progress::Shared::new("against episodes", total);
+    let flight = fly_with(env, protocol, flier, &|d| progress.set(d as u64))?;
+    progress.finish();
     Against::new(name, target, &first.assisted, &flight)
 }
 
