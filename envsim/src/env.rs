@@ -248,6 +248,34 @@ pub struct Ending {
     pub cut_off: Option<(TaskKind, FailureCause)>,
 }
 
+/// Whether a UAV at `pose` is within a `kind` task's success tolerance of its goal `g`: yaw
+/// within the threshold and, for an inspection, the goal's four corners in view (a capture
+/// now would succeed); for a landing, all four feet above the goal's top (a descent now would
+/// land on it).
+pub fn placed(
+    cfg: &EnvConfig,
+    rig: &CameraRig,
+    kind: TaskKind,
+    g: &Platform,
+    pose: &UavPose,
+) -> bool {
+    if wrap_angle(pose.yaw - g.yaw).abs() > cfg.yaw_threshold_deg.to_radians() {
+        return false;
+    }
+    match kind {
+        TaskKind::Inspect => rig.corners_visible(pose, g),
+        TaskKind::Land => {
+            let u = &cfg.uav;
+            [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+                .iter()
+                .all(|&(sx, sy)| {
+                    let foot = pose.to_env(Vec3::new(sx * u.leg_x_m, sy * u.leg_y_m, 0.0));
+                    g.contains_xy(Vec2::new(foot.x, foot.y), 0.0)
+                })
+        }
+    }
+}
+
 impl EnvState {
     /// A fresh episode. The UAV body itself is placed by the vector layer.
     pub fn new(cfg: &EnvConfig, spec: &EpisodeSpec, episode_rng: ChaCha8Rng) -> Self {
@@ -483,7 +511,7 @@ impl EnvState {
             self.pending_since = None;
         }
         let (placed, misdirected) = match (task, self.goal().copied()) {
-            (Some(t), Some(g)) => (self.placed(cfg, rig, t, &g, &pose), self.misdirected(t)),
+            (Some(t), Some(g)) => (placed(cfg, rig, t.kind, &g, &pose), self.misdirected(t)),
             _ => (false, false),
         };
         TaskEvents {
@@ -495,35 +523,6 @@ impl EnvState {
             pending_request_steps: self.pending_since.map(|since| step_now - 1 - since),
             placed,
             misdirected,
-        }
-    }
-
-    /// Whether the UAV at `pose` is within task `t`'s success tolerance of its goal `g`: yaw
-    /// within the threshold and, for an inspection, the goal's four corners in view (a capture
-    /// now would succeed); for a landing, all four feet above the goal's top (a descent now
-    /// would land on it).
-    pub fn placed(
-        &self,
-        cfg: &EnvConfig,
-        rig: &CameraRig,
-        t: Task,
-        g: &Platform,
-        pose: &UavPose,
-    ) -> bool {
-        if wrap_angle(pose.yaw - g.yaw).abs() > cfg.yaw_threshold_deg.to_radians() {
-            return false;
-        }
-        match t.kind {
-            TaskKind::Inspect => rig.corners_visible(pose, g),
-            TaskKind::Land => {
-                let u = &cfg.uav;
-                [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
-                    .iter()
-                    .all(|&(sx, sy)| {
-                        let foot = pose.to_env(Vec3::new(sx * u.leg_x_m, sy * u.leg_y_m, 0.0));
-                        g.contains_xy(Vec2::new(foot.x, foot.y), 0.0)
-                    })
-            }
         }
     }
 

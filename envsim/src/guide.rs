@@ -10,16 +10,22 @@
 //! Each step it chooses the command a perfectly informed pilot would give (fly over the goal
 //! and align with it; on a landing, descend once placed; on an inspection, hold the
 //! inspection height once the pilot inspects) and outputs the action that makes the
-//! half-and-half blend with the pilot's stick equal that command. It captures when the pilot
-//! requests a photo, or while a request is pending once the UAV is placed, or just before the
-//! pilot would give up; it shows no lights. Measured in validation, holding the descent until
-//! placed or showing green when placed adds nothing to this, and a learned assistant copes
-//! better with fewer discrete decisions.
+//! half-and-half blend with the pilot's stick equal that command. It serves a photo request
+//! at once where the capture succeeds, else once the UAV is placed, else just before the
+//! pilot would give up. It shows green while the UAV is placed for the task (a capture or a
+//! descent now would succeed, [`crate::env::placed`]) with margin, so that a pilot who needs
+//! green to progress does the essential action there, and the learned actor, whose prior it
+//! can be, learns when green pays. It shows no red: what red should say, that the pilot heads for
+//! another platform, depends on the pilot's goal estimate, which the critic's state does not
+//! hold.
 
 use crate::blend::Blend;
+use crate::camera::CameraRig;
 use crate::config::EnvConfig;
-use crate::math::{Vec2, Vec3};
+use crate::env::placed;
+use crate::math::{UavPose, Vec2, Vec3, wrap_angle};
 use crate::obs::{AssistantAction, CriticState, Objective, Observation, TaskKind};
+use crate::scene::Platform;
 use crate::validation::Assistant;
 
 /// Horizontal offset (m) and yaw error (degrees) within which the UAV counts as placed over
@@ -46,6 +52,9 @@ pub struct Guide {
     capture_deadline_s: f32,
     /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
     reach_m: f32,
+    /// What the success test needs (yaw threshold, legs, the camera rig), for green.
+    env: EnvConfig,
+    rig: CameraRig,
 }
 
 impl Guide {
@@ -62,6 +71,8 @@ impl Guide {
             inspect_height: p.inspect_height_m,
             capture_deadline_s: (timeout_s - 2.0 * cfg.step_dt_s).max(0.0),
             reach_m: f32::INFINITY,
+            env: cfg.clone(),
+            rig: CameraRig::new(&cfg.camera),
         }
     }
 
@@ -82,12 +93,13 @@ impl Guide {
     /// request (0 when none), the two things it reads.
     pub fn action_on(&self, c: &CriticState, pending_s: f32) -> AssistantAction {
         let pilot = c.pilot;
-        let no_lights = |velocity: Vec3, yaw_rate: f32, photo: bool| AssistantAction {
+        let switch = |on: bool| if on { 1.0 } else { -1.0 };
+        let act = |velocity: Vec3, yaw_rate: f32, photo: bool, green: bool| AssistantAction {
             velocity,
             yaw_rate,
-            photo: if photo { 1.0 } else { -1.0 },
+            photo: switch(photo),
             red: -1.0,
-            green: -1.0,
+            green: switch(green),
         };
         let clamp = |x: f32| x.clamp(-1.0, 1.0);
         // The action whose blend with the pilot's stick is the command `(v, w)`.
@@ -106,7 +118,7 @@ impl Guide {
         if c.goal_size.x <= 0.0 || dist > self.reach_m {
             // No task, or out of reach: repeat the pilot, photo request included.
             let (v, w) = blend_to(pilot.velocity, pilot.yaw_rate);
-            return no_lights(v, w, pilot.photo);
+            return act(v, w, pilot.photo, false);
         }
         let yaw_err = c.goal_relative_yaw;
         let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
@@ -128,12 +140,40 @@ impl Guide {
         let at_height = (height - self.inspect_height).abs() < HEIGHT_TOL_M;
         let steady = c.linear_velocity.length() < STEADY_MPS;
         let pending = pending_s > 0.0 || pilot.photo;
+        // A request is served at once where a capture succeeds, else once placed, at height and
+        // steady, else just before the pilot gives up.
+        let succeeds = self.placed(c);
         let photo = c.task == TaskKind::Inspect
             && pending
-            && (pilot.photo
-                || (placed && at_height && steady)
+            && ((succeeds && (pilot.photo || (placed && at_height && steady)))
                 || pending_s >= self.capture_deadline_s);
-        no_lights(va, wa, photo)
+        // Green says "do the essential action now". The pilot acts on it N steps later, so
+        // it shows only where the action will still succeed then: within the success
+        // tolerance, centred with margin (where the guide descends itself) and, on an
+        // inspection, holding still.
+        let green = succeeds && placed && (c.task == TaskKind::Land || steady);
+        act(va, wa, photo, green)
+    }
+
+    /// Whether the UAV is placed for its task ([`crate::env::placed`]), judged from the
+    /// critic's state: the goal platform rebuilt around the UAV from its relative pose.
+    pub fn placed(&self, c: &CriticState) -> bool {
+        if c.goal_size.x <= 0.0 {
+            return false;
+        }
+        let pose = UavPose {
+            position: c.position,
+            yaw: c.yaw,
+        };
+        let top = pose.to_env(c.goal_offset_body);
+        let goal = Platform {
+            center: Vec2::new(top.x, top.y),
+            yaw: wrap_angle(c.yaw + c.goal_relative_yaw),
+            width: c.goal_size.x,
+            length: c.goal_size.y,
+            height: top.z,
+        };
+        placed(&self.env, &self.rig, c.task, &goal, &pose)
     }
 }
 
@@ -173,6 +213,44 @@ mod tests {
     }
 
     #[test]
+    fn the_guide_shows_green_only_while_the_uav_is_placed() {
+        // Guided flights: on every step whose task goes on, the guide's placement test on the
+        // critic's state agrees with the env's success tolerance, and green shows only within
+        // it.
+        let cfg = EnvConfig {
+            num_envs: 4,
+            physics_shards: 1,
+            ..EnvConfig::default()
+        };
+        let guide = Guide::new(&cfg);
+        let mut env = crate::VecEnv::new(cfg, crate::AutoReset::SameStep).unwrap();
+        let mut obs = env.reset(11);
+        let (mut steps, mut placed, mut greens) = ([0usize; 2], [0usize; 2], [0usize; 2]);
+        for _ in 0..1500 {
+            let actions: Vec<_> = obs.iter().map(|o| guide.action(o)).collect();
+            let results = env.step(Some(&actions));
+            for r in &results {
+                let c = &r.obs.critic;
+                if r.info.task != Some(c.task) || r.info.outcome.is_some() || r.terminated {
+                    continue;
+                }
+                let k = (c.task == TaskKind::Land) as usize;
+                steps[k] += 1;
+                placed[k] += r.info.placed as usize;
+                assert_eq!(guide.placed(c), r.info.placed, "{c:?}");
+                let green = guide.action(&r.obs).green_on();
+                assert!(!green || r.info.placed);
+                greens[k] += green as usize;
+            }
+            obs = results.into_iter().map(|r| r.obs).collect();
+        }
+        assert!(
+            greens.iter().all(|&n| n > 0),
+            "{greens:?}, {placed:?} of {steps:?}"
+        );
+    }
+
+    #[test]
     fn the_blend_is_the_guides_command_when_in_range() {
         let cfg = EnvConfig::default();
         let guide = Guide::new(&cfg);
@@ -203,7 +281,7 @@ mod tests {
             "{v:?}"
         );
         assert_eq!(v.z, 0.0);
-        assert!(!a2.photo_on() && !a2.green_on());
+        assert!(!a2.photo_on());
         assert!(a.velocity.is_finite());
         // Out of reach it repeats the pilot, as the mirror does.
         c.pilot.velocity = Vec3::new(0.3, -0.2, 0.1);
