@@ -454,6 +454,44 @@ fn a_guided_run_resumes_as_if_it_had_run_at_once() {
 
 #[test]
 #[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
+fn a_privileged_perception_run_trains_resumes_and_flies_on_the_true_view() {
+    let privileged = ["perception.privileged=true"];
+    let dir = scratch("privileged");
+    let whole = run_ok(&smoke(&dir, &privileged));
+    assert_eq!(whole["epochs_collected"], 3);
+    // Other latents than the encoder's: other transitions, other parameters.
+    let (_, plain) = reference();
+    assert_ne!(whole["replay_crc32"], plain["replay_crc32"]);
+    assert_ne!(whole["parameters_crc32"], plain["parameters_crc32"]);
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("privileged = true"), "{cfg}");
+    // The run's evaluation flies it on the true view too, and deterministically so.
+    let eval = |name: &str| {
+        let out = scratch(name);
+        run_ok(
+            &[
+                "eval",
+                dir.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--beta-step",
+                "1",
+                "--json",
+            ]
+            .map(String::from),
+        )
+    };
+    let (a, b) = (eval("privileged-eval-a"), eval("privileged-eval-b"));
+    assert_eq!(a["landing_success"], b["landing_success"]);
+    assert_eq!(a["inspection_success"], b["inspection_success"]);
+    let extend = scratch("privileged-extend");
+    let two: Vec<&str> = privileged.iter().copied().chain(["run.epochs=2"]).collect();
+    run_ok(&smoke(&extend, &two));
+    assert_same_result(&resume_to_three_epochs(&extend), &whole);
+}
+
+#[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
     let (_, ref_json) = reference();
     let dir = scratch("extend");

@@ -18,7 +18,8 @@
 //! with the defaults).
 
 use crate::math::{UavPose, Vec3, rotate_z};
-use crate::scene::Platform;
+use crate::obs::LATENT_DIM;
+use crate::scene::{Platform, Scene};
 use serde::{Deserialize, Serialize};
 
 /// Camera rig settings (config section `[env.camera]`).
@@ -319,7 +320,39 @@ impl CameraRig {
         }
         pixels as f32 / (w * h) as f32
     }
+
+    /// What perfect perception of the combined view would report, in a latent's width: the
+    /// platforms whose top face shows in the view, nearest first (horizontally), up to
+    /// [`TRUE_VIEW_PLATFORMS`], each as [`TRUE_VIEW_SLOT`] values: 1 (present), the top centre
+    /// in the body frame (m), the sine and cosine of the platform's yaw relative to the UAV's
+    /// (the full yaw: the marker breaks the box's symmetry), width and length (m). Empty slots
+    /// are zeros. A diagnostic stand-in for the encoder's latent (`perception.privileged`):
+    /// it tells how well a policy could do if the perception were perfect.
+    pub fn true_view(&self, scene: &Scene, pose: &UavPose) -> [f32; LATENT_DIM] {
+        let mut seen: Vec<(f32, &Platform)> = scene
+            .platforms
+            .iter()
+            .filter(|p| self.platform_pixel_fraction(pose, p) > 0.0)
+            .map(|p| {
+                let b = pose.to_body(p.top_center());
+                (b.x * b.x + b.y * b.y, p)
+            })
+            .collect();
+        seen.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut out = [0.0; LATENT_DIM];
+        for (slot, (_, p)) in out.chunks_exact_mut(TRUE_VIEW_SLOT).zip(&seen) {
+            let b = pose.to_body(p.top_center());
+            let (s, c) = (p.yaw - pose.yaw).sin_cos();
+            slot.copy_from_slice(&[1.0, b.x, b.y, b.z, s, c, p.width, p.length]);
+        }
+        out
+    }
 }
+
+/// Platforms and values per platform of [`CameraRig::true_view`].
+pub const TRUE_VIEW_PLATFORMS: usize = 3;
+pub const TRUE_VIEW_SLOT: usize = 8;
+const _: () = assert!(TRUE_VIEW_PLATFORMS * TRUE_VIEW_SLOT == LATENT_DIM);
 
 #[cfg(test)]
 mod tests {
@@ -328,6 +361,40 @@ mod tests {
 
     fn rig() -> CameraRig {
         CameraRig::new(&CameraRigConfig::default())
+    }
+
+    #[test]
+    fn the_true_view_lists_the_platforms_in_view_nearest_first() {
+        let rig = rig();
+        let p = |x: f32, y: f32, yaw: f32| Platform {
+            center: Vec2::new(x, y),
+            yaw,
+            width: 0.5,
+            length: 0.4,
+            height: 0.3,
+        };
+        let scene = Scene {
+            arena: crate::scene::SceneConfig::default().arena(),
+            platforms: vec![p(0.6, 0.0, 0.5), p(0.1, 0.05, -1.0), p(5.0, 5.0, 0.0)],
+        };
+        let pose = UavPose {
+            position: Vec3::new(0.0, 0.0, 1.5),
+            yaw: 0.25,
+        };
+        let v = rig.true_view(&scene, &pose);
+        // The near platform first, the farther one second, the one out of view absent.
+        let b = pose.to_body(scene.platforms[1].top_center());
+        let (s, c) = (-1.0f32 - 0.25).sin_cos();
+        assert_eq!(&v[..8], &[1.0, b.x, b.y, b.z, s, c, 0.5, 0.4]);
+        assert_eq!(v[8], 1.0);
+        assert!((v[9] - pose.to_body(scene.platforms[0].top_center()).x).abs() < 1e-6);
+        assert!(v[16..].iter().all(|&x| x == 0.0));
+        // Nothing in view: all zeros.
+        let away = UavPose {
+            position: Vec3::new(-3.0, -3.0, 1.5),
+            yaw: 0.0,
+        };
+        assert!(rig.true_view(&scene, &away).iter().all(|&x| x == 0.0));
     }
 
     /// Counts pixel centres whose combined-view ray hits the top face, by brute force.

@@ -44,9 +44,18 @@ pub struct Acted {
     pub actions: Vec<f32>,
 }
 
+/// Where the latents come from.
+enum Sight {
+    /// The cameras rendered and encoded by the frozen encoder.
+    Cameras(Box<Renderer>),
+    /// Perfect perception of the rig's view in place of the latent
+    /// ([`envsim::camera::CameraRig::true_view`], `perception.privileged`): a diagnostic.
+    TrueView(envsim::camera::CameraRig),
+}
+
 /// The renderer, the frozen encoder and the sizes the policy loop needs.
 pub struct Acting {
-    renderer: Renderer,
+    sight: Sight,
     encoder: FrozenEncoder,
     scales: Scales,
     seq_len: usize,
@@ -55,8 +64,22 @@ pub struct Acting {
 
 impl Acting {
     pub fn new(renderer: Renderer, encoder: FrozenEncoder, scales: Scales, seq_len: usize) -> Self {
+        Self::with_sight(Sight::Cameras(Box::new(renderer)), encoder, scales, seq_len)
+    }
+
+    /// Acting on perfect perception of `rig`'s view instead of the encoded cameras.
+    pub fn privileged(
+        rig: envsim::camera::CameraRig,
+        encoder: FrozenEncoder,
+        scales: Scales,
+        seq_len: usize,
+    ) -> Self {
+        Self::with_sight(Sight::TrueView(rig), encoder, scales, seq_len)
+    }
+
+    fn with_sight(sight: Sight, encoder: FrozenEncoder, scales: Scales, seq_len: usize) -> Self {
         Self {
-            renderer,
+            sight,
             encoder,
             scales,
             seq_len,
@@ -73,19 +96,28 @@ impl Acting {
     pub fn act(&mut self, policy: &Policy, envs: &[EnvInput<'_>]) -> anyhow::Result<Acted> {
         let a = envs.len();
         let n = self.seq_len;
-        let views: Vec<EnvView> = envs
-            .iter()
-            .map(|e| EnvView {
-                scene: e.scene,
-                pose: e.obs.pose,
-                appearance_seed: e.appearance_seed,
-            })
-            .collect();
-        self.renderer
-            .render_cameras_into(&views, Fidelity::Low, &mut self.cams)
-            .context("rendering the policy loop's cameras")?;
         let mut latents = vec![[0.0; LATENT_DIM]; a];
-        self.encoder.encode_into(&self.cams, &mut latents)?;
+        match &mut self.sight {
+            Sight::Cameras(renderer) => {
+                let views: Vec<EnvView> = envs
+                    .iter()
+                    .map(|e| EnvView {
+                        scene: e.scene,
+                        pose: e.obs.pose,
+                        appearance_seed: e.appearance_seed,
+                    })
+                    .collect();
+                renderer
+                    .render_cameras_into(&views, Fidelity::Low, &mut self.cams)
+                    .context("rendering the policy loop's cameras")?;
+                self.encoder.encode_into(&self.cams, &mut latents)?;
+            }
+            Sight::TrueView(rig) => {
+                for (l, e) in latents.iter_mut().zip(envs) {
+                    *l = rig.true_view(e.scene, &e.obs.pose);
+                }
+            }
+        }
 
         let mut s_t = vec![0.0; a * n * LAG];
         let mut mask = vec![0.0; a * n];
@@ -136,12 +168,13 @@ pub fn push_lag(window: &mut Vec<f32>, lag: &[f32], n: usize) {
 
 /// The perception and acting for the cameras of `env`: the frozen encoder in `encoder_dir`
 /// (checked against the cameras; `origin` names the config they come from in errors), a
-/// renderer of the rig, and windows of `seq_len` lags.
+/// renderer of the rig (`None`: perfect perception of the rig's view instead, the
+/// `perception.privileged` diagnostic), and windows of `seq_len` lags.
 pub fn open_acting(
     encoder_dir: &Path,
     origin: &str,
     env: &envsim::EnvConfig,
-    renderer_cfg: &RendererConfig,
+    renderer_cfg: Option<&RendererConfig>,
     seq_len: usize,
 ) -> anyhow::Result<Acting> {
     let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;
@@ -149,14 +182,14 @@ pub fn open_acting(
         .map_err(|e| bad_input(format!("{}: {e:#}", encoder_dir.display())))?;
     check_encoder(env, &encoder, encoder_dir, origin)?;
     let rig = envsim::camera::CameraRig::new(&env.camera);
+    let scales = crate::records::Scales::from_env(env);
+    let Some(renderer_cfg) = renderer_cfg else {
+        tracing::info!("perception: privileged (the true view in place of the latent)");
+        return Ok(Acting::privileged(rig, encoder, scales, seq_len));
+    };
     let renderer = Renderer::new(renderer_cfg, &rig)?;
     tracing::info!("renderer: {}", renderer.adapter().name);
-    Ok(Acting::new(
-        renderer,
-        encoder,
-        crate::records::Scales::from_env(env),
-        seq_len,
-    ))
+    Ok(Acting::new(renderer, encoder, scales, seq_len))
 }
 
 /// The encoder in `encoder_dir` must see the cameras `env` describes and produce the env's

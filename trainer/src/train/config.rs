@@ -93,12 +93,20 @@ impl Default for RunConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct PerceptionLink {
     pub encoder: PathBuf,
+    /// A diagnostic, never a recipe: in place of the encoder's latent, the actor, critics and
+    /// Temporal-Encoder see what perfect perception would report
+    /// (`envsim::camera::CameraRig::true_view`: the platforms in view, their body-frame
+    /// position and full yaw), and nothing is rendered. It measures how much of an
+    /// assistant's shortfall is perception's.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub privileged: bool,
 }
 
 impl Default for PerceptionLink {
     fn default() -> Self {
         Self {
             encoder: PathBuf::from("assets/perception/encoder"),
+            privileged: false,
         }
     }
 }
@@ -295,7 +303,7 @@ impl TrainConfig {
             encoder_dir,
             &config_file.display().to_string(),
             &self.env,
-            &self.renderer,
+            (!self.perception.privileged).then_some(&self.renderer),
             self.learner.seq_len,
         )
     }
