@@ -573,6 +573,17 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
     assert_eq!(a["assisted"], again["assisted"]);
     let exported = scratch("assistant");
     run_ok(&["export", run, "--out", exported.to_str().unwrap(), "--json"].map(String::from));
+    // It says how it was trained, and from which code, not where it lay on one machine.
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(exported.join("assistant.json")).unwrap()).unwrap();
+    let with = &meta["trained_with"];
+    assert_eq!(with["config_file"], "configs/smoke.toml", "{meta}");
+    let commit = with["commit"].as_str().unwrap_or_default();
+    assert!(
+        commit.len() >= 40 && commit[..40].chars().all(|c| c.is_ascii_hexdigit()),
+        "{meta}"
+    );
+    assert!(meta.get("run_dir").is_none(), "{meta}");
     let out2 = scratch("eval-exported");
     let e = run_ok(
         &[

@@ -27,9 +27,22 @@ pub struct AssistantMeta {
     pub variant: String,
     /// Learner iterations behind the policy.
     pub iteration: u64,
-    /// Where it was exported from: the run directory and the checkpoint step.
-    pub run_dir: String,
+    /// The checkpoint step it was exported from.
     pub checkpoint: u64,
+    /// How the run was trained: the config file and `--set` overrides given to `trainer
+    /// train` (and to each `trainer resume`), and the commit of the source tree it was built
+    /// from. `config.toml` beside it holds the resolved config.
+    #[serde(default)]
+    pub trained_with: Option<TrainedWith>,
+}
+
+/// The invocation of the run an assistant comes from (`assistant.json`'s `trained_with`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainedWith {
+    pub config_file: Option<PathBuf>,
+    pub overrides: Vec<String>,
+    pub resume_overrides: Vec<String>,
+    pub commit: Option<String>,
 }
 
 /// An exported assistant: `assistant.json`, `config.toml` (the run's resolved config),

@@ -14,7 +14,7 @@
 //! `eval/beta`, `eval/band` and `eval/summary`), `success.png`, `lights.png`, `failures.png`
 //! and `summary.json` (the `--json` line).
 
-use crate::assistant::{AssistantDir, AssistantMeta, EvalTarget, checkpoint_policy};
+use crate::assistant::{AssistantDir, AssistantMeta, EvalTarget, TrainedWith, checkpoint_policy};
 use crate::error::bad_input;
 use crate::evaluation::{
     Against, EvalSummary, Flier, Pilots, Reference, evaluate_with_progress, fly_with, policy_label,
@@ -235,8 +235,13 @@ pub fn export(
     let meta = AssistantMeta {
         variant: cfg.learner.variant.name().to_string(),
         iteration,
-        run_dir: run_dir.display().to_string(),
         checkpoint: step,
+        trained_with: run.read_invocation().map(|i| TrainedWith {
+            config_file: i.config_file,
+            overrides: i.overrides,
+            resume_overrides: i.resume_overrides,
+            commit: i.commit,
+        }),
     };
     AssistantDir::new(out).write(&cfg, &policy, &encoder, &meta, force)?;
     let bytes: u64 = walk_size(out);

@@ -146,6 +146,7 @@ pub fn resume_locked(
             created_unix_s: 0,
             resume_overrides: Vec::new(),
             threads: 0,
+            commit: None,
         });
         inv.resume_overrides.extend(overrides.iter().cloned());
         run.write_invocation(&inv)?;

@@ -46,6 +46,33 @@ pub struct Invocation {
     /// resume with another count continues differently (validly, but not bit for bit).
     #[serde(default)]
     pub threads: usize,
+    /// The commit of the source tree this trainer was built from, when the run started
+    /// ([`source_commit`]; `None` where it is not a git checkout).
+    #[serde(default)]
+    pub commit: Option<String>,
+}
+
+/// `git describe`-like identity of the source tree the binary was built from: its `HEAD`
+/// commit, with `-dirty` when tracked files differ from it; `None` when the tree is gone or
+/// not a git checkout. Read when a run starts, so it names the code that trained it as long
+/// as the binary was built from the tree as it stands.
+pub fn source_commit() -> Option<String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent()?;
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(root)
+            .args(args)
+            .stderr(std::process::Stdio::null())
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let head = git(&["rev-parse", "HEAD"]).filter(|h| !h.is_empty())?;
+    let dirty =
+        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    Some(if dirty { format!("{head}-dirty") } else { head })
 }
 
 impl Invocation {
@@ -59,6 +86,7 @@ impl Invocation {
                 .map_or(0, |d| d.as_secs()),
             resume_overrides: Vec::new(),
             threads: rayon::current_num_threads(),
+            commit: source_commit(),
         }
     }
 }
