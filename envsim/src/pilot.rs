@@ -432,6 +432,14 @@ impl Pilot {
         };
         self.task = Some((kind, goal));
         self.phase = Phase::AlignYaw;
+        // Green answers the task it was shown for ("do the essential action now"): the next
+        // task starts without it, where the paper's M steps would carry it over and have the
+        // pilot request a photo or descend at the next task's start.
+        if self.light == LightState::Green {
+            self.light = LightState::NoLight;
+            self.off_streak = 0;
+        }
+        self.green_streak = 0;
     }
 
     /// The mission is over: hover.
@@ -798,6 +806,35 @@ mod tests {
         assert_eq!(p.light, LightState::Green);
         p.update_lights(&cfg, false, false);
         assert_eq!(p.light, LightState::NoLight);
+    }
+
+    #[test]
+    fn a_new_task_starts_without_the_last_tasks_green() {
+        let cfg = PilotConfig::default();
+        let goal = Platform {
+            center: Vec2::new(0.5, 0.5),
+            yaw: 0.0,
+            width: 0.5,
+            length: 0.5,
+            height: 0.3,
+        };
+        let mut p = pilot(FeedbackType::MayReact, 2, 6, 0.5);
+        p.begin_task(&cfg, TaskKind::Inspect, goal);
+        p.update_lights(&cfg, false, true);
+        p.update_lights(&cfg, false, true);
+        assert_eq!(p.light, LightState::Green);
+        p.begin_task(&cfg, TaskKind::Land, goal);
+        assert_eq!(p.light, LightState::NoLight);
+        // And a green streak begun in the last task does not count toward the next's.
+        p.update_lights(&cfg, false, true);
+        p.begin_task(&cfg, TaskKind::Inspect, goal);
+        p.update_lights(&cfg, false, true);
+        assert_eq!(p.light, LightState::NoLight);
+        // Red carries over: it is about where the pilot heads, not about one task.
+        p.update_lights(&cfg, true, false);
+        p.update_lights(&cfg, true, false);
+        p.begin_task(&cfg, TaskKind::Land, goal);
+        assert_eq!(p.light, LightState::Red);
     }
 
     #[test]
