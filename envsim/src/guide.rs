@@ -10,8 +10,8 @@
 //! Each step it chooses the command a perfectly informed pilot would give (fly over the goal
 //! and align with it; on a landing, descend once placed; on an inspection, hold the
 //! inspection height once the pilot inspects) and outputs the action that makes the
-//! half-and-half blend with the pilot's stick equal that command. It serves a photo request
-//! at once where the capture succeeds, else once the UAV is placed, else just before the
+//! half-and-half blend with the pilot's stick equal that command. It captures when the pilot
+//! requests a photo, or while a request is pending once the UAV is placed, or just before the
 //! pilot would give up. It shows green while the UAV is placed for the task (a capture or a
 //! descent now would succeed, [`crate::env::placed`]) with margin, so that a pilot who needs
 //! green to progress does the essential action there, and the learned actor, whose prior it
@@ -140,18 +140,16 @@ impl Guide {
         let at_height = (height - self.inspect_height).abs() < HEIGHT_TOL_M;
         let steady = c.linear_velocity.length() < STEADY_MPS;
         let pending = pending_s > 0.0 || pilot.photo;
-        // A request is served at once where a capture succeeds, else once placed, at height and
-        // steady, else just before the pilot gives up.
-        let succeeds = self.placed(c);
         let photo = c.task == TaskKind::Inspect
             && pending
-            && ((succeeds && (pilot.photo || (placed && at_height && steady)))
+            && (pilot.photo
+                || (placed && at_height && steady)
                 || pending_s >= self.capture_deadline_s);
         // Green says "do the essential action now". The pilot acts on it N steps later, so
         // it shows only where the action will still succeed then: within the success
         // tolerance, centred with margin (where the guide descends itself) and, on an
         // inspection, holding still.
-        let green = succeeds && placed && (c.task == TaskKind::Land || steady);
+        let green = self.placed(c) && placed && (c.task == TaskKind::Land || steady);
         act(va, wa, photo, green)
     }
 
