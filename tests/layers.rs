@@ -34,6 +34,7 @@ const TIERS: &[(&str, &[&str])] = &[
     ),
     ("contracts", &["config", "metrics", "records"]),
     ("policy runtime", &["runtime"]),
+    ("views of a flight", &["viz"]),
     ("evaluation", &["evaluation"]),
     ("training server", &["train"]),
     ("run readers", &["assistant", "curves"]),

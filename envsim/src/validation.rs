@@ -34,7 +34,7 @@
 //! A mean over no tasks is NaN (JSON: null); averages over betas skip NaNs.
 
 use crate::config::{ConfigError, EnvConfig};
-use crate::env::{FailureCause, TaskOutcome};
+use crate::env::{EnvState, FailureCause, StepInfo, TaskOutcome};
 use crate::episode::EpisodeSpec;
 use crate::obs::{AssistantAction, Observation, TaskKind};
 pub use crate::reference::{Mirror, Zero};
@@ -434,6 +434,37 @@ pub trait Assistant {
     fn begin_episode(&mut self, _slot: usize, _spec: &EpisodeSpec) {}
 }
 
+/// One episode of the protocol's work list: the beta (its index and value), the mission and
+/// the pilot seed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    pub beta_index: u32,
+    pub beta: f32,
+    pub mission: u32,
+    pub pilot_seed: u32,
+}
+
+/// Watches episodes of a flight of the protocol step by step (to record them) without
+/// changing anything of it. Shared by the threads of [`run_watched`], so `&self`.
+pub trait Watcher: Sync {
+    /// Whether to watch `episode`; the other calls come only for the episodes it watches.
+    fn watches(&self, episode: &Episode) -> bool;
+    /// `episode` starts in env `env` (its scene, mission and pilot) with the observation
+    /// `obs`.
+    fn begin(&self, episode: &Episode, env: &EnvState, obs: &Observation);
+    /// A step of `episode`: the env after it, the observation and extras of its result, the
+    /// assistant's action of the step (`None` unassisted) and whether the episode ended.
+    fn step(
+        &self,
+        episode: &Episode,
+        env: &EnvState,
+        obs: &Observation,
+        info: &StepInfo,
+        action: Option<&AssistantAction>,
+        ended: bool,
+    );
+}
+
 /// Runs the protocol on `cfg.num_envs` parallel envs (a finished episode frees its env for the
 /// next), with the given assistant or unassisted (`None`). Calls `progress(done, total)` after
 /// every finished episode.
@@ -449,7 +480,7 @@ pub fn run(
     for k in 0..protocol.pilot_seeds.max(1) {
         let before = parts.len() * protocol.betas.len() * EpisodeSpec::validation_count();
         let a = assistant.as_deref_mut();
-        parts.push(run_seed(cfg, protocol, k, a, &mut |d| {
+        parts.push(run_seed(cfg, protocol, k, a, None, &mut |d| {
             progress(before + d, total)
         })?);
     }
@@ -463,6 +494,17 @@ pub fn run_parallel(
     cfg: &EnvConfig,
     protocol: &Protocol,
     assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<ValidationReport, ConfigError> {
+    run_watched(cfg, protocol, assistants, None, progress)
+}
+
+/// [`run_parallel`] with `watcher` shown the episodes it watches; the report is the same.
+pub fn run_watched(
+    cfg: &EnvConfig,
+    protocol: &Protocol,
+    assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    watcher: Option<&dyn Watcher>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<ValidationReport, ConfigError> {
     let seeds = protocol.pilot_seeds.max(1);
@@ -480,7 +522,7 @@ pub fn run_parallel(
                     for k in (j as u32..seeds).step_by(n as usize) {
                         let mut last = 0;
                         let assistant = a.as_mut().map(|a| &mut **a as &mut dyn Assistant);
-                        let part = run_seed(cfg, protocol, k, assistant, &mut |d| {
+                        let part = run_seed(cfg, protocol, k, assistant, watcher, &mut |d| {
                             let new = d - last;
                             last = d;
                             let all = done.fetch_add(new, std::sync::atomic::Ordering::Relaxed);
@@ -548,6 +590,7 @@ fn run_seed<'a>(
     protocol: &Protocol,
     k: u32,
     mut assistant: Option<&mut (dyn Assistant + 'a)>,
+    watcher: Option<&dyn Watcher>,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Part, ConfigError> {
     let betas = &protocol.betas;
@@ -568,6 +611,22 @@ fn run_seed<'a>(
         })
         .collect();
     let mut slot_work: Vec<Option<(usize, usize, u32)>> = vec![None; cfg.num_envs];
+    let episode = |(beta, mission, pilot): (usize, usize, u32)| Episode {
+        beta_index: beta as u32,
+        beta: betas[beta],
+        mission: mission as u32,
+        pilot_seed: pilot,
+    };
+    // Each slot's episode while a watcher watches it.
+    let mut watched: Vec<Option<Episode>> = vec![None; cfg.num_envs];
+    let watch_start = |env: &VecEnv, slot: usize, item, obs: &Observation| {
+        let w = watcher?;
+        let e = episode(item);
+        w.watches(&e).then(|| {
+            w.begin(&e, env.env(slot), obs);
+            e
+        })
+    };
     // Each slot's first task record and the tasks of its episode that have ended.
     let mut slot_tasks: Vec<(usize, usize, usize)> = vec![(0, 0, 0); cfg.num_envs];
     let mut tasks: Vec<TaskRecord> = Vec::new();
@@ -614,6 +673,7 @@ fn run_seed<'a>(
             &mut assistant,
         );
         slot_work[slot] = Some(work[next]);
+        watched[slot] = watch_start(&env, slot, work[next], &obs[slot]);
         next += 1;
     }
     while finished < work.len() {
@@ -626,6 +686,11 @@ fn run_seed<'a>(
             };
             if r.info.inactive {
                 continue;
+            }
+            if let (Some(w), Some(e)) = (watcher, &watched[slot]) {
+                let a = actions.as_ref().map(|a| &a[slot]);
+                let ended = r.terminated || r.truncated;
+                w.step(e, env.env(slot), &obs[slot], &r.info, a, ended);
             }
             steps += 1;
             let b = &mut per_beta[item.0];
@@ -677,7 +742,10 @@ fn run_seed<'a>(
                         &mut assistant,
                     );
                     slot_work[slot] = Some(work[next]);
+                    watched[slot] = watch_start(&env, slot, work[next], &obs[slot]);
                     next += 1;
+                } else {
+                    watched[slot] = None;
                 }
             }
         }

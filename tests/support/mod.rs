@@ -152,6 +152,11 @@ impl Watched {
         );
     }
 
+    /// The stderr read so far.
+    pub fn stderr_text(&self) -> String {
+        self.stderr.lock().unwrap().clone()
+    }
+
     /// Waits for the exit; the output with all of stderr.
     pub fn finish(self) -> Output {
         let mut out = self.child.wait_with_output().unwrap();

@@ -110,6 +110,13 @@ pub struct TrainArgs {
     /// Run directory (default: `runs/<config file stem>`); must not hold a run already.
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
+    /// Serve a live view of one training env for Foxglove (open a Foxglove WebSocket
+    /// connection to ws://ADDR; docs/foxglove/layout.json): the topics of `trainer eval
+    /// --record`, at most 10 frames a second while a client is connected. Loopback by default;
+    /// it never blocks the run and changes nothing of what is trained.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = crate::viz::live::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -214,6 +221,13 @@ pub struct EvalArgs {
     /// difference with McNemar's exact test.
     #[arg(long, value_name = "TARGET")]
     pub against: Option<String>,
+    /// Record flights for Foxglove into OUT/recordings/: `N` records the first N missions of
+    /// every beta flown by the first pilot, `all` every episode. Per episode: an MCAP of the
+    /// assisted flight and one of the pilot alone (the arena in 3D, transforms, both cameras,
+    /// the assistant's latent, per-step plots, events; open with docs/foxglove/layout.json), a
+    /// top-down PNG of both flights and a GIF of the assisted one. The figures do not change.
+    #[arg(long, value_name = "N|all", value_parser = crate::viz::record::Selection::parse)]
+    pub record: Option<crate::viz::record::Selection>,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -482,7 +496,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .resolve(crate::train::config::TrainConfig::validate)?;
             let file = a.config.config.as_deref();
             let (overrides, dir) = (&a.config.overrides, a.run_dir.as_deref());
-            commands::train::train(cfg, file, overrides, dir, a.json.json)
+            commands::train::train(cfg, file, overrides, dir, a.live, a.json.json)
         }
         Command::Resume(a) => {
             let run = RunDir::existing(a.run_dir)?;
@@ -552,6 +566,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 lights_hidden: a.lights == Some(LightsArg::Hidden),
                 pilot_seeds: a.pilot_seeds,
                 against,
+                record: a.record,
                 json: a.json.json,
             })
         }

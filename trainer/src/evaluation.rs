@@ -23,7 +23,8 @@ use envsim::EnvConfig;
 use envsim::env::FailureCause;
 use envsim::obs::TaskKind;
 pub use envsim::reference::Reference;
-use envsim::validation::{self, Assistant, Protocol, ValidationReport};
+use crate::viz::record::Recorder;
+use envsim::validation::{self, Assistant, Protocol, ValidationReport, Watcher};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -91,11 +92,13 @@ fn fly(
     env: &EnvConfig,
     protocol: &Protocol,
     assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    watcher: Option<&dyn Watcher>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
     let start = Instant::now();
-    let report = validation::run_parallel(env, protocol, assistants, &|done, _| progress(done))
-        .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
+    let report =
+        validation::run_watched(env, protocol, assistants, watcher, &|done, _| progress(done))
+            .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
     Ok(Flight {
         report,
         seconds: start.elapsed().as_secs_f64(),
@@ -109,13 +112,24 @@ pub fn fly_with(
     flier: Flier<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
+    fly_watched(env, protocol, flier, None, progress)
+}
+
+/// [`fly_with`], `watcher` watching its episodes.
+fn fly_watched(
+    env: &EnvConfig,
+    protocol: &Protocol,
+    flier: Flier<'_>,
+    watcher: Option<&dyn Watcher>,
+    progress: &(dyn Fn(usize) + Sync),
+) -> anyhow::Result<Flight> {
     match flier {
         Flier::Policy(ps) => {
             let assistants = ps
                 .iter_mut()
                 .map(|p| Some(p as &mut (dyn Assistant + Send)))
                 .collect();
-            let flown = fly(env, protocol, assistants, progress)?;
+            let flown = fly(env, protocol, assistants, watcher, progress)?;
             if let Some(e) = ps.iter_mut().find_map(|p| p.take_error()) {
                 return Err(e.context("the assistant failed during the validation protocol"));
             }
@@ -130,9 +144,9 @@ pub fn fly_with(
                         .map(|a| a.as_mut() as &mut (dyn Assistant + Send))
                 })
                 .collect();
-            fly(env, protocol, assistants, progress)
+            fly(env, protocol, assistants, watcher, progress)
         }
-        Flier::Other(a) => fly(env, protocol, vec![Some(a)], progress),
+        Flier::Other(a) => fly(env, protocol, vec![Some(a)], watcher, progress),
     }
 }
 
@@ -147,6 +161,25 @@ pub fn evaluate(
     alone: Option<&Flight>,
     progress: impl Fn(usize, usize) + Sync,
 ) -> anyhow::Result<Evaluation> {
+    evaluate_recorded(env, protocol, flier, alone, None, progress)
+}
+
+/// [`evaluate`] with `recorder` recording its episodes of both flights (the figures are the
+/// same).
+pub fn evaluate_recorded(
+    env: &EnvConfig,
+    protocol: &Protocol,
+    flier: Flier<'_>,
+    alone: Option<&Flight>,
+    recorder: Option<&Recorder>,
+    progress: impl Fn(usize, usize) + Sync,
+) -> anyhow::Result<Evaluation> {
+    let (watch_assisted, watch_alone) = (
+        recorder.map(|r| r.watch(true)),
+        recorder.map(|r| r.watch(false)),
+    );
+    let watches_assisted = watch_assisted.as_ref().map(|w| w as &dyn Watcher);
+    let watches_alone = watch_alone.as_ref().map(|w| w as &dyn Watcher);
     let episodes = protocol.episodes();
     let none = matches!(flier, Flier::Reference(Reference::None));
     let flights = if alone.is_some() {
@@ -167,7 +200,7 @@ pub fn evaluate(
             Some(_) => None,
             None => Some(scope.spawn(|| {
                 let alone = (0..seed_threads(protocol)).map(|_| None).collect();
-                fly(env, protocol, alone, &|d| {
+                fly(env, protocol, alone, watches_alone, &|d| {
                     done_alone.store(d, Ordering::Relaxed);
                     tick()
                 })
@@ -176,7 +209,7 @@ pub fn evaluate(
         let assisted = if none {
             None
         } else {
-            Some(fly_with(env, protocol, flier, &|d| {
+            Some(fly_watched(env, protocol, flier, watches_assisted, &|d| {
                 done_assisted.store(d, Ordering::Relaxed);
                 tick()
             }))
@@ -205,9 +238,20 @@ pub fn evaluate_with_progress(
     protocol: &Protocol,
     flier: Flier<'_>,
 ) -> anyhow::Result<Evaluation> {
+    record_with_progress(label, env, protocol, flier, None)
+}
+
+/// [`evaluate_with_progress`] with `recorder` recording its episodes of both flights.
+pub fn record_with_progress(
+    label: &str,
+    env: &EnvConfig,
+    protocol: &Protocol,
+    flier: Flier<'_>,
+    recorder: Option<&Recorder>,
+) -> anyhow::Result<Evaluation> {
     let total = (flights(&flier) * protocol.episodes()) as u64;
     let progress = crate::progress::Shared::new(label, total);
-    let e = evaluate(env, protocol, flier, None, |done, _| {
+    let e = evaluate_recorded(env, protocol, flier, None, recorder, |done, _| {
         progress.set(done as u64)
     })?;
     progress.finish();
@@ -361,6 +405,9 @@ pub struct EvalSummary {
     pub bands: Vec<BandFigures>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub against: Option<Against>,
+    /// The recorded flights' files (`trainer eval --record`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recordings: Vec<String>,
 }
 
 impl EvalSummary {
@@ -410,6 +457,7 @@ impl EvalSummary {
             unassisted,
             bands,
             against: None,
+            recordings: Vec::new(),
         }
     }
 

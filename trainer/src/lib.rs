@@ -8,11 +8,11 @@
 //!   CM-SVAE, its dataset, the frozen encoder, a perception run);
 //! - the application: [`error`], [`output`], [`logging`], [`plot`] and the evaluation
 //!   [`protocol`]; [`config`], [`metrics`] and [`records`]; the policy runtime [`runtime`];
-//!   [`evaluation`]; the training server [`train`]; the readers of runs, [`assistant`] and
+//!   the views of a flight [`viz`] (recordings, the live view, pictures); [`evaluation`]; the training server [`train`]; the readers of runs, [`assistant`] and
 //!   [`curves`]; [`sweep`]; [`compare`];
 //! - the commands ([`commands`]), and the CLI layer ([`cli`]) that alone knows clap.
 //!
-//! Only this crate knows burn.
+//! Only this crate knows burn and Foxglove.
 
 pub mod assistant;
 pub mod checkpoint;
@@ -39,3 +39,4 @@ pub mod runtime;
 pub mod stats;
 pub mod sweep;
 pub mod train;
+pub mod viz;

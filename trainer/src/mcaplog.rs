@@ -50,7 +50,7 @@ pub struct Logger {
 }
 
 /// A JSON Schema for values shaped like `v` (object properties typed from `v`).
-fn schema_of(v: &serde_json::Value) -> serde_json::Value {
+pub fn schema_of(v: &serde_json::Value) -> serde_json::Value {
     use serde_json::{Value, json};
     match v {
         Value::Object(m) => {

@@ -257,7 +257,7 @@ pub fn write_plot(path: &Path, panels: &[Panel]) -> anyhow::Result<()> {
 
 /// Registers the plots' `sans-serif` font once: `$WINGMAN_REPORT_FONT` or the first of
 /// [`FONT_PATHS`] that loads.
-fn register_font() -> anyhow::Result<()> {
+pub fn register_font() -> anyhow::Result<()> {
     static FONT: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
     let found = FONT.get_or_init(|| {
         let from_env = std::env::var_os(FONT_ENV).map(PathBuf::from);

@@ -68,6 +68,12 @@ impl Acting {
         self.seq_len
     }
 
+    /// The cameras of the last [`Acting::act`], image `2 * row + side` (side 0 left, 1 right)
+    /// for its env `row`.
+    pub fn cameras(&self) -> &ImageBatch {
+        &self.cams
+    }
+
     /// One step of perception and acting for `envs`. Changes nothing but scratch buffers: the
     /// caller appends each record's lag to its window ([`push_lag`]) once the step is taken.
     pub fn act(&mut self, policy: &Policy, envs: &[EnvInput<'_>]) -> anyhow::Result<Acted> {

@@ -12,14 +12,16 @@
 //! `runs/eval/<name>-<assistant>/`): `assisted.csv` and `unassisted.csv` (one row per beta, the
 //! format of `trainer baseline --out`), `bands.csv`, `failures.csv`, `eval.mcap` (topics
 //! `eval/beta`, `eval/band` and `eval/summary`), `success.png`, `lights.png`, `failures.png`
-//! and `summary.json` (the `--json` line).
+//! and `summary.json` (the `--json` line); with `--record`, `recordings/` (see
+//! [`crate::viz::record`]).
 
 use crate::assistant::{AssistantDir, AssistantMeta, EvalTarget, checkpoint_policy};
 use crate::error::bad_input;
 use crate::evaluation::{
-    Against, EvalSummary, Flier, Pilots, Reference, evaluate_with_progress, fly_with, policy_label,
+    Against, EvalSummary, Flier, Pilots, Reference, fly_with, policy_label, record_with_progress,
     seed_threads, write_outputs,
 };
+use crate::viz::record::{Eyes, RECORDINGS_DIR, Recorder, Selection};
 use crate::protocol;
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
@@ -54,6 +56,8 @@ pub struct EvalRequest {
     /// A second assistant flown on the same pilots: a resolved directory (with its path) or a
     /// reference.
     pub against: Option<AgainstTarget>,
+    /// Episodes recorded for Foxglove (`--record`).
+    pub record: Option<Selection>,
     pub json: bool,
 }
 
@@ -110,10 +114,17 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         pilots.feedback,
         pilots.lights
     );
-    let evaluation = evaluate_with_progress("eval episodes", &env, &protocol, flier)?;
+    let recorder = match req.record {
+        Some(selection) => Some(recorder(resolved, &env, selection, &protocol, &out)?),
+        None => None,
+    };
+    let evaluation =
+        record_with_progress("eval episodes", &env, &protocol, flier, recorder.as_ref())?;
+    let recordings = recorder.map(|r| r.finish()).transpose()?;
     let target = req.target.as_ref().map(|p| p.display().to_string());
     let origin = resolved.trained.as_ref().map(|t| &t.origin);
     let mut summary = EvalSummary::new(name, target, origin, &protocol, pilots, &evaluation, &out);
+    summary.recordings = recordings.map_or_else(Vec::new, |r| r.files);
     if let Some(against) = &req.against {
         summary.against = Some(fly_against(against, &env, &protocol, &evaluation)?);
     }
@@ -123,6 +134,37 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         crate::output::print_json_line(&summary)?;
     }
     Ok(())
+}
+
+/// The recorder of `selection` into `out/recordings/`, seeing with the target's renderer and,
+/// for a trained policy, its encoder.
+fn recorder(
+    resolved: &EvalTarget,
+    env: &EnvConfig,
+    selection: Selection,
+    protocol: &Protocol,
+    out: &Path,
+) -> anyhow::Result<Recorder> {
+    let renderer = resolved
+        .cfg
+        .as_ref()
+        .map_or_else(Default::default, |(c, _)| c.renderer.clone());
+    let origin = resolved
+        .cfg
+        .as_ref()
+        .map(|(_, f)| f.display().to_string())
+        .unwrap_or_default();
+    let encoder = resolved
+        .trained
+        .as_ref()
+        .map(|t| (t.encoder.as_path(), origin.as_str()));
+    let eyes = Eyes::open(env, &renderer, encoder)?;
+    tracing::info!(
+        "recording {} episodes of each flight into {}",
+        selection.count(protocol),
+        out.join(RECORDINGS_DIR).display()
+    );
+    Recorder::new(env, selection, &out.join(RECORDINGS_DIR), eyes)
 }
 
 /// Flies the `--against` assistant on the same env, pilots and seeds and pairs it with the

@@ -8,16 +8,19 @@ use crate::train::summary::Summary;
 use std::path::Path;
 
 /// `trainer train`: a new run. `cfg` was resolved from `config_file` (if any) and `overrides`,
-/// which the run directory records; `run_dir` defaults to `runs/<config file stem>`.
+/// which the run directory records; `run_dir` defaults to `runs/<config file stem>`; `live`
+/// serves the live view of one training env there.
 pub fn train(
     cfg: TrainConfig,
     config_file: Option<&Path>,
     overrides: &[String],
     run_dir: Option<&Path>,
+    live: Option<std::net::SocketAddr>,
     json: bool,
 ) -> anyhow::Result<()> {
     let run = run_dir.map_or_else(|| RunDir::default_for(config_file), RunDir::new);
-    let summary = crate::train::start(&run, cfg, &Invocation::new(config_file, overrides))?;
+    let invocation = Invocation::new(config_file, overrides);
+    let summary = crate::train::start_live(&run, cfg, &invocation, live)?;
     report(&summary, json)
 }
 

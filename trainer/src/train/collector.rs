@@ -118,6 +118,8 @@ pub struct Collector {
     guide: envsim::guide::Guide,
     seed: u64,
     pub state: CollectorState,
+    /// The live view of one env (`trainer train --live`): it only reads.
+    live: Option<crate::viz::live::Live>,
 }
 
 /// Seed of epoch `epoch`'s episodes and pilots, and of its exploration noise.
@@ -145,6 +147,7 @@ impl Collector {
             ou_cfg,
             guide,
             seed,
+            live: None,
             state: CollectorState {
                 epoch,
                 obs: Vec::new(),
@@ -184,6 +187,11 @@ impl Collector {
 
     pub fn num_envs(&self) -> usize {
         self.vec.num_envs()
+    }
+
+    /// Shows every step of the live view's env to it from now on.
+    pub fn serve_live(&mut self, live: crate::viz::live::Live) {
+        self.live = Some(live);
     }
 
     /// The most transitions an epoch can give (every env runs to the episode limit).
@@ -270,6 +278,26 @@ impl Collector {
         }
 
         let results = self.vec.step(Some(&actions));
+        if let Some(live) = &mut self.live
+            && let Some(row) = active.iter().position(|&i| i == live.index)
+        {
+            let i = live.index;
+            let r = &results[i];
+            let shown = live.step(&crate::viz::live::LiveStep {
+                env: self.vec.env(i),
+                obs: &r.obs,
+                info: &r.info,
+                action: &actions[i],
+                cameras: (self.acting.cameras(), row),
+                latent: &latents[row],
+                first: s.episode_step[i] == 0,
+                ended: r.terminated || r.truncated,
+            });
+            if let Err(e) = shown {
+                tracing::warn!("the live view stopped: {e:#}");
+                self.live = None;
+            }
+        }
         for (row, &i) in active.iter().enumerate() {
             let res = &results[i];
             let r = &records[row];

@@ -56,7 +56,18 @@ use anyhow::Context;
 /// A new run in `run` (which must not hold one), configured by `cfg` as `invocation` records,
 /// trained to its end or until stopped.
 pub fn start(run: &RunDir, cfg: TrainConfig, invocation: &Invocation) -> anyhow::Result<Summary> {
-    begin(run, None, cfg, invocation)
+    begin(run, None, cfg, invocation, None)
+}
+
+/// [`start`] serving the live view of one training env on `live` (`trainer train --live`);
+/// what is trained is the same.
+pub fn start_live(
+    run: &RunDir,
+    cfg: TrainConfig,
+    invocation: &Invocation,
+    live: Option<std::net::SocketAddr>,
+) -> anyhow::Result<Summary> {
+    begin(run, None, cfg, invocation, live)
 }
 
 /// [`start`] in an existing directory whose lock the caller holds.
@@ -66,7 +77,7 @@ pub fn start_locked(
     cfg: TrainConfig,
     invocation: &Invocation,
 ) -> anyhow::Result<Summary> {
-    begin(run, Some(lock), cfg, invocation)
+    begin(run, Some(lock), cfg, invocation, None)
 }
 
 fn begin(
@@ -74,6 +85,7 @@ fn begin(
     lock: Option<RunLock>,
     cfg: TrainConfig,
     invocation: &Invocation,
+    live: Option<std::net::SocketAddr>,
 ) -> anyhow::Result<Summary> {
     let origin = invocation
         .config_file
@@ -110,6 +122,19 @@ fn begin(
     // The config goes last: its presence marks a complete run directory.
     run.write_config(&cfg)?;
     tracing::info!("new run in {}", root.display());
+    // The live view's address is checked before anything is created.
+    let live = match live {
+        Some(addr) => {
+            let shown = cfg.exploration.guide_envs.min(cfg.env.num_envs.max(1) - 1);
+            let view = crate::viz::live::Live::start(addr, &cfg.env, shown)?;
+            tracing::info!(
+                "live view of env {shown} on ws://{} (Foxglove: open a connection, Foxglove WebSocket)",
+                view.addr()
+            );
+            Some(view)
+        }
+        None => None,
+    };
     let segment = match Segment::open(run, lock, cfg) {
         Ok(segment) => segment,
         Err(e) => {
@@ -122,6 +147,10 @@ fn begin(
             return Err(e);
         }
     };
+    let mut segment = segment;
+    if let Some(view) = live {
+        segment.serve_live(view);
+    }
     segment.run_to_end()
 }
 

@@ -136,6 +136,12 @@ impl UpdateWindow {
 }
 
 impl Segment {
+    /// Serves the live view of one of the collector's envs (`trainer train --live`).
+    pub fn serve_live(&mut self, live: crate::viz::live::Live) {
+        let (_, mut collector) = self.collection.at_rest();
+        collector.serve_live(live);
+    }
+
     /// Builds every part from the run's config (a fresh state) and opens a new log segment.
     pub fn open(run: &RunDir, lock: RunLock, cfg: TrainConfig) -> anyhow::Result<Self> {
         let device =
