@@ -459,7 +459,11 @@ fn the_layout_shows_only_what_recordings_hold() {
         match v {
             serde_json::Value::String(s) => out.push(s),
             serde_json::Value::Array(a) => a.iter().for_each(|x| strings(x, out)),
-            serde_json::Value::Object(o) => o.values().for_each(|x| strings(x, out)),
+            serde_json::Value::Object(o) => {
+                // Topics are keys of the 3D panel's settings.
+                out.extend(o.keys().map(String::as_str));
+                o.values().for_each(|x| strings(x, out));
+            }
             _ => {}
         }
     }

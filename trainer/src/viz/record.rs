@@ -343,6 +343,7 @@ impl Recorder {
         }
         let flown = self.flown.into_inner().expect("recorder lock");
         let mut files = self.files.into_inner().expect("recorder lock");
+        files.sort();
         let stems: Vec<&String> = {
             let mut s: Vec<&String> = flown.keys().map(|(s, _)| s).collect();
             s.dedup();
