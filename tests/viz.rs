@@ -296,7 +296,7 @@ impl Client {
             stream,
             "GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
-             Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n"
+             Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
         )
         .unwrap();
         let mut head = Vec::new();
@@ -307,7 +307,7 @@ impl Client {
         }
         let head = String::from_utf8_lossy(&head).to_lowercase();
         assert!(head.starts_with("http/1.1 101"), "{head}");
-        assert!(head.contains("sec-websocket-protocol: foxglove.websocket.v1"), "{head}");
+        assert!(head.contains("sec-websocket-protocol: foxglove.sdk.v1"), "{head}");
         Self { stream }
     }
 
