@@ -109,7 +109,11 @@ fn recorded_flights_read_back_and_change_no_figure() {
     };
     let recorded = eval("recorded", true);
     let plain = eval("plain", false);
-    assert_eq!(figures(recorded.clone()), figures(plain), "--record changed a figure");
+    assert_eq!(
+        figures(recorded.clone()),
+        figures(plain),
+        "--record changed a figure"
+    );
 
     let rec = dir.join("recorded/recordings");
     let mut names: Vec<String> = std::fs::read_dir(&rec)
@@ -133,7 +137,9 @@ fn recorded_flights_read_back_and_change_no_figure() {
     assert_eq!(listed.len(), want.len(), "{recorded}");
     let gif = std::fs::metadata(rec.join("beta-0.50-mission-0-assisted.gif")).unwrap();
     assert!(gif.len() < 5_000_000, "GIF of {} bytes", gif.len());
-    assert!(std::fs::read(rec.join("beta-0.50-mission-0.png")).unwrap()[..8] == *b"\x89PNG\r\n\x1a\n");
+    assert!(
+        std::fs::read(rec.join("beta-0.50-mission-0.png")).unwrap()[..8] == *b"\x89PNG\r\n\x1a\n"
+    );
 
     // The same episode flown again in this process, with the same assistant.
     let episode = Episode {
@@ -156,8 +162,14 @@ fn recorded_flights_read_back_and_change_no_figure() {
         .iter_mut()
         .map(|p| Some(p as &mut (dyn envsim::validation::Assistant + Send)))
         .collect();
-    envsim::validation::run_watched(&target.env, &protocol, assistants, Some(rec_watcher), &|_, _| {})
-        .unwrap();
+    envsim::validation::run_watched(
+        &target.env,
+        &protocol,
+        assistants,
+        Some(rec_watcher),
+        &|_, _| {},
+    )
+    .unwrap();
     let (final_pose, steps) = watcher.last.lock().unwrap().unwrap();
 
     let messages = read_mcap(&rec.join("beta-0.50-mission-0-assisted.mcap"));
@@ -199,7 +211,10 @@ fn recorded_flights_read_back_and_change_no_figure() {
         .unwrap();
     let plot: serde_json::Value = serde_json::from_slice(&last_plot.data).unwrap();
     assert_eq!(plot["step"], steps);
-    assert!(plot["assistant"].is_object() && plot["costs"].is_object(), "{plot}");
+    assert!(
+        plot["assistant"].is_object() && plot["costs"].is_object(),
+        "{plot}"
+    );
 
     // The last transform world -> uav is the final pose (protobuf read by hand: translation
     // and rotation of the first FrameTransform).
@@ -307,7 +322,10 @@ impl Client {
         }
         let head = String::from_utf8_lossy(&head).to_lowercase();
         assert!(head.starts_with("http/1.1 101"), "{head}");
-        assert!(head.contains("sec-websocket-protocol: foxglove.sdk.v1"), "{head}");
+        assert!(
+            head.contains("sec-websocket-protocol: foxglove.sdk.v1"),
+            "{head}"
+        );
         Self { stream }
     }
 
@@ -489,7 +507,9 @@ fn the_layout_shows_only_what_recordings_hold() {
                 Some((n, i)) => (n, Some(i.trim_end_matches(']').parse::<usize>().unwrap())),
                 None => (part, None),
             };
-            at = at.get(name).unwrap_or_else(|| panic!("{s}: no field {name}"));
+            at = at
+                .get(name)
+                .unwrap_or_else(|| panic!("{s}: no field {name}"));
             if let Some(i) = index {
                 at = at.get(i).unwrap_or_else(|| panic!("{s}: no element {i}"));
             }

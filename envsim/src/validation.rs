@@ -797,6 +797,62 @@ mod tests {
     }
 
     #[test]
+    fn a_watcher_sees_its_episodes_step_by_step_and_changes_nothing() {
+        /// Counts the steps of the episodes of mission 1 and keeps their ends.
+        #[derive(Default)]
+        struct Count {
+            begun: std::sync::Mutex<Vec<Episode>>,
+            steps: std::sync::Mutex<Vec<(Episode, u32, bool)>>,
+        }
+        impl Watcher for Count {
+            fn watches(&self, e: &Episode) -> bool {
+                e.mission == 1
+            }
+            fn begin(&self, e: &Episode, env: &EnvState, _: &Observation) {
+                assert_eq!(env.step, 0);
+                self.begun.lock().unwrap().push(*e);
+            }
+            fn step(
+                &self,
+                e: &Episode,
+                env: &EnvState,
+                _: &Observation,
+                _: &StepInfo,
+                action: Option<&AssistantAction>,
+                ended: bool,
+            ) {
+                assert!(action.is_some());
+                self.steps.lock().unwrap().push((*e, env.step, ended));
+            }
+        }
+        let (cfg, protocol) = quick();
+        let mut zero = Zero;
+        let plain = run(&cfg, &protocol, Some(&mut zero), |_, _| {}).unwrap();
+        let count = Count::default();
+        let mut zero = Zero;
+        let watched = run_watched(
+            &cfg,
+            &protocol,
+            vec![Some(&mut zero)],
+            Some(&count),
+            &|_, _| {},
+        )
+        .unwrap();
+        // Debug text: NaN figures (undefined means) compare equal.
+        assert_eq!(format!("{watched:?}"), format!("{plain:?}"));
+        let begun = count.begun.into_inner().unwrap();
+        assert_eq!(begun.len(), protocol.betas.len());
+        let steps = count.steps.into_inner().unwrap();
+        for e in &begun {
+            let mine: Vec<_> = steps.iter().filter(|(x, ..)| x == e).collect();
+            // Steps 1, 2, ... in order, the last one ending the episode.
+            assert!(mine.iter().enumerate().all(|(i, s)| s.1 == i as u32 + 1));
+            assert!(mine.iter().rev().skip(1).all(|s| !s.2));
+            assert!(mine.last().unwrap().2);
+        }
+    }
+
+    #[test]
     fn the_zero_assistant_never_captures() {
         let (cfg, protocol) = quick();
         let report = run(&cfg, &protocol, Some(&mut Zero), |_, _| {}).unwrap();

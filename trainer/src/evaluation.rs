@@ -19,11 +19,11 @@ use crate::metrics::{
 use crate::plot::{Band, Line, Panel, Stack, write_plot};
 use crate::protocol::{self, BandFigures, Figures, PairedFigures, PaperFigures};
 pub use crate::runtime::PolicyAssistant;
+use crate::viz::record::Recorder;
 use envsim::EnvConfig;
 use envsim::env::FailureCause;
 use envsim::obs::TaskKind;
 pub use envsim::reference::Reference;
-use crate::viz::record::Recorder;
 use envsim::validation::{self, Assistant, Protocol, ValidationReport, Watcher};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -96,9 +96,10 @@ fn fly(
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
     let start = Instant::now();
-    let report =
-        validation::run_watched(env, protocol, assistants, watcher, &|done, _| progress(done))
-            .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
+    let report = validation::run_watched(env, protocol, assistants, watcher, &|done, _| {
+        progress(done)
+    })
+    .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
     Ok(Flight {
         report,
         seconds: start.elapsed().as_secs_f64(),

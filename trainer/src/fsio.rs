@@ -54,11 +54,7 @@ impl Pending {
             .with_context(|| format!("syncing {}", self.tmp.display()))?;
         drop(file);
         std::fs::rename(&self.tmp, &self.path).with_context(|| {
-            format!(
-                "renaming {} to {}",
-                self.tmp.display(),
-                self.path.display()
-            )
+            format!("renaming {} to {}", self.tmp.display(), self.path.display())
         })?;
         self.committed = true;
         if let Ok(d) = File::open(&self.dir) {

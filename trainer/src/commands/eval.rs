@@ -21,10 +21,10 @@ use crate::evaluation::{
     Against, EvalSummary, Flier, Pilots, Reference, fly_with, policy_label, record_with_progress,
     seed_threads, write_outputs,
 };
-use crate::viz::record::{Eyes, RECORDINGS_DIR, Recorder, Selection};
 use crate::protocol;
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
+use crate::viz::record::{Eyes, RECORDINGS_DIR, Recorder, Selection};
 use envsim::EnvConfig;
 use envsim::pilot::ValidationFeedback;
 use envsim::validation::Protocol;

@@ -150,7 +150,11 @@ impl Frame {
         }
         if let Some(c) = info.capture {
             push(
-                if c.success { Level::Info } else { Level::Warning },
+                if c.success {
+                    Level::Info
+                } else {
+                    Level::Warning
+                },
                 format!(
                     "capture ({}; goal covers {:.1} % of the view)",
                     if c.success { "as requested" } else { "failed" },

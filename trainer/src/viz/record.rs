@@ -188,7 +188,12 @@ pub struct Watch<'a> {
 
 impl Recorder {
     /// A recorder of `selection` into `dir` (created) that sees with `eyes`.
-    pub fn new(env: &EnvConfig, selection: Selection, dir: &Path, eyes: Eyes) -> anyhow::Result<Self> {
+    pub fn new(
+        env: &EnvConfig,
+        selection: Selection,
+        dir: &Path,
+        eyes: Eyes,
+    ) -> anyhow::Result<Self> {
         std::fs::create_dir_all(dir)
             .map_err(|e| crate::error::bad_input(format!("{}: {e}", dir.display())))?;
         Ok(Self {
@@ -219,7 +224,13 @@ impl Recorder {
         }
     }
 
-    fn begin(&self, e: &Episode, assisted: bool, env: &EnvState, obs: &Observation) -> anyhow::Result<()> {
+    fn begin(
+        &self,
+        e: &Episode,
+        assisted: bool,
+        env: &EnvState,
+        obs: &Observation,
+    ) -> anyhow::Result<()> {
         let flight = if assisted { "assisted" } else { "alone" };
         let path = self.dir.join(format!("{}-{flight}.mcap", stem(e)));
         let ctx = Context::new();
@@ -253,7 +264,13 @@ impl Recorder {
         Ok(())
     }
 
-    fn record(&self, rec: &mut Recording, frame: Frame, obs: &Observation, assisted: bool) -> anyhow::Result<()> {
+    fn record(
+        &self,
+        rec: &mut Recording,
+        frame: Frame,
+        obs: &Observation,
+        assisted: bool,
+    ) -> anyhow::Result<()> {
         rec.trail.push(frame.pose.position);
         let (red, green) = frame.lights_shown();
         rec.marks.push(Mark {
@@ -272,7 +289,8 @@ impl Recorder {
             let g = cams.channel(side, ImageBatch::GRAY);
             for y in 0..h {
                 for x in 0..w {
-                    grey[y * 2 * w + side * w + x] = (g[y * w + x].clamp(0.0, 1.0) * 255.0).round() as u8;
+                    grey[y * 2 * w + side * w + x] =
+                        (g[y * w + x].clamp(0.0, 1.0) * 255.0).round() as u8;
                 }
             }
         }
@@ -285,8 +303,14 @@ impl Recorder {
             cameras: Some((cams, 0)),
             latent: latent.as_deref(),
         };
-        rec.topics
-            .publish(&rec.scene, &self.rig, &frame, &rec.trail, &seen, frame.time_ns)
+        rec.topics.publish(
+            &rec.scene,
+            &self.rig,
+            &frame,
+            &rec.trail,
+            &seen,
+            frame.time_ns,
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -318,7 +342,10 @@ impl Recorder {
             .into_inner()
             .map_err(|e| anyhow::anyhow!("flushing {}: {}", rec.path.display(), e.error()))?;
         drop(rec.ctx);
-        rec.pending.take().expect("an open recording").commit(file)?;
+        rec.pending
+            .take()
+            .expect("an open recording")
+            .commit(file)?;
         self.files
             .lock()
             .expect("recorder lock")
@@ -371,7 +398,12 @@ impl Recorder {
                 continue;
             };
             let png = self.dir.join(format!("{stem}.png"));
-            topdown::write_png(&png, scene, &tracks, &format!("{stem}: both flights from above"))?;
+            topdown::write_png(
+                &png,
+                scene,
+                &tracks,
+                &format!("{stem}: both flights from above"),
+            )?;
             files.push(png.display().to_string());
             if let Some(a) = assisted {
                 let gif = self.dir.join(format!("{stem}-assisted.gif"));

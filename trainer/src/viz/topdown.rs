@@ -127,7 +127,11 @@ fn draw(
             for (_, at, yaw) in last {
                 let (x, y) = (f64::from(at.x), f64::from(at.y));
                 let (dx, dy) = (0.3 * f64::from(yaw.cos()), 0.3 * f64::from(yaw.sin()));
-                chart.draw_series(std::iter::once(Cross::new((x, y), 5, ESTIMATE.stroke_width(2))))?;
+                chart.draw_series(std::iter::once(Cross::new(
+                    (x, y),
+                    5,
+                    ESTIMATE.stroke_width(2),
+                )))?;
                 chart.draw_series(std::iter::once(PathElement::new(
                     vec![(x, y), (x + dx, y + dy)],
                     ESTIMATE.stroke_width(2),

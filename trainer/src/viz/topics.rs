@@ -72,7 +72,11 @@ fn json_channel(
     Ok(ctx
         .channel_builder(topic)
         .message_encoding("json")
-        .schema(Schema::new(topic, "jsonschema", serde_json::to_vec(&schema)?))
+        .schema(Schema::new(
+            topic,
+            "jsonschema",
+            serde_json::to_vec(&schema)?,
+        ))
         .build_raw()?)
 }
 
@@ -128,7 +132,8 @@ impl Topics {
         self.events_at(frame, time_ns);
         self.scene
             .log_with_meta(&arena(scene, frame, trail, stamp), at);
-        self.tf.log_with_meta(&transforms(frame.pose, rig, stamp), at);
+        self.tf
+            .log_with_meta(&transforms(frame.pose, rig, stamp), at);
         if let Some((batch, row)) = seen.cameras {
             let (grey, depth) = images(batch, row, stamp);
             self.grey.log_with_meta(&grey, at);
@@ -139,8 +144,7 @@ impl Topics {
                 step: frame.step,
                 latent,
             };
-            self.latent
-                .log_with_meta(&serde_json::to_vec(&msg)?, at);
+            self.latent.log_with_meta(&serde_json::to_vec(&msg)?, at);
         }
         self.plots
             .log_with_meta(&serde_json::to_vec(&frame.plots())?, at);
