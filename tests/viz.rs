@@ -216,6 +216,16 @@ fn recorded_flights_read_back_and_change_no_figure() {
         "{plot}"
     );
 
+    // The pilot alone's recording: the same topics but the latent (no assistant).
+    let alone = read_mcap(&rec.join("beta-0.50-mission-0-alone.mcap"));
+    let alone_topics: std::collections::BTreeSet<&str> =
+        alone.iter().map(|m| m.topic.as_str()).collect();
+    let want_alone: std::collections::BTreeSet<&str> = topics::TOPICS
+        .into_iter()
+        .filter(|t| *t != topics::LATENT_TOPIC)
+        .collect();
+    assert_eq!(alone_topics, want_alone);
+
     // The last transform world -> uav is the final pose (protobuf read by hand: translation
     // and rotation of the first FrameTransform).
     let last_tf = messages

@@ -283,22 +283,9 @@ impl Recorder {
         let mut eyes = self.eyes.lock().expect("recorder eyes lock");
         let latent = eyes.see(&rec.scene, obs, assisted)?;
         let cams = &eyes.cams;
-        let (w, h) = (cams.width, cams.height);
-        let mut grey = vec![0u8; 2 * w * h];
-        for side in 0..2 {
-            let g = cams.channel(side, ImageBatch::GRAY);
-            for y in 0..h {
-                for x in 0..w {
-                    grey[y * 2 * w + side * w + x] =
-                        (g[y * w + x].clamp(0.0, 1.0) * 255.0).round() as u8;
-                }
-            }
+        if assisted {
+            rec.thumbs.push(thumb(cams));
         }
-        rec.thumbs.push(Thumb {
-            width: 2 * w,
-            height: h,
-            grey,
-        });
         let seen = Seen {
             cameras: Some((cams, 0)),
             latent: latent.as_deref(),
@@ -350,68 +337,108 @@ impl Recorder {
             .lock()
             .expect("recorder lock")
             .push(rec.path.display().to_string());
-        self.flown.lock().expect("recorder lock").insert(
-            key,
-            Flown {
-                scene: rec.scene,
-                marks: rec.marks,
-                thumbs: rec.thumbs,
-            },
-        );
+        let flown = Flown {
+            scene: rec.scene,
+            marks: rec.marks,
+            thumbs: rec.thumbs,
+        };
+        // Both flights of the episode done: its pictures now, and nothing of it kept.
+        let other = {
+            let mut done = self.flown.lock().expect("recorder lock");
+            match done.remove(&(key.0.clone(), !assisted)) {
+                Some(other) => Some(other),
+                None => {
+                    done.insert(key.clone(), flown);
+                    return Ok(());
+                }
+            }
+        };
+        let (a, b) = (Some(flown), other);
+        let (assisted_flight, alone) = if assisted { (a, b) } else { (b, a) };
+        let files = self.pictures(&key.0, assisted_flight.as_ref(), alone.as_ref())?;
+        self.files.lock().expect("recorder lock").extend(files);
         Ok(())
     }
 
-    /// After the flights: the first error of a recording, else the pictures of every recorded
-    /// episode (the top-down PNG of its flights, the GIF of the assisted one) and the list of
-    /// files written.
+    /// The top-down PNG of an episode's flights and the GIF of the assisted one.
+    fn pictures(
+        &self,
+        stem: &str,
+        assisted: Option<&Flown>,
+        alone: Option<&Flown>,
+    ) -> anyhow::Result<Vec<String>> {
+        let mut tracks = Vec::new();
+        if let Some(a) = assisted {
+            tracks.push(Track {
+                name: "assisted",
+                color: topdown::ASSISTED,
+                marks: &a.marks,
+            });
+        }
+        if let Some(a) = alone {
+            tracks.push(Track {
+                name: "the pilot alone",
+                color: topdown::ALONE,
+                marks: &a.marks,
+            });
+        }
+        let Some(scene) = assisted.or(alone).map(|f| &f.scene) else {
+            return Ok(Vec::new());
+        };
+        let png = self.dir.join(format!("{stem}.png"));
+        let title = format!("{stem}: both flights from above");
+        topdown::write_png(&png, scene, &tracks, &title)?;
+        let mut files = vec![png.display().to_string()];
+        if let Some(a) = assisted {
+            let gif = self.dir.join(format!("{stem}-assisted.gif"));
+            topdown::write_gif(&gif, &a.scene, &a.marks, &a.thumbs, self.env.step_dt_s)?;
+            files.push(gif.display().to_string());
+        }
+        Ok(files)
+    }
+
+    /// After the flights: the first error of a recording, else the pictures of the episodes
+    /// flown once (the pilot alone of `--assistant none`) and every file written, sorted.
     pub fn finish(self) -> anyhow::Result<Recorded> {
-        if let Some(e) = self.error.into_inner().expect("recorder error lock") {
+        if let Some(e) = self.error.lock().expect("recorder error lock").take() {
             return Err(e.context("recording the flights"));
         }
-        let flown = self.flown.into_inner().expect("recorder lock");
-        let mut files = self.files.into_inner().expect("recorder lock");
-        files.sort();
-        let stems: Vec<&String> = {
-            let mut s: Vec<&String> = flown.keys().map(|(s, _)| s).collect();
-            s.dedup();
-            s
-        };
-        for stem in stems {
-            let assisted = flown.get(&(stem.clone(), true));
-            let alone = flown.get(&(stem.clone(), false));
-            let mut tracks = Vec::new();
-            if let Some(a) = assisted {
-                tracks.push(Track {
-                    name: "assisted",
-                    color: topdown::ASSISTED,
-                    marks: &a.marks,
-                });
-            }
-            if let Some(a) = alone {
-                tracks.push(Track {
-                    name: "the pilot alone",
-                    color: topdown::ALONE,
-                    marks: &a.marks,
-                });
-            }
-            let Some(scene) = assisted.or(alone).map(|f| &f.scene) else {
-                continue;
+        let single = std::mem::take(&mut *self.flown.lock().expect("recorder lock"));
+        let mut files = std::mem::take(&mut *self.files.lock().expect("recorder lock"));
+        for ((stem, assisted), flight) in &single {
+            let (a, b) = if *assisted {
+                (Some(flight), None)
+            } else {
+                (None, Some(flight))
             };
-            let png = self.dir.join(format!("{stem}.png"));
-            topdown::write_png(
-                &png,
-                scene,
-                &tracks,
-                &format!("{stem}: both flights from above"),
-            )?;
-            files.push(png.display().to_string());
-            if let Some(a) = assisted {
-                let gif = self.dir.join(format!("{stem}-assisted.gif"));
-                topdown::write_gif(&gif, &a.scene, &a.marks, &a.thumbs, self.env.step_dt_s)?;
-                files.push(gif.display().to_string());
+            files.extend(self.pictures(stem, a, b)?);
+        }
+        files.sort();
+        Ok(Recorded { files })
+    }
+}
+
+/// Both grey images of a batch's first env side by side at half size: a GIF frame's cameras.
+fn thumb(cams: &ImageBatch) -> Thumb {
+    let (w, h) = (cams.width / 2, cams.height / 2);
+    let mut grey = vec![0u8; 2 * w * h];
+    for side in 0..2 {
+        let g = cams.channel(side, ImageBatch::GRAY);
+        for y in 0..h {
+            for x in 0..w {
+                let mean = [(0, 0), (0, 1), (1, 0), (1, 1)]
+                    .iter()
+                    .map(|&(dy, dx)| g[(2 * y + dy) * cams.width + 2 * x + dx])
+                    .sum::<f32>()
+                    / 4.0;
+                grey[y * 2 * w + side * w + x] = (mean.clamp(0.0, 1.0) * 255.0).round() as u8;
             }
         }
-        Ok(Recorded { files })
+    }
+    Thumb {
+        width: 2 * w,
+        height: h,
+        grey,
     }
 }
 

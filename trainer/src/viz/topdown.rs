@@ -210,7 +210,8 @@ pub fn write_png(
     crate::fsio::write_atomic(path, &bytes)
 }
 
-/// A flight's camera images at one step: both grey images side by side, `width x height`.
+/// A flight's camera images at one step: both grey images side by side, `width x height` (at
+/// half the cameras' size).
 #[derive(Clone, Debug)]
 pub struct Thumb {
     pub width: usize,
@@ -224,7 +225,7 @@ pub const GIF_FRAMES: usize = 80;
 const GIF_SIDE: u32 = 240;
 
 /// The animated GIF of a flight: at most [`GIF_FRAMES`] frames, each the top-down view (the
-/// trajectory so far, the UAV) beside the two cameras (grey, left above right), played at
+/// trajectory so far, the UAV) beside the two cameras (grey at half size, left above right), played at
 /// twice the flight's speed (`step_s` seconds per step).
 pub fn write_gif(
     path: &Path,
@@ -266,7 +267,8 @@ pub fn write_gif(
                     for y in 0..t.height {
                         for x in 0..cam.0 {
                             let g = t.grey[y * t.width + side * cam.0 + x];
-                            let at = ((side * cam.1 + y) * w + GIF_SIDE as usize + x) * 3;
+                            let row = (h - 2 * cam.1) / 2 + side * cam.1 + y;
+                            let at = (row * w + GIF_SIDE as usize + x) * 3;
                             rgb[at..at + 3].fill(g);
                         }
                     }
