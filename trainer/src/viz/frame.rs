@@ -149,18 +149,15 @@ impl Frame {
             push(Level::Info, "the pilot requests a capture".into());
         }
         if let Some(c) = info.capture {
-            push(
-                if c.success {
-                    Level::Info
-                } else {
-                    Level::Warning
-                },
-                format!(
-                    "capture ({}; goal covers {:.1} % of the view)",
-                    if c.success { "as requested" } else { "failed" },
-                    100.0 * c.pixel_fraction
-                ),
-            );
+            if c.success {
+                let fills = 100.0 * c.pixel_fraction;
+                push(
+                    Level::Info,
+                    format!("capture as requested (the goal fills {fills:.1} % of the view)"),
+                );
+            } else {
+                push(Level::Warning, "capture failed".into());
+            }
         }
         if let Some(o) = &info.outcome {
             let kind = kind_name(o.task.kind);

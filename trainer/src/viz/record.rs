@@ -161,7 +161,7 @@ struct Flown {
 }
 
 /// What [`Recorder::finish`] wrote.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Recorded {
     /// The MCAPs, PNGs and GIFs, in the order written.
     pub files: Vec<String>,
