@@ -125,10 +125,7 @@ impl Topics {
         time_ns: u64,
     ) -> anyhow::Result<()> {
         let at = PartialMetadata::with_log_time(time_ns);
-        let stamp = Some(Timestamp::new(
-            (time_ns / 1_000_000_000) as u32,
-            (time_ns % 1_000_000_000) as u32,
-        ));
+        let stamp = Some(timestamp(time_ns));
         self.events_at(frame, time_ns);
         self.scene
             .log_with_meta(&arena(scene, frame, trail, stamp), at);
@@ -162,10 +159,7 @@ impl Topics {
             };
             self.events.log_with_meta(
                 &Log {
-                    timestamp: Some(Timestamp::new(
-                        (time_ns / 1_000_000_000) as u32,
-                        (time_ns % 1_000_000_000) as u32,
-                    )),
+                    timestamp: Some(timestamp(time_ns)),
                     level: level as i32,
                     message: format!("step {}: {}", frame.step, e.text),
                     name: "flight".into(),
@@ -176,6 +170,14 @@ impl Topics {
             );
         }
     }
+}
+
+/// Nanoseconds as a Foxglove timestamp.
+fn timestamp(time_ns: u64) -> Timestamp {
+    Timestamp::new(
+        (time_ns / 1_000_000_000) as u32,
+        (time_ns % 1_000_000_000) as u32,
+    )
 }
 
 fn v3(v: Vec3) -> Vector3 {
