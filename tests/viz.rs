@@ -531,3 +531,28 @@ fn the_layout_shows_only_what_recordings_hold() {
         }
     }
 }
+
+/// `--live` on an address in use is bad input (exit 2, naming the address) and leaves no run
+/// directory behind.
+#[test]
+fn a_live_address_in_use_exits_2_before_the_run_starts() {
+    let dir = scratch("live-busy");
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap().to_string();
+    let out = trainer(&[
+        "train",
+        "--config",
+        "configs/smoke.toml",
+        "--run-dir",
+        dir.to_str().unwrap(),
+        "--live",
+        &addr,
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!("--live {addr}")),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!dir.exists(), "a run directory was left behind");
+}

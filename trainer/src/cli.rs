@@ -112,8 +112,9 @@ pub struct TrainArgs {
     pub run_dir: Option<PathBuf>,
     /// Serve a live view of one training env for Foxglove (open a Foxglove WebSocket
     /// connection to ws://ADDR; docs/foxglove/layout.json): the topics of `trainer eval
-    /// --record`, at most 10 frames a second while a client is connected. Loopback by default;
-    /// it never blocks the run and changes nothing of what is trained.
+    /// --record`, at most 10 frames a second while a client is connected. Without ADDR
+    /// loopback, 127.0.0.1:8765 (port 0: a free port, named in the log); it never blocks the
+    /// run and changes nothing of what is trained.
     #[arg(long, value_name = "ADDR", num_args = 0..=1,
           default_missing_value = crate::viz::live::DEFAULT_ADDR)]
     pub live: Option<std::net::SocketAddr>,

@@ -108,6 +108,19 @@ fn begin(
         ))
     })?;
     crate::runtime::check_encoder(&cfg.env, &encoder, &cfg.perception.encoder, &origin)?;
+    // The live view's address is checked before anything is created.
+    let live = match live {
+        Some(addr) => {
+            let shown = cfg.exploration.guide_envs.min(cfg.env.num_envs.max(1) - 1);
+            let view = crate::viz::live::Live::start(addr, &cfg.env, shown)?;
+            tracing::info!(
+                "live view of env {shown} on ws://{} (Foxglove: open a connection, Foxglove WebSocket)",
+                view.addr()
+            );
+            Some(view)
+        }
+        None => None,
+    };
     let existed = root.exists();
     std::fs::create_dir_all(root)
         .with_context(|| format!("creating the run directory {}", root.display()))?;
@@ -122,19 +135,6 @@ fn begin(
     // The config goes last: its presence marks a complete run directory.
     run.write_config(&cfg)?;
     tracing::info!("new run in {}", root.display());
-    // The live view's address is checked before anything is created.
-    let live = match live {
-        Some(addr) => {
-            let shown = cfg.exploration.guide_envs.min(cfg.env.num_envs.max(1) - 1);
-            let view = crate::viz::live::Live::start(addr, &cfg.env, shown)?;
-            tracing::info!(
-                "live view of env {shown} on ws://{} (Foxglove: open a connection, Foxglove WebSocket)",
-                view.addr()
-            );
-            Some(view)
-        }
-        None => None,
-    };
     let segment = match Segment::open(run, lock, cfg) {
         Ok(segment) => segment,
         Err(e) => {
