@@ -40,10 +40,19 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
     p.to_str().unwrap().to_string()
 }
 
+/// The smoke sweep file's text, its base named absolutely, for copies written elsewhere.
+fn smoke_sweep() -> String {
+    let text = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let base = root().join("configs/smoke.toml");
+    let relative = "base = \"../smoke.toml\"";
+    assert!(text.contains(relative), "{text}");
+    text.replace(relative, &format!("base = \"{}\"", base.display()))
+}
+
 #[test]
 fn bad_sweep_files_exit_2_naming_the_file_and_the_field() {
     let dir = scratch("sweep-bad");
-    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let smoke = smoke_sweep();
     for (name, text, needles) in [
         (
             "typo.toml",
@@ -128,7 +137,7 @@ fn the_slurm_array_covers_the_unfinished_runs_and_a_changed_config_is_refused() 
     );
 
     // The same sweep with another run length: every run was made with another config.
-    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let smoke = smoke_sweep();
     let longer = write(
         &scratch("sweep-emit-file"),
         "smoke.toml",
@@ -324,7 +333,7 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
 #[ignore = "slow: runs smoke sweeps several times; run with --include-ignored"]
 fn a_failed_run_does_not_stop_the_others() {
     // One seed, two variants: the second diverges (its learning rate) and fails.
-    let smoke = std::fs::read_to_string(root().join(SMOKE)).unwrap();
+    let smoke = smoke_sweep();
     let file = write(
         &scratch("sweep-fail-file"),
         "fail.toml",

@@ -144,8 +144,7 @@ impl AssistantDir {
             .map_err(|e| bad_input(format!("{}: {e}", meta_path.display())))?;
         let meta: AssistantMeta = serde_json::from_str(&text)
             .map_err(|e| bad_input(format!("{}: {e}", meta_path.display())))?;
-        let cfg =
-            crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)?;
+        let cfg = TrainConfig::load(Some(&self.config()), overrides)?;
         Ok((meta, cfg))
     }
 
@@ -268,7 +267,9 @@ pub struct EvalTarget {
     pub env: EnvConfig,
     /// The trained policy (for `--assistant policy`).
     pub trained: Option<Trained>,
-    pub default_out: PathBuf,
+    /// Where the outputs go without `--out`: in the run directory or the exported assistant
+    /// flown (`None` without a target: `--out` is needed).
+    pub default_out: Option<PathBuf>,
 }
 
 impl EvalTarget {
@@ -318,14 +319,11 @@ pub fn resolve_target(
             ));
         }
         let env = crate::train::config::load_env(config, overrides)?;
-        let stem = config
-            .and_then(Path::file_stem)
-            .map_or("defaults".into(), |s| s.to_string_lossy().into_owned());
         return Ok(EvalTarget {
             cfg: None,
             env,
             trained: None,
-            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
+            default_out: None,
         });
     };
     if config.is_some() {
@@ -350,19 +348,15 @@ pub fn resolve_target(
         } else {
             None
         };
-        let stem = target
-            .file_name()
-            .map_or("assistant".into(), |s| s.to_string_lossy().into_owned());
         return Ok(EvalTarget {
             env: cfg.env.clone(),
             cfg: Some((cfg, dir.config())),
             trained,
-            default_out: PathBuf::from("runs/eval").join(format!("{stem}-{name}")),
+            default_out: Some(target.join("eval").join(name)),
         });
     }
     let run = RunDir::existing(target)?;
-    let cfg: TrainConfig =
-        crate::config::load_valid(Some(&run.config()), overrides, TrainConfig::validate)?;
+    let cfg: TrainConfig = TrainConfig::load(Some(&run.config()), overrides)?;
     let (trained, tag) = if policy {
         let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
         let step = origin.checkpoint;
@@ -377,7 +371,7 @@ pub fn resolve_target(
     };
     Ok(EvalTarget {
         env: cfg.env.clone(),
-        default_out: run.eval_dir(&format!("{tag}-{name}")),
+        default_out: Some(run.eval_dir(&format!("{tag}-{name}"))),
         cfg: Some((cfg, run.config())),
         trained,
     })

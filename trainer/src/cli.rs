@@ -192,8 +192,8 @@ pub struct EvalArgs {
     /// Beta step of the sweep from 0 to 1 (the paper's 0.01 gives 101 values).
     #[arg(long, default_value_t = 0.01)]
     pub beta_step: f32,
-    /// Output directory [default: RUN_DIR/eval/<step>-<assistant>, else
-    /// runs/eval/<name>-<assistant>].
+    /// Output directory [default: RUN_DIR/eval/<step>-<assistant>, or
+    /// ASSISTANT_DIR/eval/<assistant>; required without a target].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// How the validation pilots respond to the lights: `may-react` (the default of the
@@ -354,7 +354,7 @@ pub struct CompareArgs {
     /// Sweep directories (with sweep.json) and run directories, in any mix.
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
-    /// Output directory [default: DIR/compare for one sweep directory, else runs/compare].
+    /// Output directory [default: DIR/compare for one sweep directory; required otherwise].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     #[command(flatten)]
@@ -458,7 +458,7 @@ impl ConfigArgs {
         &self,
         validate: impl FnOnce(&T) -> Result<(), config::Invalid>,
     ) -> anyhow::Result<T> {
-        config::load_valid(self.config.as_deref(), &self.overrides, validate)
+        config::load_valid(self.config.as_deref(), &self.overrides, &[], validate)
     }
 
     fn env(&self) -> anyhow::Result<envsim::EnvConfig> {
@@ -477,10 +477,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Train(a) => {
-            let cfg = a
-                .config
-                .resolve(crate::train::config::TrainConfig::validate)?;
             let file = a.config.config.as_deref();
+            let cfg = crate::train::config::TrainConfig::load(file, &a.config.overrides)?;
             let (overrides, dir) = (&a.config.overrides, a.run_dir.as_deref());
             commands::train::train(cfg, file, overrides, dir, a.json.json)
         }
@@ -656,7 +654,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Compare(a) => {
             let comparison = crate::compare::Comparison::gather(&a.paths)?;
-            let out = a.out.unwrap_or_else(|| comparison.default_out.clone());
+            let out = match (a.out, &comparison.default_out) {
+                (Some(out), _) => out,
+                (None, Some(out)) => out.clone(),
+                (None, None) => {
+                    return Err(bad_input(
+                        "compare: --out DIR is needed unless one sweep directory is compared \
+                         (its comparison goes to DIR/compare)",
+                    ));
+                }
+            };
             commands::compare::run(&comparison, &out, a.json.json)
         }
         Command::Render(a) => commands::render::run(&commands::render::RenderRequest {

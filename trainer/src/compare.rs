@@ -96,6 +96,37 @@ pub struct Unfinished {
 pub struct SeedValue {
     pub seed: u64,
     pub value: Option<f64>,
+    /// Whether the run has a final evaluation.
+    pub finished: bool,
+}
+
+/// What a final evaluation flew: its betas and how its pilots were set up. Figures flown on
+/// two protocols do not compare.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flown {
+    pub betas: Vec<f32>,
+    pub pilots: crate::evaluation::Pilots,
+}
+
+impl Flown {
+    pub fn of(e: &EvalSummary) -> Self {
+        Self {
+            betas: e.beta_values.clone(),
+            pilots: e.pilots.clone(),
+        }
+    }
+}
+
+/// The distinct protocols that `members`' final evaluations flew, in order of appearance.
+pub fn protocols<'a>(members: impl IntoIterator<Item = &'a Member>) -> Vec<Flown> {
+    let mut out: Vec<Flown> = Vec::new();
+    for e in members.into_iter().filter_map(|m| m.eval.as_ref()) {
+        let f = Flown::of(e);
+        if !out.contains(&f) {
+            out.push(f);
+        }
+    }
+    out
 }
 
 /// A variant's runs and figures.
@@ -105,6 +136,8 @@ pub struct VariantResults {
     pub seeds: Vec<u64>,
     /// The runs without a final evaluation.
     pub unfinished: Vec<Unfinished>,
+    /// Its runs' final evaluations flew different protocols: no mean or sd is given.
+    pub protocols_differ: bool,
     pub rows: Vec<Row>,
 }
 
@@ -123,8 +156,21 @@ fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
         .max_by_key(|e| e.betas)
 }
 
-/// A run directory as a member of the comparison.
-fn member(variant: String, seed: u64, dir: PathBuf, warnings: &mut Vec<String>) -> Member {
+/// A run that the paths name, before it is read.
+#[derive(Debug)]
+struct Found {
+    /// Where it came from: the sweep directory's name, or the run directory's parent's.
+    place: String,
+    variant: String,
+    seed: u64,
+    dir: PathBuf,
+    /// The command that trains and evaluates a sweep's run (`None`: a run directory).
+    sweep: Option<String>,
+}
+
+/// A run directory as a member of the comparison, named `group`.
+fn member(found: Found, group: String, warnings: &mut Vec<String>) -> Member {
+    let dir = found.dir;
     let run = RunDir::new(&dir);
     let curves = if run.logs().is_dir() {
         match crate::curves::read(&run) {
@@ -144,24 +190,33 @@ fn member(variant: String, seed: u64, dir: PathBuf, warnings: &mut Vec<String>) 
     let step = summary
         .as_ref()
         .and_then(|s| checkpoint_step(&s.checkpoint));
+    // What finishes it: the sweep again for a sweep's run, else resume or eval.
+    let why = |state: &str, command: String| {
+        let command = found.sweep.clone().unwrap_or(command);
+        Some(format!("{state}; finish it with `{command}`"))
+    };
+    let resume = || format!("trainer resume {}", dir.display());
     let (unfinished, eval) = match &summary {
-        _ if !run.holds_run() => (Some("not started".to_string()), None),
-        None => (Some("training unfinished".to_string()), None),
+        _ if !run.holds_run() => (why("not started", resume()), None),
+        None => (why("training unfinished", resume()), None),
         Some(s) if s.status != Ending::Finished => {
             let how = match s.status {
-                Ending::Requeue => "stopped for requeue",
-                _ => "stopped",
+                Ending::Requeue => "training unfinished (stopped for requeue)",
+                _ => "training unfinished (stopped)",
             };
-            (Some(format!("training unfinished ({how})")), None)
+            (why(how, resume()), None)
         }
         Some(_) => match final_evaluation(&run, step) {
             Some(e) => (None, Some(e)),
-            None => (Some("trained, no final evaluation".to_string()), None),
+            None => {
+                let eval = format!("trainer eval {}", dir.display());
+                (why("trained, no final evaluation", eval), None)
+            }
         },
     };
     Member {
-        variant,
-        seed,
+        variant: group,
+        seed: found.seed,
         dir,
         unfinished,
         eval,
@@ -171,27 +226,39 @@ fn member(variant: String, seed: u64, dir: PathBuf, warnings: &mut Vec<String>) 
 
 /// The runs that `paths` name: each sweep directory's runs, and run directories.
 fn members(paths: &[PathBuf], warnings: &mut Vec<String>) -> anyhow::Result<Vec<Member>> {
-    let mut found: Vec<(String, String, u64, PathBuf)> = Vec::new();
+    let mut found: Vec<Found> = Vec::new();
     for path in paths {
-        let source = path
+        let name = path
             .file_name()
             .map_or(path.display().to_string(), |n| n.to_string_lossy().into());
         if let Some(m) = Manifest::read(path)? {
+            let sweep = format!(
+                "trainer sweep {} --dir {}",
+                m.sweep_file.display(),
+                path.display()
+            );
             for r in m.runs {
-                found.push((source.clone(), r.variant, r.seed, path.join(r.dir)));
+                found.push(Found {
+                    place: name.clone(),
+                    variant: r.variant,
+                    seed: r.seed,
+                    dir: path.join(r.dir),
+                    sweep: Some(sweep.clone()),
+                });
             }
         } else if RunDir::new(path).holds_run() {
-            let cfg: TrainConfig = crate::config::load_valid(
-                Some(&RunDir::new(path).config()),
-                &[],
-                TrainConfig::validate,
-            )?;
-            let variant = cfg.learner.variant.name().to_string();
-            let parent = path
+            let cfg: TrainConfig = TrainConfig::load(Some(&RunDir::new(path).config()), &[])?;
+            let place = path
                 .parent()
                 .and_then(Path::file_name)
-                .map_or(source, |n| n.to_string_lossy().into());
-            found.push((parent, variant, cfg.run.seed, path.clone()));
+                .map_or(name, |n| n.to_string_lossy().into());
+            found.push(Found {
+                place,
+                variant: cfg.learner.variant.name().to_string(),
+                seed: cfg.run.seed,
+                dir: path.clone(),
+                sweep: None,
+            });
         } else {
             return Err(bad_input(format!(
                 "{}: neither a sweep directory (no sweep.json) nor a run directory (no config.toml)",
@@ -199,23 +266,42 @@ fn members(paths: &[PathBuf], warnings: &mut Vec<String>) -> anyhow::Result<Vec<
             )));
         }
     }
-    // The same variant and seed from two places: name the variants by their place too.
-    let clash = found.iter().enumerate().any(|(i, a)| {
-        found[..i]
-            .iter()
-            .any(|b| a.1 == b.1 && a.2 == b.2 && a.3 != b.3)
-    });
+    // A run named twice (or by two spellings of its path) counts once.
+    let mut seen = std::collections::HashSet::new();
+    found.retain(|f| seen.insert(std::fs::canonicalize(&f.dir).unwrap_or_else(|_| f.dir.clone())));
+    let names = group_names(&found);
     Ok(found
         .into_iter()
-        .map(|(source, variant, seed, dir)| {
-            let name = if clash {
-                format!("{source}/{variant}")
-            } else {
-                variant
-            };
-            member(name, seed, dir, warnings)
-        })
+        .zip(names)
+        .map(|(f, name)| member(f, name, warnings))
         .collect())
+}
+
+/// Each run's group: its variant; when two runs of one variant and seed come from two places,
+/// the variant prefixed by the place (the sweep, or the run directory's parent), or, where that
+/// still leaves two runs of one seed in a group, each run directory as given. A group never
+/// holds two runs of one seed.
+fn group_names(found: &[Found]) -> Vec<String> {
+    let places: [fn(&Found) -> String; 3] = [
+        |f| f.variant.clone(),
+        |f| format!("{}/{}", f.place, f.variant),
+        |f| format!("{} ({})", f.dir.display(), f.variant),
+    ];
+    let unique = |names: &[String]| {
+        names.iter().enumerate().all(|(i, a)| {
+            names[..i]
+                .iter()
+                .zip(found)
+                .all(|(b, f)| a != b || f.seed != found[i].seed)
+        })
+    };
+    for place in &places[..2] {
+        let names: Vec<String> = found.iter().map(place).collect();
+        if unique(&names) {
+            return names;
+        }
+    }
+    found.iter().map(places[2]).collect()
 }
 
 /// The runs to compare, and where their comparison goes by default.
@@ -224,8 +310,9 @@ pub struct Comparison {
     pub members: Vec<Member>,
     /// What could not be read (segments cut short or skipped, unreadable logs).
     pub warnings: Vec<String>,
-    /// `compare/` in the sweep directory when one sweep is compared, else `runs/compare`.
-    pub default_out: PathBuf,
+    /// `compare/` in the sweep directory when one sweep is compared; else none (the
+    /// comparison belongs to no one directory, so `--out` names it).
+    pub default_out: Option<PathBuf>,
 }
 
 impl Comparison {
@@ -240,8 +327,8 @@ impl Comparison {
             ));
         }
         let default_out = match paths {
-            [one] if Manifest::read(one)?.is_some() => one.join("compare"),
-            _ => PathBuf::from("runs/compare"),
+            [one] if Manifest::read(one)?.is_some() => Some(one.join("compare")),
+            _ => None,
         };
         Ok(Self {
             members,
@@ -279,6 +366,7 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
     by_variant(members)
         .into_iter()
         .map(|(variant, ms)| {
+            let protocols_differ = protocols(ms.iter().copied()).len() > 1;
             let rows = METRICS
                 .iter()
                 .map(|&(metric, _, f)| {
@@ -287,10 +375,15 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
                         .map(|m| SeedValue {
                             seed: m.seed,
                             value: m.eval.as_ref().and_then(f).map(f64::from),
+                            finished: m.unfinished.is_none(),
                         })
                         .collect();
                     let present: Vec<f64> = values.iter().filter_map(|v| v.value).collect();
-                    let stats = crate::stats::mean_sd(&present);
+                    let stats = if protocols_differ {
+                        None
+                    } else {
+                        crate::stats::mean_sd(&present)
+                    };
                     Row {
                         metric,
                         mean: stats.map(|s| s.0),
@@ -310,6 +403,7 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
                         Some(Unfinished { seed: m.seed, why })
                     })
                     .collect(),
+                protocols_differ,
                 rows,
             }
         })
@@ -366,6 +460,40 @@ pub(crate) mod tests {
         ]
     }
 
+    fn found(place: &str, variant: &str, seed: u64, dir: &str) -> Found {
+        Found {
+            place: place.into(),
+            variant: variant.into(),
+            seed,
+            dir: dir.into(),
+            sweep: None,
+        }
+    }
+
+    #[test]
+    fn a_group_never_holds_two_runs_of_one_seed() {
+        let names = |f: &[Found]| group_names(f);
+        // Distinct seeds of one variant: one group, whatever the places.
+        let apart = [found("x", "a", 1, "x/r1"), found("y", "a", 2, "y/r2")];
+        assert_eq!(names(&apart), ["a", "a"]);
+        // Seed 7 twice, from two parents (`A/run B/run`): named by the parent.
+        let two = [
+            found("A", "a", 7, "A/run"),
+            found("B", "a", 7, "B/run"),
+            found("B", "b", 7, "B/other"),
+        ];
+        assert_eq!(names(&two), ["A/a", "B/a", "B/b"]);
+        // Seed 7 twice under one parent (`runs/smoke-1 runs/smoke-2`): each run its own group.
+        let same_parent = [
+            found("runs", "a", 7, "runs/smoke-1"),
+            found("runs", "a", 7, "runs/smoke-2"),
+        ];
+        assert_eq!(
+            names(&same_parent),
+            ["runs/smoke-1 (a)", "runs/smoke-2 (a)"]
+        );
+    }
+
     #[test]
     fn results_are_over_seeds_and_mark_the_unfinished() {
         let r = results(&four_members());
@@ -386,6 +514,8 @@ pub(crate) mod tests {
         let values: Vec<(u64, Option<f64>)> =
             landing.values.iter().map(|v| (v.seed, v.value)).collect();
         assert_eq!(values, [(1, Some(0.25)), (2, Some(0.5)), (3, None)]);
+        let finished: Vec<bool> = landing.values.iter().map(|v| v.finished).collect();
+        assert_eq!(finished, [true, true, false]);
         let b = &r[1];
         assert_eq!(
             (b.rows[0].mean, b.rows[0].sd, b.rows[0].n),

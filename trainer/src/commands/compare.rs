@@ -14,7 +14,9 @@
 //! A run without a final evaluation is listed as unfinished in the table, its curves drawn as
 //! far as they go and counted in the legend.
 
-use crate::compare::{Comparison, METRICS, Member, VariantResults, by_variant, results};
+use crate::compare::{
+    Comparison, Flown, METRICS, Member, VariantResults, by_variant, protocols, results,
+};
 use crate::curves::{Curves, mean_band, series};
 use crate::error::bad_input;
 use crate::metrics::{EpochRecord, EvalRecord, UpdateRecord};
@@ -27,20 +29,28 @@ fn label(metric: &str) -> &'static str {
     METRICS.iter().find(|m| m.0 == metric).map_or("?", |m| m.1)
 }
 
-fn fixed(x: Option<f64>) -> String {
-    x.map_or("-".into(), |v| format!("{v:.3}"))
+/// A figure as the table shows it: success rates in percent, other figures as they are.
+fn shown(metric: &str, x: Option<f64>) -> String {
+    match x {
+        None => "-".into(),
+        Some(v) if metric.ends_with("_success") => format!("{:.1} %", 100.0 * v),
+        Some(v) => format!("{v:.3}"),
+    }
 }
 
-/// What the final evaluations flew, for the table's note (the betas of each distinct
-/// protocol, and a warning when they differ).
-fn protocols(members: &[Member]) -> Vec<Vec<f32>> {
-    let mut out: Vec<Vec<f32>> = Vec::new();
-    for e in members.iter().filter_map(|m| m.eval.as_ref()) {
-        if !out.contains(&e.beta_values) {
-            out.push(e.beta_values.clone());
-        }
+/// A protocol as the table's note names it: its betas, and its pilots where they are not the
+/// paper's (one pilot per mission and beta who may react to the lights and sees them).
+fn protocol_text(f: &Flown) -> String {
+    let p = &f.pilots;
+    let mut t = betas_text(&f.betas);
+    if p.feedback != "may-react" || p.lights != "shown" || p.pilot_seeds != 1 {
+        let _ = write!(
+            t,
+            " ({} pilots, lights {}, {} per mission and beta)",
+            p.feedback, p.lights, p.pilot_seeds
+        );
     }
-    out
+    t
 }
 
 fn betas_text(b: &[f32]) -> String {
@@ -70,22 +80,25 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
     let flown = protocols(members);
     let what = match flown.as_slice() {
         [] => "no run has a final evaluation yet".to_string(),
-        [one] => format!("the validation protocol at {}", betas_text(one)),
-        many => {
-            let v: Vec<String> = many.iter().map(|b| betas_text(b)).collect();
-            format!(
-                "WARNING: the runs were evaluated on different protocols ({}), so their figures do not compare",
-                v.join("; ")
-            )
-        }
+        [one] => format!("the validation protocol at {}", protocol_text(one)),
+        _ => "the validation protocol".to_string(),
     };
+    if flown.len() > 1 {
+        let v: Vec<String> = flown.iter().map(protocol_text).collect();
+        let _ = writeln!(
+            t,
+            "WARNING: the runs were evaluated on different protocols ({}), so their figures do \
+             not compare; a variant whose runs differ gets no mean or sd.\n",
+            v.join("; ")
+        );
+    }
     let _ = writeln!(
         t,
         "Each run's policy flew {what}, beside the simulated pilot; \"the pilot alone\" flew the \
-         same episodes unassisted. A run's value is its figure averaged over betas. mean and sd \
-         are over seeds: sd is the sample standard deviation (n - 1) of the seeds' values, n the \
-         seeds with a value; \"unfinished\" marks a run without a final evaluation, \"-\" a \
-         figure undefined for that run.\n"
+         same episodes unassisted. A run's value is its figure averaged over betas, success rates \
+         in percent. mean and sd are over seeds: sd is the sample standard deviation (n - 1) of \
+         the seeds' values, n the seeds with a value; \"unfinished\" marks a run without a final \
+         evaluation, \"-\" a figure undefined for that run.\n"
     );
     for v in results {
         let _ = writeln!(t, "## {}\n", v.variant);
@@ -97,8 +110,8 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
                 .values
                 .iter()
                 .map(|x| match x.value {
-                    Some(x) => format!("{x:.3}"),
-                    None if v.unfinished.iter().any(|u| u.seed == x.seed) => "unfinished".into(),
+                    Some(x) => shown(r.metric, Some(x)),
+                    None if !x.finished => "unfinished".into(),
                     None => "-".into(),
                 })
                 .collect();
@@ -106,10 +119,16 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
                 t,
                 "| {} | {} | {} | {} | {} |",
                 label(r.metric),
-                fixed(r.mean),
-                fixed(r.sd),
+                shown(r.metric, r.mean),
+                shown(r.metric, r.sd),
                 r.n,
                 cells.join(" | ")
+            );
+        }
+        if v.protocols_differ {
+            let _ = writeln!(
+                t,
+                "\nNo mean or sd: these runs' final evaluations flew different protocols."
             );
         }
         if !v.unfinished.is_empty() {
@@ -376,11 +395,11 @@ mod tests {
             "the validation protocol at betas 0.5",
             "sample standard deviation (n - 1)",
             "## a\n\n| metric | mean | sd | n | seed 1 | seed 2 | seed 3 |",
-            "| landing success | 0.375 | 0.177 | 2 | 0.250 | 0.500 | unfinished |",
+            "| landing success | 37.5 % | 17.7 % | 2 | 25.0 % | 50.0 % | unfinished |",
             "| captures per request | - | - | 0 | - | - | unfinished |",
             "| landing position error, m | 0.500 | 0.000 | 2 |",
             "Unfinished: seed 3 (training unfinished).",
-            "| landing success | 1.000 | - | 1 | 1.000 |",
+            "| landing success | 100.0 % | - | 1 | 100.0 % |",
         ] {
             assert!(md.contains(want), "{want:?} missing from\n{md}");
         }
@@ -395,5 +414,32 @@ mod tests {
             "{per}"
         );
         assert_eq!(per.lines().count(), 1 + 4 * METRICS.len());
+        assert!(!md.contains("WARNING"), "{md}");
+    }
+
+    #[test]
+    fn runs_on_different_protocols_get_a_warning_and_no_mean() {
+        let mut members = four_members();
+        let e = members[1].eval.as_mut().unwrap();
+        e.beta_values = vec![0.0, 0.5, 1.0];
+        let r = results(&members);
+        assert!(r[0].protocols_differ && !r[1].protocols_differ);
+        assert_eq!((r[0].rows[0].mean, r[0].rows[0].sd), (None, None));
+        assert_eq!(r[0].rows[0].n, 2, "each seed's value is still there");
+        let md = markdown(&members, &r);
+        let warning = "WARNING: the runs were evaluated on different protocols (betas 0.5; betas \
+                       0, 0.5, 1), so their figures do not compare";
+        let first = md.split("\n\n").nth(1).unwrap();
+        assert!(first.starts_with(warning), "a paragraph of its own:\n{md}");
+        assert!(
+            md.contains("Each run's policy flew the validation protocol, beside"),
+            "{md}"
+        );
+        for want in [
+            "| landing success | - | - | 2 | 25.0 % | 50.0 % | unfinished |",
+            "No mean or sd: these runs' final evaluations flew different protocols.",
+        ] {
+            assert!(md.contains(want), "{want:?} missing from\n{md}");
+        }
     }
 }

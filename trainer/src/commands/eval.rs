@@ -8,8 +8,9 @@
 //! each mission and beta (`--pilot-seeds`). `--against` flies a second assistant on the same
 //! pilots and pairs the two task by task. The figures are defined in `envsim::validation`.
 //!
-//! Outputs, in `--out` (default `RUN_DIR/eval/<step>-<assistant>/`, else
-//! `runs/eval/<name>-<assistant>/`): `assisted.csv` and `unassisted.csv` (one row per beta, the
+//! Outputs, in `--out` (default `RUN_DIR/eval/<step>-<assistant>/` for a run directory,
+//! `ASSISTANT_DIR/eval/<assistant>/` for an exported assistant; required without a target):
+//! `assisted.csv` and `unassisted.csv` (one row per beta, the
 //! format of `trainer baseline --out`), `bands.csv`, `failures.csv`, `eval.mcap` (topics
 //! `eval/beta`, `eval/band` and `eval/summary`), `success.png`, `lights.png`, `failures.png`
 //! and `summary.json` (the `--json` line).
@@ -77,7 +78,15 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         .with_pilot_seeds(req.pilot_seeds);
     let name = choice_name(req.assistant);
     let resolved = &req.resolved;
-    let out = req.out.clone().unwrap_or(resolved.default_out.clone());
+    let out = match (&req.out, &resolved.default_out) {
+        (Some(out), _) | (None, Some(out)) => out.clone(),
+        (None, None) => {
+            return Err(bad_input(
+                "eval: --out DIR is needed without a target (the outputs of a run's or an \
+                 exported assistant's evaluation go into it)",
+            ));
+        }
+    };
     std::fs::create_dir_all(&out).map_err(|e| bad_input(format!("{}: {e}", out.display())))?;
     let mut env = resolved.env.clone();
     if let Some(f) = req.feedback {
@@ -225,8 +234,7 @@ pub fn export(
     json: bool,
 ) -> anyhow::Result<()> {
     let run = RunDir::existing(run_dir)?;
-    let cfg: TrainConfig =
-        crate::config::load_valid(Some(&run.config()), &[], TrainConfig::validate)?;
+    let cfg: TrainConfig = TrainConfig::load(Some(&run.config()), &[])?;
     let (policy, origin) = checkpoint_policy(&run, &cfg, checkpoint)?;
     let (iteration, step) = (origin.iteration, origin.checkpoint);
     let plain = crate::rl::device::plain_device(Default::default()).map_err(bad_input)?;

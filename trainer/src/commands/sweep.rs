@@ -515,8 +515,7 @@ fn final_evaluation(sweep: &Sweep, run: &PlannedRun) -> anyhow::Result<()> {
         )
     })?;
     let step = checkpoint_step(&summary.checkpoint);
-    let cfg: TrainConfig =
-        crate::config::load_valid(Some(&run.dir.config()), &[], TrainConfig::validate)?;
+    let cfg: TrainConfig = TrainConfig::load(Some(&run.dir.config()), &[])?;
     let out = final_eval_dir(&run.dir);
     // A summary of another evaluation must never stand beside this one's files.
     let _ = std::fs::remove_file(out.join(SUMMARY_FILE));

@@ -11,8 +11,7 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SweepFile {
-    /// The training config every run starts from, relative to the working directory (as
-    /// `trainer train --config` takes it).
+    /// The training config every run starts from, relative to the sweep file's directory.
     pub base: PathBuf,
     /// `run.seed` of the runs: each variant is trained once per seed.
     pub seeds: Vec<u64>,
@@ -23,7 +22,8 @@ pub struct SweepFile {
     /// so a run equals another bit for bit only on the same count.
     #[serde(default = "default_threads")]
     pub threads: usize,
-    /// The sweep directory when `--dir` is not given (default `runs/sweeps/<file stem>`).
+    /// The sweep directory when `--dir` is not given, relative to the sweep file's directory
+    /// (default `runs/sweeps/<file stem>` in the working directory).
     #[serde(default)]
     pub dir: Option<PathBuf>,
     /// The variants, in order (`[[variant]]` tables).
@@ -103,7 +103,8 @@ pub struct SlurmSettings {
     pub max_requeues: u32,
     /// More `#SBATCH` options, each as on the command line (e.g. `--qos=normal`).
     pub sbatch: Vec<String>,
-    /// The trainer binary on the cluster (default: the binary that writes the script).
+    /// The trainer binary on the cluster, relative to the sweep file's directory (default: the
+    /// binary that writes the script).
     pub trainer: Option<PathBuf>,
 }
 
@@ -189,7 +190,30 @@ impl SweepFile {
                 path.display()
             ))
         })?;
-        Ok(file)
+        Ok(file.anchored(&crate::config::anchored(
+            Path::new("."),
+            path.parent().unwrap_or(Path::new(".")),
+        )))
+    }
+
+    /// The file with its paths (`base`, `dir`, `slurm.trainer`, paths in overrides) made
+    /// absolute against `dir`, the file's directory.
+    fn anchored(mut self, dir: &Path) -> Self {
+        use crate::config::{anchor_override, anchored};
+        let paths = crate::train::config::TrainConfig::PATHS;
+        self.base = anchored(dir, &self.base);
+        self.dir = self.dir.map(|d| anchored(dir, &d));
+        self.slurm.trainer = self.slurm.trainer.map(|t| anchored(dir, &t));
+        let anchor = |os: &mut Vec<String>| {
+            for o in os.iter_mut() {
+                *o = anchor_override(o, paths, dir);
+            }
+        };
+        anchor(&mut self.overrides);
+        for v in &mut self.variants {
+            anchor(&mut v.overrides);
+        }
+        self
     }
 
     /// The first offending field and why, if any.
@@ -335,6 +359,38 @@ betas = [0.5]
         assert_eq!(f.slurm.max_requeues, 20);
         let paper = FinalEval::default().betas().unwrap();
         assert_eq!(paper.len(), 101);
+    }
+
+    /// The base, the directory, the trainer and paths in overrides are the sweep file's, so a
+    /// sweep reads the same from any working directory.
+    #[test]
+    fn paths_are_relative_to_the_sweep_file() {
+        let dir =
+            std::env::temp_dir().join(format!("wingman-sweepfile-paths-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("s.toml");
+        let text = GOOD
+            .replace(
+                "base = \"configs/smoke.toml\"",
+                "base = \"../smoke.toml\"\ndir = \"out\"",
+            )
+            .replace("[eval]", "[slurm]\ntrainer = \"bin/trainer\"\n[eval]")
+            .replace(
+                "overrides = [\"learner.variant=standard-td3\"]",
+                "overrides = [\"learner.variant=standard-td3\", \"perception.encoder=enc\"]",
+            );
+        std::fs::write(&p, text).unwrap();
+        let f = SweepFile::load(&p).unwrap();
+        let parent = dir.parent().unwrap();
+        assert_eq!(f.base, parent.join("smoke.toml"));
+        assert_eq!(f.dir, Some(dir.join("out")));
+        assert_eq!(f.slurm.trainer, Some(dir.join("bin/trainer")));
+        let enc = format!("perception.encoder=\"{}\"", dir.join("enc").display());
+        assert_eq!(
+            f.variants[1].overrides,
+            ["learner.variant=standard-td3".to_string(), enc]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -203,9 +203,8 @@ impl Sweep {
                 let mut overrides = spec.overrides.clone();
                 overrides.extend(v.overrides.iter().cloned());
                 overrides.push(format!("run.seed={seed}"));
-                let cfg: TrainConfig =
-                    crate::config::load_valid(Some(&spec.base), &overrides, TrainConfig::validate)
-                        .with_context(|| format!("sweep file {}: run {name}", file.display()))?;
+                let cfg: TrainConfig = TrainConfig::load(Some(&spec.base), &overrides)
+                    .with_context(|| format!("sweep file {}: run {name}", file.display()))?;
                 let config = canonical(&cfg)?;
                 runs.push(PlannedRun {
                     dir: RunDir::new(dir.join(&name)),
@@ -272,8 +271,7 @@ impl Sweep {
         if !run.dir.holds_run() {
             return Ok(None);
         }
-        let cfg: TrainConfig =
-            crate::config::load_valid(Some(&run.dir.config()), &[], TrainConfig::validate)?;
+        let cfg: TrainConfig = TrainConfig::load(Some(&run.dir.config()), &[])?;
         Ok(Some(canonical(&cfg)?))
     }
 

@@ -88,7 +88,9 @@ impl Default for RunConfig {
 }
 
 /// `[perception]`: the frozen CM-SVAE encoder (a directory written by `trainer perception`).
-/// `trainer train` copies it into the run directory, so a resumed run never depends on it.
+/// `trainer train` copies it into the run directory, so a resumed run never depends on it. A
+/// relative path is relative to the config file's directory; the default is the committed
+/// encoder of the workspace the binary was built from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PerceptionLink {
@@ -98,7 +100,7 @@ pub struct PerceptionLink {
 impl Default for PerceptionLink {
     fn default() -> Self {
         Self {
-            encoder: PathBuf::from("assets/perception/encoder"),
+            encoder: crate::config::installed("assets/perception/encoder"),
         }
     }
 }
@@ -279,10 +281,19 @@ impl Default for EvalConfig {
 /// well as a training run's file (whose env is then the run's), and a typo anywhere in it is an
 /// error.
 pub fn load_env(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<EnvConfig> {
-    Ok(load_valid(file, overrides, TrainConfig::validate)?.env)
+    Ok(TrainConfig::load(file, overrides)?.env)
 }
 
 impl TrainConfig {
+    /// The fields that hold paths (dotted).
+    pub const PATHS: &'static [&'static str] = &["perception.encoder"];
+
+    /// A training config: defaults, then `file`, then `overrides`, validated; errors name the
+    /// file (or the override) and the field, and paths are anchored as [`crate::config`] says.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> anyhow::Result<Self> {
+        load_valid(file, overrides, Self::PATHS, Self::validate)
+    }
+
     /// The policy runtime of these settings: the frozen encoder in `encoder_dir` checked
     /// against the env's cameras, the renderer, the learner's window length; `config_file` is
     /// where these settings were read from (for errors).
@@ -447,11 +458,19 @@ mod tests {
                     load_valid(
                         Some(&path),
                         &[],
+                        &[],
                         crate::perception::PerceptionConfig::validate,
                     )
                     .map(|_| ())
                 } else {
-                    load_valid(Some(&path), &[], TrainConfig::validate).map(|_| ())
+                    let cfg = TrainConfig::load(Some(&path), &[]).unwrap();
+                    assert!(
+                        cfg.perception.encoder.join("encoder.json").is_file(),
+                        "{}: its encoder {}",
+                        path.display(),
+                        cfg.perception.encoder.display()
+                    );
+                    Ok(())
                 }
                 .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
                 checked += 1;

@@ -223,7 +223,7 @@ impl RunDir {
             &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
             "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
         )?;
-        crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)
+        TrainConfig::load(Some(&self.config()), overrides)
     }
 
     /// Writes `config.toml`.
