@@ -462,6 +462,18 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
     let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "learner.lr=0.1"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("may change only"), "{}", stderr(&out));
+    // A shorter run than it has done is refused, the run left as it was.
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let segments = std::fs::read_dir(dir.join("logs")).unwrap().count();
+    let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "run.epochs=1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("--set run.epochs=1") && err.contains("has already done 2 epochs"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(dir.join("config.toml")).unwrap(), cfg);
+    assert_eq!(std::fs::read_dir(dir.join("logs")).unwrap().count(), segments);
     let j = resume_to_three_epochs(&dir);
     assert_same_result(&j, ref_json);
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
@@ -588,6 +600,46 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
     let out = trainer(&["eval", run, "--checkpoint", "999999"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("999999"), "{}", stderr(&out));
+}
+
+/// From another working directory: the config's defaults (the committed encoder) resolve, the
+/// run directory is where the command line says, and the run's copy of its config names its
+/// paths absolutely; outputs that belong to no run are refused without --out.
+#[test]
+fn a_run_trains_from_any_working_directory() {
+    let cwd = scratch("elsewhere");
+    std::fs::create_dir_all(&cwd).unwrap();
+    let config = root().join("configs/smoke.toml");
+    let out = command(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--set",
+        "run.epochs=1",
+        "--set",
+        "eval.every_epochs=0",
+        "--run-dir",
+        "run",
+        "--json",
+    ])
+    .current_dir(&cwd)
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let saved = std::fs::read_to_string(cwd.join("run/config.toml")).unwrap();
+    let encoder = root().join("assets/perception/encoder");
+    assert!(
+        saved.contains(&format!("encoder = \"{}\"", encoder.display())),
+        "{saved}"
+    );
+    let refused = |args: &[&str], needle: &str| {
+        let out = command(args).current_dir(&cwd).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+    };
+    refused(&["compare", "run"], "--out DIR is needed");
+    refused(&["eval", "--assistant", "zero"], "--out DIR is needed");
+    assert!(!cwd.join("runs").exists(), "nothing written in the working directory");
 }
 
 #[test]

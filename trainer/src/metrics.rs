@@ -185,9 +185,12 @@ pub struct EpochRecord {
     pub cost_terms: Prefixed<Cost>,
     #[serde(deserialize_with = "figure")]
     pub exploration_sigma: f64,
-    /// 0 when no collection time was measured.
+    /// The transitions collected by the process that closed the epoch over its collection
+    /// time (an epoch resumed mid-collection counts only what was collected after the resume);
+    /// 0 when none was measured.
     #[serde(deserialize_with = "figure")]
     pub collect_transitions_per_s: f64,
+    /// The epoch's collection time in the process that closed it.
     #[serde(deserialize_with = "figure")]
     pub collect_seconds: f64,
 }

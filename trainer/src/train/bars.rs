@@ -59,6 +59,13 @@ impl Bars {
         self.collect = Some(Progress::new(&format!("epoch {epoch} collect"), max));
     }
 
+    /// The collection's epoch is over: its bar goes (the epoch's line reports it).
+    pub fn end_collection(&mut self) {
+        if let Some(b) = self.collect.take() {
+            b.finish();
+        }
+    }
+
     pub fn collected(&mut self, transitions: u64) {
         self.collected += transitions;
         if let Some(b) = &mut self.collect {

@@ -138,6 +138,14 @@ pub fn resume_locked(
     cfg: TrainConfig,
     overrides: &[String],
 ) -> anyhow::Result<Summary> {
+    let mut segment = Segment::open(run, lock, cfg.clone())?;
+    segment.resume_newest()?;
+    // A resumed run only goes on: a shorter run.epochs or run.max_iterations than it has done
+    // is refused before anything of the run changes.
+    if let Err(e) = segment.check_not_past() {
+        segment.discard();
+        return Err(e);
+    }
     if !overrides.is_empty() {
         run.write_config(&cfg)?;
         let mut inv = run.read_invocation().unwrap_or(Invocation {
@@ -166,7 +174,5 @@ pub fn resume_locked(
             inv.threads
         );
     }
-    let mut segment = Segment::open(run, lock, cfg)?;
-    segment.resume_newest()?;
     segment.run_to_end()
 }

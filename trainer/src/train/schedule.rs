@@ -66,8 +66,11 @@ pub struct Segment {
 /// What the collector did that the loop has not taken in yet.
 #[derive(Default)]
 struct Collecting {
-    /// Collection wall time of the current epoch.
+    /// Collection wall time of the current epoch in this process.
     time: Duration,
+    /// Transitions of the current epoch collected before this process took it up (a resume
+    /// mid-collection): the epoch's rate counts only the others, over `time`.
+    before: u64,
     /// A failed step's error: the loop raises it (after a checkpoint attempt, which refuses).
     error: Option<anyhow::Error>,
 }
@@ -228,9 +231,45 @@ impl Segment {
         Ok(())
     }
 
+    /// Bad input when the restored run has already gone past the end its config sets
+    /// (`run.epochs`, `run.max_iterations` lowered on resume below what it has done).
+    pub fn check_not_past(&self) -> anyhow::Result<()> {
+        let (r, c) = (&self.cfg.run, &self.state.counters);
+        let (epochs, iterations) = (c.epochs_collected(), self.state.learner.iteration());
+        let at = self
+            .checkpoints
+            .last_dir()
+            .map_or(String::new(), |d| format!(" (checkpoint {})", d.display()));
+        let past = |field: &str, set: u64, done: u64, what: &str| {
+            bad_input(format!(
+                "--set {field}={set}: {} has already done {done} {what}{at}; a resumed run only \
+                 goes on, so give at least {done} (its config is unchanged)",
+                self.run.root().display()
+            ))
+        };
+        if r.epochs > 0 && epochs > r.epochs {
+            return Err(past("run.epochs", r.epochs, epochs, "epochs"));
+        }
+        if r.max_iterations > 0 && iterations > r.max_iterations {
+            return Err(past("run.max_iterations", r.max_iterations, iterations, "iterations"));
+        }
+        Ok(())
+    }
+
+    /// Drops this segment unused, removing the log file it opened.
+    pub fn discard(self) {
+        let path = self.log.path().to_path_buf();
+        drop(self);
+        let _ = std::fs::remove_file(path);
+    }
+
     fn restore(&mut self, loaded: &Loaded) -> anyhow::Result<()> {
         let mut c = at_rest(&mut self.collection, &mut self.collecting, &mut self.bars);
-        self.state.restore(&self.cfg, loaded, &mut c)
+        self.state.restore(&self.cfg, loaded, &mut c)?;
+        let before = c.state.stats.transitions;
+        drop(c);
+        self.collecting.before = before;
+        Ok(())
     }
 
     /// Runs the loop, then writes the final checkpoint; on an error the MCAP segment is
@@ -405,8 +444,9 @@ impl Segment {
             self.state.policy = self.state.learner.policy();
         }
         let secs = std::mem::take(&mut self.collecting.time).as_secs_f64();
-        let rate = if secs > 0.0 {
-            stats.transitions as f64 / secs
+        let here = stats.transitions - std::mem::take(&mut self.collecting.before);
+        let rate = if secs > 0.0 && here > 0 {
+            here as f64 / secs
         } else {
             0.0
         };
@@ -449,6 +489,7 @@ impl Segment {
             rate,
         );
         self.last_epoch = Some(stats);
+        self.bars.end_collection();
         self.bars.run_at(self.state.learner.iteration(), epoch + 1);
         self.bars.begin_updates(budget, epoch);
         Ok(())
@@ -655,6 +696,9 @@ impl Segment {
     fn finish(mut self, ending: Ending) -> anyhow::Result<Summary> {
         self.log_updates()?;
         let dir = self.checkpoint().context("writing the final checkpoint")?;
+        let staged_transitions =
+            at_rest(&mut self.collection, &mut self.collecting, &mut self.bars).state.staged.len()
+                as u64;
         self.bars.clear();
         let (parameters_crc32, replay_crc32) = self.state.crcs();
         let rate = |s: u64, n: u64| (n > 0).then(|| s as f64 / n as f64);
@@ -668,6 +712,7 @@ impl Segment {
             epochs_collected: self.state.counters.epochs_collected(),
             iterations: self.state.learner.iteration(),
             transitions: self.state.counters.total_transitions,
+            staged_transitions,
             last_landing_success_rate: last
                 .and_then(|e| rate(e.landing_successes, e.landing_tasks)),
             last_inspection_success_rate: last

@@ -23,7 +23,12 @@ pub struct Summary {
     pub mode: String,
     pub epochs_collected: u64,
     pub iterations: u64,
+    /// Transitions in the replay.
     pub transitions: u64,
+    /// Transitions of the epoch in progress, collected and kept in the checkpoint, that enter
+    /// the replay when the epoch ends (0 when the segment ended between epochs).
+    #[serde(default)]
+    pub staged_transitions: u64,
     pub last_landing_success_rate: Option<f64>,
     pub last_inspection_success_rate: Option<f64>,
     /// Medians ([`crate::stats::median`]) of the epochs' and update windows' measured rates,
@@ -52,8 +57,19 @@ impl Summary {
 
     /// The one-line account for people.
     pub fn line(&self) -> String {
+        let staged = match self.staged_transitions {
+            0 => String::new(),
+            n => format!(
+                " and {n} of epoch {} collected so far (kept in the checkpoint)",
+                self.epochs_collected
+            ),
+        };
+        let next = match self.status {
+            Ending::Finished => String::new(),
+            _ => format!("; continue with `trainer resume {}`", self.run_dir),
+        };
         format!(
-            "{}: {} epochs, {} iterations, {} transitions; checkpoint {}",
+            "{}: {} epochs, {} iterations, {} transitions in the replay{staged}; checkpoint {}{next}",
             match self.status {
                 Ending::Finished => "finished",
                 Ending::Stopped => "stopped",
@@ -64,5 +80,47 @@ impl Summary {
             self.transitions,
             self.checkpoint
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(status: Ending, staged: u64) -> Summary {
+        Summary {
+            status,
+            run_dir: "runs/a".into(),
+            checkpoint: "runs/a/checkpoints/228".into(),
+            variant: "shared-td3".into(),
+            mode: "synchronous".into(),
+            epochs_collected: 0,
+            iterations: 0,
+            transitions: 0,
+            staged_transitions: staged,
+            last_landing_success_rate: None,
+            last_inspection_success_rate: None,
+            collect_transitions_per_s: None,
+            update_iterations_per_s: None,
+            parameters_crc32: 0,
+            replay_crc32: 0,
+            segment: "runs/a/logs/seg-0000.mcap".into(),
+        }
+    }
+
+    /// A stop mid-collection counts what the checkpoint keeps and says how to go on.
+    #[test]
+    fn a_stop_mid_collection_counts_the_staged_transitions() {
+        assert_eq!(
+            summary(Ending::Stopped, 228).line(),
+            "stopped: 0 epochs, 0 iterations, 0 transitions in the replay and 228 of epoch 0 \
+             collected so far (kept in the checkpoint); checkpoint runs/a/checkpoints/228; \
+             continue with `trainer resume runs/a`"
+        );
+        assert_eq!(
+            summary(Ending::Finished, 0).line(),
+            "finished: 0 epochs, 0 iterations, 0 transitions in the replay; checkpoint \
+             runs/a/checkpoints/228"
+        );
     }
 }
