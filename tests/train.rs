@@ -472,8 +472,14 @@ fn a_finished_run_resumes_for_more_epochs_as_if_it_had_run_them_at_once() {
         err.contains("--set run.epochs=1") && err.contains("has already done 2 epochs"),
         "{err}"
     );
-    assert_eq!(std::fs::read_to_string(dir.join("config.toml")).unwrap(), cfg);
-    assert_eq!(std::fs::read_dir(dir.join("logs")).unwrap().count(), segments);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("config.toml")).unwrap(),
+        cfg
+    );
+    assert_eq!(
+        std::fs::read_dir(dir.join("logs")).unwrap().count(),
+        segments
+    );
     let j = resume_to_three_epochs(&dir);
     assert_same_result(&j, ref_json);
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
@@ -639,7 +645,10 @@ fn a_run_trains_from_any_working_directory() {
     };
     refused(&["compare", "run"], "--out DIR is needed");
     refused(&["eval", "--assistant", "zero"], "--out DIR is needed");
-    assert!(!cwd.join("runs").exists(), "nothing written in the working directory");
+    assert!(
+        !cwd.join("runs").exists(),
+        "nothing written in the working directory"
+    );
 }
 
 #[test]

@@ -189,6 +189,18 @@ pub fn checkpoint_policy(
 ) -> anyhow::Result<(Policy, PolicyOrigin)> {
     let store = run.store();
     let loaded = match step {
+        Some(step) if !store.steps().contains(&step) => {
+            let steps: Vec<String> = store.steps().iter().map(u64::to_string).collect();
+            return Err(bad_input(format!(
+                "--checkpoint {step}: {} has no checkpoint {step}; its checkpoints: {}",
+                run.root().display(),
+                if steps.is_empty() {
+                    "none".to_string()
+                } else {
+                    steps.join(", ")
+                }
+            )));
+        }
         Some(step) => store.load(step).map_err(|e| bad_input(e.to_string()))?,
         None => {
             let (l, skipped) = store.load_newest_valid();

@@ -488,7 +488,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::train::resume(&run, cfg, &a.overrides, a.json.json)
         }
         Command::Report(a) => {
-            let run = RunDir::new(a.run_dir);
+            let run = RunDir::existing(a.run_dir)?;
             let out = a.out.unwrap_or_else(|| run.report());
             commands::report::run(&run, &out, a.json.json)
         }

@@ -493,17 +493,18 @@ fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
     };
     let flat = |y: f32| vec![(0.0, 100.0 * y as f64), (1.0, 100.0 * y as f64)];
     let panel = |title: &'static str, k: TaskKind, paper: Option<f32>, paper_alone: f32| {
-        let mut lines: Vec<Line> = vec![
+        let lines: Vec<Line> = vec![
             (format!("assisted ({label})"), curve(&e.assisted, k)),
             ("pilot alone".into(), curve(&e.unassisted, k)),
         ];
+        let mut references: Vec<Line> = Vec::new();
         if let Some(p) = paper {
-            lines.push((
+            references.push((
                 format!("paper: assisted average {:.1} %", 100.0 * p),
                 flat(p),
             ));
         }
-        lines.push((
+        references.push((
             format!("paper: pilot alone average {:.1} %", 100.0 * paper_alone),
             flat(paper_alone),
         ));
@@ -520,8 +521,9 @@ fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
             },
         ];
         Panel {
-            y_range: Some((0.0, 100.0)),
+            y_range: Some((-2.0, 102.0)),
             bands,
+            references,
             ..Panel::new(title, "beta (pilot skill)", "success rate, %", lines)
         }
     };

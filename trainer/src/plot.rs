@@ -1,12 +1,17 @@
 //! Plots as PNGs (plotters): a column of panels, each named lines (and shaded bands around
-//! them) over one x axis, drawn with a TrueType font found at run time (plotters' `ab_glyph`):
+//! them, and dashed reference lines labelled at their end) over one x axis, the legend beside
+//! the data, ticks at round numbers (1, 2, 5 times a power of ten; on a log axis decades, or
+//! 1-2-5 within few decades), drawn with a TrueType font found at run time (plotters' `ab_glyph`):
 //! `$WINGMAN_REPORT_FONT`, else DejaVu Sans (Debian package `fonts-dejavu-core`) or one of a
 //! few other system fonts. Used by `trainer report` (training curves), `trainer eval` (success
 //! against beta) and `trainer compare` (curves of several runs, bands over seeds).
 
 use anyhow::Context;
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 /// Width of every plot and height of each of its panels, pixels.
@@ -55,6 +60,9 @@ pub struct Panel {
     pub lines: Vec<Line>,
     /// Bands drawn under the lines.
     pub bands: Vec<Band>,
+    /// Reference lines (not data: a paper's figure, a target), dashed, without markers and
+    /// labelled at their right end.
+    pub references: Vec<Line>,
     /// Log-scale y when every value is positive.
     pub log_y: bool,
     /// Fixed y range instead of the data's.
@@ -72,6 +80,7 @@ impl Panel {
             y_label: y,
             lines,
             bands: Vec::new(),
+            references: Vec::new(),
             log_y: false,
             y_range: None,
             stacks: Vec::new(),
@@ -85,6 +94,108 @@ impl Panel {
             ..self
         }
     }
+
+    /// A panel of rates in [0, 1] shown in percent (0 to 100, a little room either side).
+    pub fn percent(mut self) -> Self {
+        for (_, pts) in self.lines.iter_mut().chain(self.references.iter_mut()) {
+            for p in pts.iter_mut() {
+                p.1 *= 100.0;
+            }
+        }
+        for b in &mut self.bands {
+            for p in &mut b.points {
+                (p.1, p.2) = (100.0 * p.1, 100.0 * p.2);
+            }
+        }
+        Self {
+            y_range: Some((-2.0, 102.0)),
+            ..self
+        }
+    }
+}
+
+/// An axis over `range` with ticks at `ticks` (both in plotted units: `log10` of the value on
+/// a log axis).
+#[derive(Clone, Debug)]
+struct Axis {
+    lo: f64,
+    hi: f64,
+    ticks: Vec<f64>,
+}
+
+impl Ranged for Axis {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        plotters::coord::types::RangedCoordf64::from(self.lo..self.hi).map(value, limit)
+    }
+
+    fn key_points<H: KeyPointHint>(&self, _hint: H) -> Vec<f64> {
+        self.ticks.clone()
+    }
+
+    fn range(&self) -> Range<f64> {
+        self.lo..self.hi
+    }
+}
+
+/// `10^v` to four significant digits (a log axis's tick value).
+fn from_log(v: f64) -> f64 {
+    format!("{:.3e}", 10f64.powf(v)).parse().unwrap_or(f64::NAN)
+}
+
+/// The smallest of 1, 2, 5 times a power of ten that is at least `raw`.
+fn nice_step(raw: f64) -> f64 {
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|&s| s >= raw * (1.0 - 1e-9))
+        .unwrap_or(10.0 * p)
+}
+
+/// Ticks at multiples of a 1-2-5 step in `[lo, hi]`, about `target` of them; `whole`: the
+/// step is at least 1 (steps and epochs).
+fn linear_ticks(lo: f64, hi: f64, target: usize, whole: bool) -> Vec<f64> {
+    if !(hi > lo) {
+        return vec![lo];
+    }
+    let mut step = nice_step((hi - lo) / target.max(1) as f64);
+    if whole {
+        step = step.max(1.0);
+    }
+    let (a, b) = ((lo / step).ceil() as i64, (hi / step).floor() as i64);
+    (a..=b).map(|k| k as f64 * step).collect()
+}
+
+/// Ticks of a log axis over `[lo, hi]` (powers of ten): decades when the range spans three or
+/// more (every second one past eight), else 1, 2 and 5 times each power of ten, else 1 to 9.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let decades: Vec<f64> = (lo.ceil() as i64..=hi.floor() as i64)
+        .map(|k| k as f64)
+        .collect();
+    if decades.len() >= 3 {
+        let every = if decades.len() > 8 { 2 } else { 1 };
+        return decades.into_iter().step_by(every).collect();
+    }
+    for mantissas in [
+        &[1.0, 2.0, 5.0][..],
+        &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
+    ] {
+        let ticks: Vec<f64> = (lo.floor() as i64..=hi.ceil() as i64)
+            .flat_map(|k| {
+                mantissas
+                    .iter()
+                    .map(move |m| (m * 10f64.powi(k as i32)).log10())
+            })
+            .filter(|t| (lo - 1e-9..=hi + 1e-9).contains(t))
+            .collect();
+        if ticks.len() >= 3 {
+            return ticks;
+        }
+    }
+    linear_ticks(lo, hi, 5, false)
 }
 
 /// Line colours (tab10 and three more), in series order.
@@ -122,7 +233,7 @@ fn span(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 
 /// Draws `p` on `area`; a log y axis plots `log10(y)` with tick labels in `y`.
 fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow::Result<()> {
-    let points = || p.lines.iter().flat_map(|l| l.1.iter());
+    let points = || p.lines.iter().chain(&p.references).flat_map(|l| l.1.iter());
     let band_points = || p.bands.iter().flat_map(|b| b.points.iter());
     let empty = points().next().is_none() && p.stacks.is_empty();
     let log = p.log_y
@@ -160,6 +271,11 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
     };
     let (y0, y1) = p.y_range.unwrap_or_else(|| {
         let ys = lines.iter().flat_map(|l| l.1.iter().map(|q| q.1));
+        let ys = ys.chain(
+            p.references
+                .iter()
+                .flat_map(|l| l.1.iter().map(|q| ty(q.1))),
+        );
         span(
             ys.chain(bands.iter().flat_map(|b| b.1.iter().map(|q| q.1))),
             0.05,
@@ -170,18 +286,39 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
         (false, true) => format!("{} (log scale)", p.title),
         (false, false) => p.title.to_string(),
     };
-    let mut chart = ChartBuilder::on(area)
+    let whole = points().all(|q| q.0.fract() == 0.0);
+    let x_axis = Axis {
+        lo: x0,
+        hi: x1,
+        ticks: if p.stacks.is_empty() {
+            linear_ticks(x0, x1, 10, whole)
+        } else {
+            Vec::new()
+        },
+    };
+    let y_axis = Axis {
+        lo: y0,
+        hi: y1,
+        ticks: if log {
+            log_ticks(y0, y1)
+        } else {
+            linear_ticks(y0, y1, 6, false)
+        },
+    };
+    // The legend goes beside the data, never over it.
+    let (plot_area, legend_area) = area.split_horizontally(LEGEND_X);
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(title, ("sans-serif", 22))
         .margin(12)
+        .margin_right(28)
         .x_label_area_size(45)
         .y_label_area_size(75)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    let y_text = |v: &f64| num_text(if log { 10f64.powf(*v) } else { *v });
-    // Steps are whole: no more x ticks than steps (none under bars, which carry labels).
-    let x_ticks = ((x1 - x0).round() as usize + 1).clamp(2, 10);
+        .build_cartesian_2d(x_axis, y_axis)?;
+    let y_text = |v: &f64| num_text(if log { from_log(*v) } else { *v });
     chart
         .configure_mesh()
-        .x_labels(if p.stacks.is_empty() { x_ticks } else { 0 })
+        .x_labels(usize::MAX)
+        .y_labels(usize::MAX)
         .x_desc(p.x_label)
         .y_desc(p.y_label)
         .x_label_formatter(&|v| num_text(*v))
@@ -189,26 +326,29 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
         .draw()?;
+    let mut legend: Vec<(Mark, String)> = Vec::new();
     for (band, outline) in bands {
-        let fill = COLORS[band.line % COLORS.len()].mix(0.2).filled();
-        chart
-            .draw_series(std::iter::once(Polygon::new(outline, fill)))?
-            .label(band.name.as_str())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+        let color = COLORS[band.line % COLORS.len()];
+        chart.draw_series(std::iter::once(Polygon::new(
+            outline,
+            color.mix(0.2).filled(),
+        )))?;
+        legend.push((Mark::Fill(color, 0.2), band.name.clone()));
     }
     for (k, name) in p.stack_names.iter().enumerate() {
-        let fill = COLORS[k % COLORS.len()].filled();
+        let color = COLORS[k % COLORS.len()];
         let rects = p.stacks.iter().filter_map(|s| {
             let bottom: f64 = s.segments.iter().take(k).sum();
             let h = *s.segments.get(k)?;
             (h > 0.0).then(|| {
-                Rectangle::new([(s.x - 0.4, ty(bottom)), (s.x + 0.4, ty(bottom + h))], fill)
+                Rectangle::new(
+                    [(s.x - 0.4, ty(bottom)), (s.x + 0.4, ty(bottom + h))],
+                    color.filled(),
+                )
             })
         });
-        chart
-            .draw_series(rects)?
-            .label(name.as_str())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+        chart.draw_series(rects)?;
+        legend.push((Mark::Fill(color, 1.0), name.clone()));
     }
     for s in &p.stacks {
         let top: f64 = s.segments.iter().sum();
@@ -218,22 +358,72 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
             ("sans-serif", 11),
         )))?;
     }
-    for (i, (name, pts)) in lines.into_iter().enumerate() {
-        let style = COLORS[i % COLORS.len()].stroke_width(2);
-        let dots = if pts.len() <= 40 { 3 } else { 0 };
-        chart
-            .draw_series(LineSeries::new(pts, style).point_size(dots))?
-            .label(name)
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
+    // Reference lines: grey-toned dashes, each named at its right end.
+    let n_lines = lines.len();
+    for (i, (name, pts)) in p.references.iter().enumerate() {
+        let color = COLORS[(n_lines + i) % COLORS.len()];
+        let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, y)| (x, ty(y))).collect();
+        let style = color.stroke_width(2);
+        chart.draw_series(DashedLineSeries::new(pts.clone(), 8, 6, style))?;
+        if let Some(&(x, y)) = pts.iter().max_by(|a, b| a.0.total_cmp(&b.0)) {
+            let font = ("sans-serif", 13)
+                .into_font()
+                .color(&color)
+                .pos(Pos::new(HPos::Right, VPos::Bottom));
+            chart.draw_series(std::iter::once(Text::new(name.clone(), (x, y), font)))?;
+        }
+        legend.push((Mark::Dashed(color), name.clone()));
     }
-    if !p.lines.is_empty() || !p.stack_names.is_empty() {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()?;
+    // Earlier lines are drawn wider, so that a later one on the same values leaves them seen.
+    for (i, (name, pts)) in lines.into_iter().enumerate() {
+        let under = n_lines - 1 - i;
+        let width = 2 + (3 * under as u32).div_ceil(2);
+        let color = COLORS[i % COLORS.len()];
+        let dots = if pts.len() <= 40 { 3 + under as u32 } else { 0 };
+        chart.draw_series(LineSeries::new(pts, color.stroke_width(width)).point_size(dots))?;
+        legend.push((Mark::Line(color, width), name.to_string()));
+    }
+    draw_legend(&legend_area, &legend)?;
+    Ok(())
+}
+
+/// Where the legend starts, pixels from the panel's left edge.
+const LEGEND_X: u32 = 700;
+
+/// How a legend entry is drawn.
+enum Mark {
+    Line(RGBColor, u32),
+    Dashed(RGBColor),
+    Fill(RGBColor, f64),
+}
+
+/// The legend: one entry a row, from the top of `area`.
+fn draw_legend(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    entries: &[(Mark, String)],
+) -> anyhow::Result<()> {
+    let font = TextStyle::from(("sans-serif", 13).into_font());
+    for (k, (mark, name)) in entries.iter().enumerate() {
+        let y = 48 + 22 * k as i32;
+        match *mark {
+            Mark::Line(c, w) => {
+                area.draw(&PathElement::new([(4, y), (28, y)], c.stroke_width(w)))?
+            }
+            Mark::Dashed(c) => {
+                for x in [4, 14, 24] {
+                    area.draw(&PathElement::new([(x, y), (x + 6, y)], c.stroke_width(2)))?;
+                }
+            }
+            Mark::Fill(c, alpha) => area.draw(&Rectangle::new(
+                [(4, y - 6), (28, y + 6)],
+                c.mix(alpha).filled(),
+            ))?,
+        }
+        area.draw(&Text::new(
+            name.clone(),
+            (34, y),
+            font.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
     }
     Ok(())
 }
@@ -298,6 +488,48 @@ pub fn num_text(x: f64) -> String {
         };
         t.to_string()
     } else {
-        format!("{x:.3e}")
+        // Four significant digits, the mantissa without trailing zeros: 2e-4, 3.162e-4.
+        let t = format!("{x:.3e}");
+        match t.split_once('e') {
+            Some((m, e)) if m.contains('.') => {
+                format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.'))
+            }
+            _ => t,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_numbers() {
+        let text = |t: Vec<f64>, log: bool| -> Vec<String> {
+            t.into_iter()
+                .map(|v| num_text(if log { from_log(v) } else { v }))
+                .collect()
+        };
+        // Log axes: decades over many, 1-2-5 over few, never 6310 or 3.162e-4.
+        assert_eq!(
+            text(log_ticks(-4.2, 0.1), true),
+            ["1e-4", "0.001", "0.01", "0.1", "1"]
+        );
+        assert_eq!(
+            text(log_ticks(2.5f64, 3.9f64), true),
+            ["500", "1000", "2000", "5000"]
+        );
+        assert_eq!(
+            text(log_ticks(-3.6, -3.2), true),
+            ["3e-4", "4e-4", "5e-4", "6e-4"]
+        );
+        // Linear axes: 1-2-5 steps; steps and epochs never fractional; beta in tenths.
+        assert_eq!(linear_ticks(0.0, 1.0, 10, false).len(), 11);
+        assert_eq!(linear_ticks(0.0, 2.0, 10, true), [0.0, 1.0, 2.0]);
+        assert_eq!(
+            linear_ticks(-2.0, 102.0, 6, false),
+            [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]
+        );
+        assert_eq!(text(linear_ticks(0.0, 1440.0, 10, true), false)[1], "200");
     }
 }

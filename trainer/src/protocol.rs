@@ -44,12 +44,39 @@ pub fn paper_figures(variant: &str) -> Option<PaperFigures> {
 
 /// The validation sweep's betas from 0 to 1 in steps of `step` (`--beta-step`; the paper's
 /// 0.01 gives 101 values).
+/// The step must divide [0, 1] into whole steps, so that the sweep ends at beta = 1.
 pub fn betas(step: f32) -> Result<Vec<f32>, String> {
     if !(step > 0.0 && step <= 1.0) {
         return Err(format!("--beta-step must be in (0, 1], got {step}"));
     }
     let n = (1.0 / step).round() as usize;
-    Ok((0..=n).map(|i| (i as f32 * step).min(1.0)).collect())
+    if (n as f32 * step - 1.0).abs() > 1e-4 {
+        return Err(format!(
+            "--beta-step {step} does not divide [0, 1] into whole steps (1 / {step} = {:.2}), so \
+             the sweep would miss beta = 1; take 1 / n, e.g. {} or {}",
+            1.0 / step,
+            1.0 / n.max(1) as f32,
+            1.0 / (n + 1) as f32
+        ));
+    }
+    let mut b: Vec<f32> = (0..=n).map(|i| (i as f32 * step).min(1.0)).collect();
+    b[n] = 1.0;
+    Ok(b)
+}
+
+/// A note for a flight most of whose tasks were still open at the episode's step limit: its
+/// success rates then measure `env.max_steps` more than the flying.
+pub fn step_limit_note(f: &Figures, max_steps: u32) -> Option<String> {
+    let tasks = f.landing.tasks + f.inspection.tasks;
+    let open = f.landing.unfinished + f.inspection.unfinished;
+    let protocol = envsim::EnvConfig::default().max_steps;
+    (tasks > 0 && 2 * open > tasks && max_steps < protocol).then(|| {
+        format!(
+            "{open} of {tasks} tasks were still open when their episodes ended at env.max_steps = \
+             {max_steps} (the validation protocol's is {protocol}): these success rates measure \
+             that limit; --set env.max_steps={protocol} flies the whole missions"
+        )
+    })
 }
 
 /// One task kind's figures averaged over betas (success rate, errors and efficiency; `None`
@@ -535,6 +562,37 @@ mod tests {
         assert_eq!(betas(0.01).unwrap().len(), 101);
         assert_eq!(betas(0.5).unwrap(), [0.0, 0.5, 1.0]);
         assert!(betas(0.0).is_err() && betas(1.5).is_err());
+        for step in [0.01, 0.1, 0.2, 0.25, 1.0 / 3.0, 1.0] {
+            let b = betas(step).unwrap();
+            assert_eq!((b[0], *b.last().unwrap()), (0.0, 1.0), "{step}: {b:?}");
+        }
+        let old = betas(0.01).unwrap();
+        assert_eq!(old[37], 37.0 * 0.01f32, "the paper's grid as before");
+        let err = betas(0.3).unwrap_err();
+        assert!(
+            err.contains("does not divide") && err.contains("0.33"),
+            "{err}"
+        );
+        assert!(betas(0.15).is_err() && betas(0.4).is_err());
+    }
+
+    /// A flight cut short by a small env.max_steps says so; the protocol's own limit does not.
+    #[test]
+    fn a_step_limit_that_ends_most_tasks_is_noted() {
+        let cfg = EnvConfig {
+            num_envs: 6,
+            physics_shards: 2,
+            max_steps: 60,
+            ..EnvConfig::default()
+        };
+        let report = validation::run(&cfg, &Protocol::paper(vec![0.5]), None, |_, _| {}).unwrap();
+        let f = Figures::of(&report);
+        let note = step_limit_note(&f, 60).expect("most tasks open after 60 steps");
+        assert!(
+            note.contains("env.max_steps = 60") && note.contains("900"),
+            "{note}"
+        );
+        assert_eq!(step_limit_note(&f, 900), None, "the protocol's own limit");
     }
 
     #[test]

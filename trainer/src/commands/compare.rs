@@ -243,10 +243,7 @@ pub fn plots(members: &[Member]) -> Vec<(&'static str, Vec<Panel>)> {
     let epoch = |f: fn(&EpochRecord) -> f64| move |c: &Curves| series(&c.epochs, f);
     let update = |f: fn(&UpdateRecord) -> f64| move |c: &Curves| series(&c.updates, f);
     let eval = |f: fn(&EvalRecord) -> f64| move |c: &Curves| series(&c.evals, f);
-    let rate = |p: Panel| Panel {
-        y_range: Some((-0.02, 1.02)),
-        ..p
-    };
+    let rate = Panel::percent;
     let mut out = vec![
         (
             "success.png",
@@ -255,14 +252,14 @@ pub fn plots(members: &[Member]) -> Vec<(&'static str, Vec<Panel>)> {
                     &variants,
                     "Landing success in training (lines: mean over seeds; bands: +/- 1 sd over seeds)",
                     EPOCH,
-                    "success rate",
+                    "success rate, %",
                     &epoch(|r| r.landing_success_rate),
                 )),
                 rate(panel(
                     &variants,
                     "Inspection success in training (lines: mean over seeds; bands: +/- 1 sd over seeds)",
                     EPOCH,
-                    "success rate",
+                    "success rate, %",
                     &epoch(|r| r.inspection_success_rate),
                 )),
             ],
@@ -306,14 +303,14 @@ pub fn plots(members: &[Member]) -> Vec<(&'static str, Vec<Panel>)> {
                     &variants,
                     "Evaluation during training: landing success, assisted (mean and +/- 1 sd over seeds)",
                     "after epoch",
-                    "success rate",
+                    "success rate, %",
                     &eval(|r| r.landing_success),
                 )),
                 rate(panel(
                     &variants,
                     "Evaluation during training: inspection success, assisted (mean and +/- 1 sd over seeds)",
                     "after epoch",
-                    "success rate",
+                    "success rate, %",
                     &eval(|r| r.inspection_success),
                 )),
             ],

@@ -128,6 +128,9 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     }
     write_outputs(&out, &evaluation, &summary, &label)?;
     report(&summary, &label);
+    if let Some(note) = protocol::step_limit_note(&summary.unassisted, env.max_steps) {
+        tracing::warn!("the pilot alone: {note}");
+    }
     if req.json {
         crate::output::print_json_line(&summary)?;
     }

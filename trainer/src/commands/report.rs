@@ -99,6 +99,11 @@ pub struct Summary {
     /// measured (positive) rates.
     pub median_collect_transitions_per_s: Option<f64>,
     pub median_iterations_per_s: Option<f64>,
+    /// The last evaluation during training (`eval/protocol`), if any.
+    pub eval_last: Option<EvalRecord>,
+    /// The evaluation during training with the highest assisted landing success (the
+    /// earliest on ties).
+    pub eval_best_landing: Option<EvalRecord>,
 }
 
 fn last_point(c: &Curves, figure: impl Fn(&EpochRecord) -> f64) -> Option<Point> {
@@ -177,6 +182,16 @@ pub fn summarise(c: &Curves) -> Summary {
         median_iterations_per_s: crate::stats::median(&values(rates(&c.updates, |r| {
             r.iterations_per_s
         }))),
+        eval_last: c.evals.values().next_back().cloned(),
+        eval_best_landing: c
+            .evals
+            .values()
+            .filter(|r| r.landing_success.is_finite())
+            .fold(None::<&EvalRecord>, |best, r| match best {
+                Some(b) if b.landing_success >= r.landing_success => Some(b),
+                _ => Some(r),
+            })
+            .cloned(),
     }
 }
 
@@ -186,7 +201,11 @@ fn opt_text<T>(x: Option<T>, f: impl Fn(T) -> String) -> String {
 
 /// The one-page `summary.txt`; `warnings` are listed at its end.
 pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String {
-    let rate = |p: Option<Point>| opt_text(p, |p| format!("{:.3} (epoch {})", p.value, p.epoch));
+    let rate = |p: Option<Point>| {
+        opt_text(p, |p| {
+            format!("{:.1} % (epoch {})", 100.0 * p.value, p.epoch)
+        })
+    };
     let value =
         |p: Option<Point>| opt_text(p, |p| format!("{} (epoch {})", num_text(p.value), p.epoch));
     let n = |x: Option<f64>| opt_text(x, num_text);
@@ -253,6 +272,23 @@ pub fn summary_text(run_dir: &Path, s: &Summary, warnings: &[String]) -> String 
         "median update",
         format!("{} iterations/s", n(s.median_iterations_per_s)),
     );
+    let pct = |x: f64| format!("{:.1} %", 100.0 * x);
+    for (label, e) in [
+        ("eval during training", &s.eval_last),
+        ("  best landing", &s.eval_best_landing),
+    ] {
+        let text = opt_text(e.as_ref(), |r| {
+            format!(
+                "after epoch {}: landing {}, inspection {} (the pilot alone: {}, {})",
+                r.epoch,
+                pct(r.landing_success),
+                pct(r.inspection_success),
+                pct(r.unassisted_landing_success),
+                pct(r.unassisted_inspection_success)
+            )
+        });
+        line(label, text);
+    }
     if !warnings.is_empty() {
         writeln!(t, "warnings:").expect("writing to a String");
         for w in warnings {
@@ -317,15 +353,15 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
         losses.push(Panel::new("Decoder loss", ITER, "decoder loss", decoder).logarithmic());
     }
     let per_episode = "mean cost per episode";
-    let mut success = vec![Panel {
-        y_range: Some((-0.02, 1.02)),
-        ..Panel::new(
+    let mut success = vec![
+        Panel::new(
             "Success rate in training (tasks cut off by the time limit count as failures)",
             EPOCH,
-            "success rate",
+            "success rate, %",
             success,
         )
-    }];
+        .percent(),
+    ];
     if !c.evals.is_empty() {
         let v = |f: fn(&EvalRecord) -> f64| series(&c.evals, f);
         let lines = vec![
@@ -340,15 +376,15 @@ pub fn plots(c: &Curves) -> Vec<(&'static str, Vec<Panel>)> {
                 v(|r| r.unassisted_inspection_success),
             ),
         ];
-        success.push(Panel {
-            y_range: Some((-0.02, 1.02)),
-            ..Panel::new(
+        success.push(
+            Panel::new(
                 "Evaluation during training (reduced validation protocol)",
                 "after epoch",
-                "success rate",
+                "success rate, %",
                 lines,
             )
-        });
+            .percent(),
+        );
     }
     vec![
         ("success.png", success),
@@ -606,6 +642,8 @@ mod tests {
             q1_mean: Some(2.5),
             median_collect_transitions_per_s: Some(1010.0),
             median_iterations_per_s: Some(60.0),
+            eval_last: None,
+            eval_best_landing: None,
         };
         assert_eq!(s, expected);
         let t = summary_text(Path::new("runs/x"), &s, &["seg-0001.mcap: cut".into()]);
@@ -617,8 +655,8 @@ mod tests {
             "epochs:               4 (last epoch 3)\n",
             "total transitions:    4000\n",
             "learner iterations:   400\n",
-            "landing success:      last 0.500 (epoch 3), best 0.750 (epoch 1)\n",
-            "inspection success:   last 0.500 (epoch 3), best 0.500 (epoch 2)\n",
+            "landing success:      last 50.0 % (epoch 3), best 75.0 % (epoch 1)\n",
+            "inspection success:   last 50.0 % (epoch 3), best 50.0 % (epoch 2)\n",
             "episode cost:         last 6 (epoch 3), lowest 5 (epoch 1)\n",
             "last losses:          at iteration 400\n",
             "  critic_loss:        0.5\n  actor_loss:         -5\n  decoder_loss:       0.5\n",
@@ -626,6 +664,32 @@ mod tests {
             "median collection:    1010 transitions/s\n",
             "median update:        60 iterations/s\n",
             "warnings:\n  - seg-0001.mcap: cut\n",
+            "eval during training: -\n",
+        ] {
+            assert!(t.contains(want), "{want:?} missing from\n{t}");
+        }
+        // With evaluations during training: the last, and the best for landing.
+        let ev = |epoch: u64, landing: f64| EvalRecord {
+            epoch,
+            iteration: 100 * epoch,
+            episodes: 6,
+            landing_success: landing,
+            inspection_success: 0.25,
+            unassisted_landing_success: 0.5,
+            unassisted_inspection_success: 0.125,
+            capture_request_ratio: f64::NAN,
+            request_to_capture_steps: f64::NAN,
+            seconds: 1.0,
+        };
+        let with = Summary {
+            eval_last: Some(ev(3, 0.5)),
+            eval_best_landing: Some(ev(1, 0.75)),
+            ..s
+        };
+        let t = summary_text(Path::new("runs/x"), &with, &[]);
+        for want in [
+            "eval during training: after epoch 3: landing 50.0 %, inspection 25.0 % (the pilot alone: 50.0 %, 12.5 %)\n",
+            "  best landing:       after epoch 1: landing 75.0 %",
         ] {
             assert!(t.contains(want), "{want:?} missing from\n{t}");
         }
@@ -743,8 +807,8 @@ mod tests {
             "epochs:               5 (last epoch 4)\n",
             "total transitions:    5000\n",
             "learner iterations:   500\n",
-            "landing success:      last 0.600 (epoch 4), best 0.600 (epoch 4)\n",
-            "inspection success:   last 0.100 (epoch 4), best 0.100 (epoch 2)\n",
+            "landing success:      last 60.0 % (epoch 4), best 60.0 % (epoch 4)\n",
+            "inspection success:   last 10.0 % (epoch 4), best 10.0 % (epoch 2)\n",
             "episode cost:         last 5.5 (epoch 4), lowest 5.5 (epoch 4)\n",
             "  critic_loss:        0.5\n",
             "median collection:    1020 transitions/s\n",

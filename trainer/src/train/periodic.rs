@@ -69,7 +69,8 @@ impl Periodic {
             self.unassisted.as_ref(),
             |_, _| {},
         )?;
-        if self.unassisted.is_none() {
+        let first = self.unassisted.is_none();
+        if first {
             self.unassisted = Some(Flight {
                 report: e.unassisted.clone(),
                 seconds: e.unassisted_seconds,
@@ -78,6 +79,9 @@ impl Periodic {
         let seconds = e.assisted_seconds;
         let f = Figures::of(&e.assisted);
         let alone = Figures::of(&e.unassisted);
+        if first && let Some(note) = crate::protocol::step_limit_note(&alone, env.max_steps) {
+            tracing::warn!("evaluation during training, the pilot alone: {note}");
+        }
         let nan = |x: Option<f32>| x.map_or(f64::NAN, f64::from);
         Ok(EvalRecord {
             epoch,

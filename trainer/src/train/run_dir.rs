@@ -87,8 +87,13 @@ impl RunDir {
     pub fn existing(root: impl Into<PathBuf>) -> anyhow::Result<Self> {
         let dir = Self::new(root);
         if !dir.holds_run() {
+            let why = if dir.root.is_dir() {
+                format!("no {CONFIG_FILE}")
+            } else {
+                "no such directory".to_string()
+            };
             return Err(bad_input(format!(
-                "{}: not a run directory (no {CONFIG_FILE})",
+                "{}: not a run directory ({why})",
                 dir.root.display()
             )));
         }

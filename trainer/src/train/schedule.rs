@@ -251,7 +251,12 @@ impl Segment {
             return Err(past("run.epochs", r.epochs, epochs, "epochs"));
         }
         if r.max_iterations > 0 && iterations > r.max_iterations {
-            return Err(past("run.max_iterations", r.max_iterations, iterations, "iterations"));
+            return Err(past(
+                "run.max_iterations",
+                r.max_iterations,
+                iterations,
+                "iterations",
+            ));
         }
         Ok(())
     }
@@ -696,9 +701,10 @@ impl Segment {
     fn finish(mut self, ending: Ending) -> anyhow::Result<Summary> {
         self.log_updates()?;
         let dir = self.checkpoint().context("writing the final checkpoint")?;
-        let staged_transitions =
-            at_rest(&mut self.collection, &mut self.collecting, &mut self.bars).state.staged.len()
-                as u64;
+        let staged_transitions = at_rest(&mut self.collection, &mut self.collecting, &mut self.bars)
+            .state
+            .staged
+            .len() as u64;
         self.bars.clear();
         let (parameters_crc32, replay_crc32) = self.state.crcs();
         let rate = |s: u64, n: u64| (n > 0).then(|| s as f64 / n as f64);
