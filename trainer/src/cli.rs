@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 /// wingman: a headless, parallel RL training server for a shared-autonomy UAV assistant.
 #[derive(Debug, Parser)]
-#[command(name = "trainer", version, about)]
+#[command(name = "trainer", version, about, after_help = PATHS_HELP)]
 pub struct Cli {
     #[command(flatten)]
     pub global: GlobalArgs,
@@ -23,20 +23,22 @@ pub struct Cli {
 #[derive(Debug, Clone, Args)]
 pub struct GlobalArgs {
     /// More log output (-v debug, -vv trace); `RUST_LOG` overrides.
-    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    #[arg(short, long, global = true, action = clap::ArgAction::Count, help_heading = GLOBAL)]
     pub verbose: u8,
-    /// Worker threads for rayon (default: all cores).
-    #[arg(long, global = true)]
+    /// Worker threads for rayon [default: all cores].
+    #[arg(long, global = true, value_name = "N", help_heading = GLOBAL)]
     pub threads: Option<usize>,
 }
 
 /// Where a command reads its configuration from.
 #[derive(Debug, Clone, Default, Args)]
 pub struct ConfigArgs {
-    /// TOML config file (defaults apply to every field it leaves out).
+    /// TOML config file; defaults apply to every field it leaves out, and the paths written in
+    /// it are relative to its directory.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Override one field, e.g. `--set env.num_envs=8` (repeatable; applied after the file).
+    /// Override one field of the config, `SECTION.FIELD=VALUE` (repeatable; applied after the
+    /// file; a path relative to the working directory).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
 }
@@ -52,36 +54,64 @@ pub struct JsonArg {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Train the assistant (Shared-TD3 or an ablation) in a new run directory.
+    #[command(
+        after_help = "Example:\n  trainer train --config configs/smoke.toml --run-dir runs/smoke"
+    )]
     Train(TrainArgs),
     /// Continue a run from its newest valid checkpoint.
+    #[command(after_help = "Example:\n  trainer resume runs/smoke --set run.epochs=6")]
     Resume(ResumeArgs),
     /// Plot a run's MCAP curves to PNGs and write a one-page summary.
+    #[command(after_help = "Example:\n  trainer report runs/smoke")]
     Report(ReportArgs),
     /// Fly the paper's validation protocol with an assistant beside the pilot, and alone.
-    #[command(after_long_help = EVAL_FIGURES)]
+    #[command(after_help = EVAL_EXAMPLE, after_long_help = EVAL_FIGURES)]
     Eval(EvalArgs),
     /// Write a checkpoint's assistant (policy, frozen encoder, config) to its own directory.
+    #[command(after_help = "Example:\n  trainer export runs/smoke --out runs/smoke-assistant")]
     Export(ExportArgs),
     /// Run the paper's validation protocol for the unassisted simulated pilot.
+    #[command(after_help = "Example:\n  trainer baseline --beta-step 0.1 --json")]
     Baseline(BaselineArgs),
     /// Benchmarks of the hot paths.
-    #[command(subcommand)]
+    #[command(subcommand, after_help = "Example:\n  trainer bench env --json")]
     Bench(BenchCommand),
     /// Render camera images of a scene in both fidelity modes to PNGs, for people to inspect.
+    #[command(after_help = "Example:\n  trainer render --seed 3 --out runs/render")]
     Render(RenderArgs),
     /// Train the CM-SVAE perception module (dataset, checkpoints, MCAP, PNG grid, encoder export).
+    #[command(
+        after_help = "Example:\n  trainer perception --config configs/perception-smoke.toml --run-dir runs/perception-smoke"
+    )]
     Perception(PerceptionArgs),
     /// Probe exported encoders: how well a ridge regression reads the platform below (position,
     /// height, yaw) off the mean latent, on held-out scenes.
+    #[command(after_help = "Example:\n  trainer probe assets/perception/encoder --json")]
     Probe(ProbeArgs),
     /// Run an ablation sweep (variants x seeds of a sweep file): here, N runs at a time, or as
     /// a Slurm job array (`--emit slurm`); finished runs are skipped, interrupted ones resumed.
-    #[command(after_long_help = SWEEP_HELP)]
+    #[command(after_help = SWEEP_EXAMPLE, after_long_help = SWEEP_HELP)]
     Sweep(SweepArgs),
     /// Overlay the curves of several runs (mean and standard deviation over seeds) and
     /// tabulate their final evaluations per variant.
+    #[command(after_help = "Example:\n  trainer compare runs/sweeps/smoke")]
     Compare(CompareArgs),
 }
+
+/// The heading of the flags that every subcommand takes, listed after its own.
+const GLOBAL: &str = "Global options";
+
+/// `trainer --help`'s rule for relative paths.
+const PATHS_HELP: &str = "\
+Relative paths: on the command line (and in --set) relative to the working directory; written
+in a config or sweep file, relative to that file's directory; the built-in default encoder is
+the one in the checkout this binary was built from. So every command works from any directory.
+
+Example:
+  trainer train --config configs/smoke.toml --run-dir runs/smoke";
+
+const EVAL_EXAMPLE: &str = "Example:\n  trainer eval runs/smoke --beta-step 0.1 --json";
+const SWEEP_EXAMPLE: &str = "Example:\n  trainer sweep configs/sweeps/smoke.toml --jobs 2";
 
 /// `trainer sweep --help`'s account of the sweep directory.
 const SWEEP_HELP: &str = "\
@@ -89,17 +119,24 @@ Each run lives in DIR/<variant>/seed-<k>/ (a run directory of `trainer train`, p
 its final evaluation in eval/final/); DIR/sweep.json holds each run's resolved config and its
 SHA-256. A run whose config changed is refused unless --force, which moves its old directory
 aside to seed-<k>.config-<hash>. Exit codes: 0 when every run finished, 1 when any failed or is
-unfinished, 2 for a bad sweep file; a --run process exits 75 when stopped for requeue.";
+unfinished, 2 for a bad sweep file; a --run process exits 75 when stopped for requeue.
+
+Example:
+  trainer sweep configs/sweeps/smoke.toml --jobs 2";
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Env steps per second of the vector env (physics, pilots, costs; no rendering).
+    #[command(after_help = "Example:\n  trainer bench env --json")]
     Env(EnvBenchArgs),
     /// Camera views per second of the renderer (48-view batches, readback included).
+    #[command(after_help = "Example:\n  trainer bench render --json")]
     Render(RenderBenchArgs),
     /// Milliseconds per Shared-TD3 iteration for the three variants (batch 64, n = 50 and 10).
+    #[command(after_help = "Example:\n  trainer bench update --iters 10 --json")]
     Update(UpdateBenchArgs),
     /// Frozen-encoder inference per 48-view batch, and transitions per second with rendering.
+    #[command(after_help = "Example:\n  trainer bench encode --json")]
     Encode(EncodeBenchArgs),
 }
 
@@ -107,7 +144,7 @@ pub enum BenchCommand {
 pub struct TrainArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Run directory (default: `runs/<config file stem>`); must not hold a run already.
+    /// Run directory; must not hold a run already [default: runs/<config file stem>].
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
     #[command(flatten)]
@@ -131,7 +168,7 @@ pub struct ResumeArgs {
 pub struct ReportArgs {
     /// The run directory (its MCAP segments are in `logs/`).
     pub run_dir: PathBuf,
-    /// Output directory (created if missing) [default: RUN_DIR/report].
+    /// Output directory, created if missing [default: RUN_DIR/report].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     #[command(flatten)]
@@ -169,7 +206,10 @@ pilot alone. Figures, per beta and for landings and inspections apart:
                     the assistant's captures / the pilot's requests, pooled (assisted only)
   steps from request to capture
                     over the inspections that ended with a capture answering a request
-Averages are means over betas (betas where a figure is undefined are left out).";
+Averages are means over betas (betas where a figure is undefined are left out).
+
+Example:
+  trainer eval runs/smoke --beta-step 0.1 --json";
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -179,7 +219,7 @@ pub struct EvalArgs {
     /// Who flies beside the pilot.
     #[arg(long, value_enum, default_value_t = AssistantArg::Policy)]
     pub assistant: AssistantArg,
-    /// Checkpoint step of a run directory (default: the newest valid one).
+    /// Checkpoint step of a run directory [default: the newest valid one].
     #[arg(long, value_name = "STEP")]
     pub checkpoint: Option<u64>,
     /// Without a target: the config whose `[env]` is flown (an env or a training config).
@@ -238,10 +278,10 @@ pub enum LightsArg {
 pub struct ExportArgs {
     /// The run directory of `trainer train`.
     pub run_dir: PathBuf,
-    /// Checkpoint step (default: the newest valid one).
+    /// Checkpoint step [default: the newest valid one].
     #[arg(long, value_name = "STEP")]
     pub checkpoint: Option<u64>,
-    /// The assistant's directory (created; e.g. `assets/assistant`); it must be absent or
+    /// The assistant's directory, created (e.g. `runs/my-assistant`); it must be absent or
     /// empty unless --force.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -269,7 +309,7 @@ pub struct BaselineArgs {
     #[arg(long)]
     pub guide: bool,
     /// With --guide: the guide acts only this close to the goal (m) and repeats the pilot
-    /// farther away (default: everywhere).
+    /// farther away [default: everywhere].
     #[arg(long, value_name = "M", requires = "guide")]
     pub guide_reach: Option<f32>,
 }
@@ -300,11 +340,11 @@ pub struct RenderArgs {
 pub struct PerceptionArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Run directory (default `runs/perception-s<train.seed>`).
-    #[arg(long, value_name = "DIR")]
-    pub run: Option<PathBuf>,
-    /// Dataset directory (default `RUN/dataset`); generated there unless it already holds the
-    /// dataset this config describes.
+    /// Run directory [default: runs/perception-s<train.seed>].
+    #[arg(long, value_name = "DIR", alias = "run")]
+    pub run_dir: Option<PathBuf>,
+    /// Dataset directory, generated there unless it already holds the dataset this config
+    /// describes [default: RUN_DIR/dataset].
     #[arg(long, value_name = "DIR")]
     pub dataset: Option<PathBuf>,
     /// Also copy the exported encoder to this directory (e.g. `assets/perception/encoder`).
@@ -338,9 +378,9 @@ pub struct SweepArgs {
     /// Write a job script for the unfinished runs instead of running them here.
     #[arg(long, value_enum, value_name = "SYSTEM")]
     pub emit: Option<EmitArg>,
-    /// Run only this run (`<variant>/seed-<k>`) in this process: what each of --jobs'
-    /// processes and each Slurm array task does.
-    #[arg(long, value_name = "NAME")]
+    /// Run only this run of the sweep in this process: what each of --jobs' processes and each
+    /// Slurm array task does.
+    #[arg(long, value_name = "VARIANT/seed-K")]
     pub run: Option<String>,
     /// With --run: the sweep process that started this one (stop when it is gone).
     #[arg(long, value_name = "PID", hide = true)]
@@ -422,7 +462,7 @@ pub struct UpdateBenchArgs {
     /// other devices compose) or `composed` (burn tensor ops step by step).
     #[arg(long, default_value = "fused")]
     pub lstm: String,
-    /// Backend: flex (default), wgpu, cuda (the latter two need the cargo features).
+    /// Backend: flex, wgpu or cuda (the latter two need the cargo features).
     #[arg(long, default_value = "flex")]
     pub device: String,
     #[command(flatten)]
@@ -440,8 +480,8 @@ pub struct EncodeBenchArgs {
     /// Timed runs; the median is reported.
     #[arg(long, default_value_t = 3)]
     pub repeats: u32,
-    /// Exported encoder directory; default: an untrained encoder of the perception config's
-    /// `[model]` and `[env.camera]` (the cost does not depend on the weights).
+    /// Exported encoder directory [default: an untrained encoder of the perception config's
+    /// `[model]` and `[env.camera]`; the cost does not depend on the weights].
     #[arg(long, value_name = "DIR")]
     pub encoder: Option<PathBuf>,
     /// Perception config for the untrained encoder (`trainer perception`'s TOML and `--set`).
@@ -612,7 +652,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = a
                 .config
                 .resolve(crate::perception::PerceptionConfig::validate)?;
-            let run = a.run.map_or_else(
+            let run = a.run_dir.map_or_else(
                 || crate::perception::run::RunDir::default_for(&cfg),
                 crate::perception::run::RunDir::new,
             );
@@ -685,6 +725,37 @@ mod tests {
     #[test]
     fn cli_is_well_formed() {
         Cli::command().debug_assert();
+    }
+
+    /// Every subcommand's help ends with an example, and lists the global flags after its own.
+    #[test]
+    fn every_subcommand_has_an_example_and_the_global_flags_last() {
+        let mut root = Cli::command();
+        root.build();
+        let mut checked = 0;
+        let mut all: Vec<&clap::Command> = root
+            .get_subcommands()
+            .filter(|c| c.get_name() != "help")
+            .collect();
+        let nested: Vec<&clap::Command> = all.iter().flat_map(|c| c.get_subcommands()).collect();
+        all.extend(nested);
+        for c in all.into_iter().filter(|c| c.get_name() != "help") {
+            let help = c.clone().render_help().to_string();
+            assert!(
+                help.contains("Example:\n  trainer "),
+                "{}: {help}",
+                c.get_name()
+            );
+            for a in c.get_arguments().filter(|a| a.is_global_set()) {
+                assert_eq!(a.get_help_heading(), Some(GLOBAL), "{}", c.get_name());
+            }
+            let long = c.clone().render_long_help().to_string();
+            let own = long.find("Options:").unwrap_or(0);
+            let global = long.find("Global options:").expect("a global heading");
+            assert!(own < global, "{}: the global flags come last", c.get_name());
+            checked += 1;
+        }
+        assert!(checked >= 16, "{checked}");
     }
 
     #[test]

@@ -308,7 +308,10 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
     // The legend goes beside the data, never over it.
     let (plot_area, legend_area) = area.split_horizontally(LEGEND_X);
     let mut chart = ChartBuilder::on(&plot_area)
-        .caption(title, ("sans-serif", 22))
+        .caption(
+            &title,
+            ("sans-serif", if title.len() > 52 { 16 } else { 22 }),
+        )
         .margin(12)
         .margin_right(28)
         .x_label_area_size(45)
@@ -376,10 +379,10 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel) -> anyhow
     }
     // Earlier lines are drawn wider, so that a later one on the same values leaves them seen.
     for (i, (name, pts)) in lines.into_iter().enumerate() {
-        let under = n_lines - 1 - i;
-        let width = 2 + (3 * under as u32).div_ceil(2);
+        let under = (n_lines - 1 - i).min(3) as u32;
+        let width = 2 + under;
         let color = COLORS[i % COLORS.len()];
-        let dots = if pts.len() <= 40 { 3 + under as u32 } else { 0 };
+        let dots = if pts.len() <= 40 { 2 + under } else { 0 };
         chart.draw_series(LineSeries::new(pts, color.stroke_width(width)).point_size(dots))?;
         legend.push((Mark::Line(color, width), name.to_string()));
     }
