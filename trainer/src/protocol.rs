@@ -44,6 +44,11 @@ pub fn paper_figures(variant: &str) -> Option<PaperFigures> {
 
 /// The validation sweep's betas from 0 to 1 in steps of `step` (`--beta-step`; the paper's
 /// 0.01 gives 101 values).
+/// `x` to four decimals, without trailing zeros.
+fn short(x: f32) -> f32 {
+    (x * 1e4).round() / 1e4
+}
+
 /// The step must divide [0, 1] into whole steps, so that the sweep ends at beta = 1.
 pub fn betas(step: f32) -> Result<Vec<f32>, String> {
     if !(step > 0.0 && step <= 1.0) {
@@ -55,8 +60,8 @@ pub fn betas(step: f32) -> Result<Vec<f32>, String> {
             "--beta-step {step} does not divide [0, 1] into whole steps (1 / {step} = {:.2}), so \
              the sweep would miss beta = 1; take 1 / n, e.g. {} or {}",
             1.0 / step,
-            1.0 / n.max(1) as f32,
-            1.0 / (n + 1) as f32
+            short(1.0 / n.max(1) as f32),
+            short(1.0 / (n + 1) as f32)
         ));
     }
     let mut b: Vec<f32> = (0..=n).map(|i| (i as f32 * step).min(1.0)).collect();
