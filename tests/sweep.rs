@@ -215,11 +215,19 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     );
     let md = std::fs::read_to_string(j["markdown"].as_str().unwrap()).unwrap();
     assert!(md.contains("| unfinished |"), "{md}");
+    // Each with the command that finishes it: the sweep again.
+    let again = format!(
+        "finish it with `trainer sweep {SMOKE} --dir {}`",
+        cut.display()
+    );
     assert!(
-        md.contains("seed 2 (training unfinished (stopped))"),
+        md.contains(&format!("seed 2 (training unfinished (stopped); {again})")),
         "{md}"
     );
-    assert!(md.contains("seed 1 (not started)"), "{md}");
+    assert!(
+        md.contains(&format!("seed 1 (not started; {again})")),
+        "{md}"
+    );
 
     // Emitted now, the job array leaves out the finished run.
     let out = sweep(SMOKE, &cut, &["--emit", "slurm"]);

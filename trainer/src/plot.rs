@@ -158,7 +158,7 @@ fn nice_step(raw: f64) -> f64 {
 /// Ticks at multiples of a 1-2-5 step in `[lo, hi]`, about `target` of them; `whole`: the
 /// step is at least 1 (steps and epochs).
 fn linear_ticks(lo: f64, hi: f64, target: usize, whole: bool) -> Vec<f64> {
-    if !(hi > lo) {
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return vec![lo];
     }
     let mut step = nice_step((hi - lo) / target.max(1) as f64);
