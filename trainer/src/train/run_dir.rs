@@ -115,8 +115,13 @@ impl RunDir {
     pub fn existing(root: impl Into<PathBuf>) -> anyhow::Result<Self> {
         let dir = Self::new(root);
         if !dir.holds_run() {
+            let why = if dir.root.is_dir() {
+                format!("no {CONFIG_FILE}")
+            } else {
+                "no such directory".to_string()
+            };
             return Err(bad_input(format!(
-                "{}: not a run directory (no {CONFIG_FILE})",
+                "{}: not a run directory ({why})",
                 dir.root.display()
             )));
         }
@@ -251,7 +256,7 @@ impl RunDir {
             &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
             "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
         )?;
-        crate::config::load_valid(Some(&self.config()), overrides, TrainConfig::validate)
+        TrainConfig::load(Some(&self.config()), overrides)
     }
 
     /// Writes `config.toml`.
