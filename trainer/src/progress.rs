@@ -38,11 +38,19 @@ impl Progress {
         let bar = std::io::stderr().is_terminal().then(|| {
             let b = BARS.add(ProgressBar::new(total));
             let template = if rate {
-                "{msg} [{elapsed_precise}] {bar:40} {pos}/{len} ({per_sec}, eta {eta})"
+                "{msg} [{elapsed_precise}] {bar:40} {pos}/{len} ({rate}, eta {eta})"
             } else {
                 "{msg} [{elapsed_precise}] {bar:40} {pos}/{len} (eta {eta})"
             };
-            b.set_style(ProgressStyle::with_template(template).expect("valid template"));
+            // One decimal, as the log lines write it (indicatif's own `per_sec` has four).
+            let per_sec = |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = write!(w, "{:.1}/s", s.per_sec());
+            };
+            b.set_style(
+                ProgressStyle::with_template(template)
+                    .expect("valid template")
+                    .with_key("rate", per_sec),
+            );
             b.set_message(label.to_string());
             b
         });

@@ -18,6 +18,7 @@ pub struct Bars {
     collected: u64,
     update: Option<Progress>,
     updated: u64,
+    update_total: u64,
 }
 
 impl Bars {
@@ -78,15 +79,23 @@ impl Bars {
             b.finish();
         }
         self.updated = 0;
+        self.update_total = budget;
         if budget > 0 {
             self.update = Some(Progress::new(&format!("epoch {epoch} updates"), budget));
         }
     }
 
+    /// One more update iteration; the phase's bar goes once its budget is done (the epoch's
+    /// next line reports it), so that a finished phase does not stand beside the next one.
     pub fn updated(&mut self) {
         self.updated += 1;
         if let Some(b) = &mut self.update {
             b.set(self.updated);
+        }
+        if self.updated >= self.update_total {
+            if let Some(b) = self.update.take() {
+                b.finish();
+            }
         }
     }
 
