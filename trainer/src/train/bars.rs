@@ -92,10 +92,10 @@ impl Bars {
         if let Some(b) = &mut self.update {
             b.set(self.updated);
         }
-        if self.updated >= self.update_total {
-            if let Some(b) = self.update.take() {
-                b.finish();
-            }
+        if self.updated >= self.update_total
+            && let Some(b) = self.update.take()
+        {
+            b.finish();
         }
     }
 
