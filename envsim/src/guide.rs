@@ -15,9 +15,9 @@
 //! pilot would give up. It shows green while the UAV is placed for the task (a capture or a
 //! descent now would succeed, [`crate::env::placed`]) with margin, so that a pilot who needs
 //! green to progress does the essential action there, and the learned actor, whose prior it
-//! can be, learns when green pays. It shows no red: what red should say, that the pilot heads for
-//! another platform, depends on the pilot's goal estimate, which the critic's state does not
-//! hold.
+//! can be, learns when green pays. It shows no red: what red should say, that the pilot heads
+//! for another platform, depends on the pilot's goal estimate, which the critic's state does
+//! not hold.
 
 use crate::blend::Blend;
 use crate::camera::CameraRig;
@@ -149,7 +149,9 @@ impl Guide {
         // it shows only where the action will still succeed then: within the success
         // tolerance, centred with margin (where the guide descends itself) and, on an
         // inspection, holding still.
-        let green = self.placed(c) && placed && (c.task == TaskKind::Land || steady);
+        // The env's test last: it projects the goal's corners, and runs on every row of a
+        // guide-prior batch.
+        let green = placed && (c.task == TaskKind::Land || steady) && self.placed(c);
         act(va, wa, photo, green)
     }
 
