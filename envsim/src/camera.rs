@@ -329,19 +329,15 @@ impl CameraRig {
     /// are zeros. A diagnostic stand-in for the encoder's latent (`perception.privileged`):
     /// it tells how well a policy could do if the perception were perfect.
     pub fn true_view(&self, scene: &Scene, pose: &UavPose) -> [f32; LATENT_DIM] {
-        let mut seen: Vec<(f32, &Platform)> = scene
+        let mut seen: Vec<(Vec3, &Platform)> = scene
             .platforms
             .iter()
             .filter(|p| self.platform_pixel_fraction(pose, p) > 0.0)
-            .map(|p| {
-                let b = pose.to_body(p.top_center());
-                (b.x * b.x + b.y * b.y, p)
-            })
+            .map(|p| (pose.to_body(p.top_center()), p))
             .collect();
-        seen.sort_by(|a, b| a.0.total_cmp(&b.0));
+        seen.sort_by(|a, b| (a.0.x.hypot(a.0.y)).total_cmp(&b.0.x.hypot(b.0.y)));
         let mut out = [0.0; LATENT_DIM];
-        for (slot, (_, p)) in out.chunks_exact_mut(TRUE_VIEW_SLOT).zip(&seen) {
-            let b = pose.to_body(p.top_center());
+        for (slot, (b, p)) in out.chunks_exact_mut(TRUE_VIEW_SLOT).zip(&seen) {
             let (s, c) = (p.yaw - pose.yaw).sin_cos();
             slot.copy_from_slice(&[1.0, b.x, b.y, b.z, s, c, p.width, p.length]);
         }
