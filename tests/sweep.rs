@@ -373,3 +373,66 @@ fn a_failed_run_does_not_stop_the_others() {
         assert!(stderr(&out).contains(want), "{want:?} in {}", stderr(&out));
     }
 }
+
+#[test]
+#[ignore = "slow: trains a smoke run; run with --include-ignored"]
+fn a_signal_during_a_final_evaluation_stops_it_and_the_next_sweep_evaluates_again() {
+    // One short run whose final evaluation is the whole protocol (101 betas, 900-step
+    // episodes): minutes, where a signal must stop it within a step.
+    let smoke = smoke_sweep()
+        .replace("seeds = [1, 2]", "seeds = [1]")
+        .replace(
+            "overrides = []",
+            "overrides = [\"run.epochs=1\", \"env.max_steps=900\"]",
+        )
+        .replace("beta_step = 0.25", "beta_step = 0.01");
+    let mut variants = smoke.split("[[variant]]");
+    let head = variants.next().unwrap();
+    let first = variants.next().unwrap();
+    let eval = smoke.find("[eval]").unwrap();
+    let text = format!("{head}[[variant]]{first}{}", &smoke[eval..]);
+    assert!(!text.contains("standard-td3"), "{text}");
+    let file = write(&scratch("sweep-eval-stop-file"), "one.toml", &text);
+    let dir = scratch("sweep-eval-stop");
+    let run = dir.join("shared-td3/seed-1");
+    let log = run.join("run.log");
+    let summary = run.join("eval/final/summary.json");
+    for (action, signal_name) in [("train", "INT"), ("evaluate", "TERM")] {
+        let mut child = spawn(&["sweep", &file, "--dir", dir.to_str().unwrap(), "--json"]);
+        let before = std::fs::read_to_string(&log).map_or(0, |l| l.len());
+        wait_until("the final evaluation", &mut child, || {
+            std::fs::read_to_string(&log)
+                .is_ok_and(|l| l[before..].contains("validation protocol, shared-td3"))
+        });
+        assert!(signal(child.id(), signal_name));
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+        let j = last_json(&out);
+        let r = row(&j, "shared-td3/seed-1");
+        assert_eq!(
+            (r["action"].as_str(), r["status"].as_str()),
+            (Some(action), Some("stopped")),
+            "{r}"
+        );
+        assert!(
+            !summary.exists(),
+            "a stopped evaluation left {}",
+            summary.display()
+        );
+        let text = std::fs::read_to_string(&log).unwrap();
+        let want = format!(
+            "final evaluation stopped by a signal before its last episode; nothing of it is kept: `trainer sweep {file} --dir {}` evaluates it again",
+            dir.display()
+        );
+        assert!(text[before..].contains(&want), "{}", &text[before..]);
+        assert!(
+            stderr(&out).contains("1 of 1 runs are not finished"),
+            "{}",
+            stderr(&out)
+        );
+    }
+    // The training itself finished: its summary says so.
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["status"], "finished", "{s}");
+}

@@ -40,6 +40,7 @@ use crate::obs::{AssistantAction, Observation, TaskKind};
 pub use crate::reference::{Mirror, Zero};
 use crate::vector::{AutoReset, VecEnv};
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The paper's beta sweep: 0.00 to 1.00 in steps of 0.01 (101 values).
 pub fn paper_betas() -> Vec<f32> {
@@ -480,9 +481,11 @@ pub fn run(
     for k in 0..protocol.pilot_seeds.max(1) {
         let before = parts.len() * protocol.betas.len() * EpisodeSpec::validation_count();
         let a = assistant.as_deref_mut();
-        parts.push(run_seed(cfg, protocol, k, a, None, &mut |d| {
+        let never = AtomicBool::new(false);
+        let part = run_seed(cfg, protocol, k, a, None, &never, &mut |d| {
             progress(before + d, total)
-        })?);
+        })?;
+        parts.push(part.expect("a flight nothing stops ends with its part"));
     }
     Ok(finish(parts))
 }
@@ -507,11 +510,26 @@ pub fn run_watched(
     watcher: Option<&dyn Watcher>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<ValidationReport, ConfigError> {
+    let never = AtomicBool::new(false);
+    let report = run_stoppable(cfg, protocol, assistants, watcher, &never, progress)?;
+    Ok(report.expect("a flight nothing stops ends with its report"))
+}
+
+/// [`run_watched`] that gives up once `stop` is set (checked on every step of every env):
+/// `None` then, since a report of part of the protocol would not compare with any other.
+pub fn run_stoppable(
+    cfg: &EnvConfig,
+    protocol: &Protocol,
+    assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
+    watcher: Option<&dyn Watcher>,
+    stop: &AtomicBool,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Option<ValidationReport>, ConfigError> {
     let seeds = protocol.pilot_seeds.max(1);
     let n = assistants.len().max(1) as u32;
     let total = protocol.episodes();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<Result<Vec<(u32, Part)>, ConfigError>> = std::thread::scope(|scope| {
+    let results: Vec<Result<Option<Vec<(u32, Part)>>, ConfigError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = assistants
             .into_iter()
             .enumerate()
@@ -522,15 +540,19 @@ pub fn run_watched(
                     for k in (j as u32..seeds).step_by(n as usize) {
                         let mut last = 0;
                         let assistant = a.as_mut().map(|a| &mut **a as &mut dyn Assistant);
-                        let part = run_seed(cfg, protocol, k, assistant, watcher, &mut |d| {
-                            let new = d - last;
-                            last = d;
-                            let all = done.fetch_add(new, std::sync::atomic::Ordering::Relaxed);
-                            progress(all + new, total);
-                        })?;
+                        let flown =
+                            run_seed(cfg, protocol, k, assistant, watcher, stop, &mut |d| {
+                                let new = d - last;
+                                last = d;
+                                let all = done.fetch_add(new, Ordering::Relaxed);
+                                progress(all + new, total);
+                            })?;
+                        let Some(part) = flown else {
+                            return Ok(None);
+                        };
                         out.push((k, part));
                     }
-                    Ok(out)
+                    Ok(Some(out))
                 })
             })
             .collect();
@@ -540,11 +562,18 @@ pub fn run_watched(
             .collect()
     });
     let mut parts: Vec<(u32, Part)> = Vec::new();
+    let mut stopped = false;
     for r in results {
-        parts.extend(r?);
+        match r? {
+            Some(p) => parts.extend(p),
+            None => stopped = true,
+        }
+    }
+    if stopped {
+        return Ok(None);
     }
     parts.sort_by_key(|(k, _)| *k);
-    Ok(finish(parts.into_iter().map(|(_, p)| p).collect()))
+    Ok(Some(finish(parts.into_iter().map(|(_, p)| p).collect())))
 }
 
 /// One pilot seed's flight of the protocol, its figures not yet averaged.
@@ -584,15 +613,16 @@ fn finish(parts: Vec<Part>) -> ValidationReport {
 }
 
 /// Pilot seed `k` of `protocol`: every beta and mission, a finished episode freeing its env
-/// for the next; `progress(done)` after every finished episode.
+/// for the next; `progress(done)` after every finished episode. `None` once `stop` is set.
 fn run_seed<'a>(
     cfg: &EnvConfig,
     protocol: &Protocol,
     k: u32,
     mut assistant: Option<&mut (dyn Assistant + 'a)>,
     watcher: Option<&dyn Watcher>,
+    stop: &AtomicBool,
     progress: &mut dyn FnMut(usize),
-) -> Result<Part, ConfigError> {
+) -> Result<Option<Part>, ConfigError> {
     let betas = &protocol.betas;
     let missions = EpisodeSpec::validation_count();
     let work: Vec<(usize, usize, u32)> = (0..betas.len())
@@ -677,6 +707,9 @@ fn run_seed<'a>(
         next += 1;
     }
     while finished < work.len() {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
         let actions = assistant.as_mut().map(|a| a.act(&obs));
         let results = env.step(actions.as_deref());
         for (slot, r) in results.into_iter().enumerate() {
@@ -750,13 +783,13 @@ fn run_seed<'a>(
             }
         }
     }
-    Ok(Part {
+    Ok(Some(Part {
         per_beta,
         tasks,
         episodes: work.len() as u32,
         steps,
         assisted,
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -850,6 +883,41 @@ mod tests {
             assert!(mine.iter().rev().skip(1).all(|s| !s.2));
             assert!(mine.last().unwrap().2);
         }
+    }
+
+    #[test]
+    fn a_stopped_flight_gives_no_report_and_an_unstopped_one_the_usual() {
+        let (cfg, protocol) = quick();
+        let plain = run(&cfg, &protocol, Some(&mut Zero), |_, _| {}).unwrap();
+        let stop = AtomicBool::new(false);
+        let whole = run_stoppable(
+            &cfg,
+            &protocol,
+            vec![Some(&mut Zero)],
+            None,
+            &stop,
+            &|_, _| {},
+        )
+        .unwrap()
+        .expect("nothing stopped it");
+        assert_eq!(format!("{whole:?}"), format!("{plain:?}"));
+        // Raised after the first finished episode: the flight ends before its last one.
+        let seen = std::sync::atomic::AtomicUsize::new(0);
+        let stopped = run_stoppable(
+            &cfg,
+            &protocol,
+            vec![Some(&mut Zero)],
+            None,
+            &stop,
+            &|done, _| {
+                seen.store(done, Ordering::Relaxed);
+                stop.store(true, Ordering::Relaxed);
+            },
+        )
+        .unwrap();
+        assert!(stopped.is_none());
+        let seen = seen.into_inner();
+        assert!(seen >= 1 && seen < protocol.episodes(), "{seen}");
     }
 
     #[test]

@@ -7,8 +7,8 @@
 use crate::checkpoint::{rename_into_place, seal_dir, verify_dir};
 use crate::error::bad_input;
 use crate::evaluation::{
-    EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, evaluate_with_progress,
-    policy_label, write_outputs,
+    EvalSummary, Flier, Pilots, PolicyAssistant, PolicyOrigin, policy_label, record_with_progress,
+    write_outputs,
 };
 use crate::fsio::write_atomic;
 use crate::rl::shared_td3::{Policy, SharedTd3};
@@ -19,6 +19,7 @@ use envsim::validation::Protocol;
 use envsim::{EnvConfig, EpisodeSpec};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 
 /// `assistant.json` of an exported assistant.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -252,6 +253,7 @@ pub fn evaluate_checkpoint(
     step: Option<u64>,
     protocol: &Protocol,
     out: &Path,
+    stop: &AtomicBool,
 ) -> anyhow::Result<EvalSummary> {
     let (policy, origin) = checkpoint_policy(run, cfg, step)?;
     let acting = cfg.open_acting(&run.encoder(), &run.config())?;
@@ -263,11 +265,13 @@ pub fn evaluate_checkpoint(
         protocol.betas.len(),
         cfg.env.num_envs
     );
-    let e = evaluate_with_progress(
+    let e = record_with_progress(
         "eval episodes",
         &cfg.env,
         protocol,
         Flier::Policy(std::slice::from_mut(&mut assistant)),
+        None,
+        stop,
     )?;
     std::fs::create_dir_all(out).map_err(|err| bad_input(format!("{}: {err}", out.display())))?;
     let target = Some(run.root().display().to_string());

@@ -27,7 +27,7 @@ pub use envsim::reference::Reference;
 use envsim::validation::{self, Assistant, Protocol, ValidationReport, Watcher};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// What flies beside the pilot in the assisted flight.
@@ -86,20 +86,40 @@ pub fn flights(flier: &Flier<'_>) -> usize {
     }
 }
 
+/// An evaluation given up before its last episode because its `stop` flag was raised (a
+/// signal): nothing of it is written, since part of the protocol compares with nothing.
+#[derive(Debug)]
+pub struct EvaluationStopped;
+
+impl std::fmt::Display for EvaluationStopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the evaluation was stopped before its last episode")
+    }
+}
+
+impl std::error::Error for EvaluationStopped {}
+
 /// One flight of the protocol, its pilot seeds on `assistants.len()` threads (`None`: the
-/// pilot alone); `progress(done)` after every finished episode.
+/// pilot alone); `progress(done)` after every finished episode; [`EvaluationStopped`] once
+/// `stop` is set.
 fn fly(
     env: &EnvConfig,
     protocol: &Protocol,
     assistants: Vec<Option<&mut (dyn Assistant + Send)>>,
-    watcher: Option<&dyn Watcher>,
+    watch: Watch<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
     let start = Instant::now();
-    let report = validation::run_watched(env, protocol, assistants, watcher, &|done, _| {
-        progress(done)
-    })
-    .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?;
+    let report = validation::run_stoppable(
+        env,
+        protocol,
+        assistants,
+        watch.watcher,
+        watch.stop,
+        &|d, _| progress(d),
+    )
+    .map_err(|e| crate::error::bad_input(format!("field `env.{}`: {}", e.field, e.reason)))?
+    .ok_or(EvaluationStopped)?;
     Ok(Flight {
         report,
         seconds: start.elapsed().as_secs_f64(),
@@ -113,15 +133,27 @@ pub fn fly_with(
     flier: Flier<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
-    fly_watched(env, protocol, flier, None, progress)
+    let never = AtomicBool::new(false);
+    let watch = Watch {
+        watcher: None,
+        stop: &never,
+    };
+    fly_watched(env, protocol, flier, watch, progress)
 }
 
-/// [`fly_with`], `watcher` watching its episodes.
+/// What a flight shows its episodes to, and the flag that stops it.
+#[derive(Clone, Copy)]
+struct Watch<'a> {
+    watcher: Option<&'a dyn Watcher>,
+    stop: &'a AtomicBool,
+}
+
+/// [`fly_with`], watched.
 fn fly_watched(
     env: &EnvConfig,
     protocol: &Protocol,
     flier: Flier<'_>,
-    watcher: Option<&dyn Watcher>,
+    watch: Watch<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> anyhow::Result<Flight> {
     match flier {
@@ -130,7 +162,7 @@ fn fly_watched(
                 .iter_mut()
                 .map(|p| Some(p as &mut (dyn Assistant + Send)))
                 .collect();
-            let flown = fly(env, protocol, assistants, watcher, progress)?;
+            let flown = fly(env, protocol, assistants, watch, progress)?;
             if let Some(e) = ps.iter_mut().find_map(|p| p.take_error()) {
                 return Err(e.context("the assistant failed during the validation protocol"));
             }
@@ -145,9 +177,9 @@ fn fly_watched(
                         .map(|a| a.as_mut() as &mut (dyn Assistant + Send))
                 })
                 .collect();
-            fly(env, protocol, assistants, watcher, progress)
+            fly(env, protocol, assistants, watch, progress)
         }
-        Flier::Other(a) => fly(env, protocol, vec![Some(a)], watcher, progress),
+        Flier::Other(a) => fly(env, protocol, vec![Some(a)], watch, progress),
     }
 }
 
@@ -162,25 +194,33 @@ pub fn evaluate(
     alone: Option<&Flight>,
     progress: impl Fn(usize, usize) + Sync,
 ) -> anyhow::Result<Evaluation> {
-    evaluate_recorded(env, protocol, flier, alone, None, progress)
+    let never = AtomicBool::new(false);
+    evaluate_recorded(env, protocol, flier, alone, None, &never, progress)
 }
 
 /// [`evaluate`] with `recorder` recording its episodes of both flights (the figures are the
-/// same).
+/// same), given up with [`EvaluationStopped`] once `stop` is set.
 pub fn evaluate_recorded(
     env: &EnvConfig,
     protocol: &Protocol,
     flier: Flier<'_>,
     alone: Option<&Flight>,
     recorder: Option<&Recorder>,
+    stop: &AtomicBool,
     progress: impl Fn(usize, usize) + Sync,
 ) -> anyhow::Result<Evaluation> {
     let (watch_assisted, watch_alone) = (
         recorder.map(|r| r.watch(true)),
         recorder.map(|r| r.watch(false)),
     );
-    let watches_assisted = watch_assisted.as_ref().map(|w| w as &dyn Watcher);
-    let watches_alone = watch_alone.as_ref().map(|w| w as &dyn Watcher);
+    let watches_assisted = Watch {
+        watcher: watch_assisted.as_ref().map(|w| w as &dyn Watcher),
+        stop,
+    };
+    let watches_alone = Watch {
+        watcher: watch_alone.as_ref().map(|w| w as &dyn Watcher),
+        stop,
+    };
     let episodes = protocol.episodes();
     let none = matches!(flier, Flier::Reference(Reference::None));
     let flights = if alone.is_some() {
@@ -239,20 +279,22 @@ pub fn evaluate_with_progress(
     protocol: &Protocol,
     flier: Flier<'_>,
 ) -> anyhow::Result<Evaluation> {
-    record_with_progress(label, env, protocol, flier, None)
+    record_with_progress(label, env, protocol, flier, None, &AtomicBool::new(false))
 }
 
-/// [`evaluate_with_progress`] with `recorder` recording its episodes of both flights.
+/// [`evaluate_with_progress`] with `recorder` recording its episodes of both flights, given
+/// up with [`EvaluationStopped`] once `stop` is set.
 pub fn record_with_progress(
     label: &str,
     env: &EnvConfig,
     protocol: &Protocol,
     flier: Flier<'_>,
     recorder: Option<&Recorder>,
+    stop: &AtomicBool,
 ) -> anyhow::Result<Evaluation> {
     let total = (flights(&flier) * protocol.episodes()) as u64;
     let progress = crate::progress::Shared::new(label, total);
-    let e = evaluate_recorded(env, protocol, flier, None, recorder, |done, _| {
+    let e = evaluate_recorded(env, protocol, flier, None, recorder, stop, |done, _| {
         progress.set(done as u64)
     })?;
     progress.finish();

@@ -127,8 +127,15 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         Some(selection) => Some(recorder(resolved, &env, selection, &protocol, &out)?),
         None => None,
     };
-    let evaluation =
-        record_with_progress("eval episodes", &env, &protocol, flier, recorder.as_ref())?;
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let evaluation = record_with_progress(
+        "eval episodes",
+        &env,
+        &protocol,
+        flier,
+        recorder.as_ref(),
+        &never,
+    )?;
     let recordings = recorder.map(|r| r.finish()).transpose()?;
     let target = req.target.as_ref().map(|p| p.display().to_string());
     let origin = resolved.trained.as_ref().map(|t| &t.origin);

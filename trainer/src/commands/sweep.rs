@@ -15,7 +15,7 @@
 //! as on SIGTERM (a checkpoint), and running the sweep again resumes them.
 
 use crate::assistant::evaluate_checkpoint;
-use crate::evaluation::{EvalSummary, SUMMARY_FILE};
+use crate::evaluation::{EvalSummary, EvaluationStopped, SUMMARY_FILE};
 use crate::sweep::{PlannedRun, RunState, Sweep, checkpoint_step, final_eval_dir};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::{Invocation, RunLock};
@@ -25,6 +25,8 @@ use serde::Serialize;
 use std::collections::VecDeque;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// What `trainer sweep` was asked.
@@ -501,13 +503,68 @@ fn run_one(sweep: &Sweep, name: &str, parent: Option<u32>, json: bool) -> anyhow
         None => run.dir.lock_waiting()?,
     };
     if sweep.state(run) != RunState::Finished {
-        final_evaluation(sweep, run)?;
+        let stop = EvaluationSignals::catch()?;
+        match final_evaluation(sweep, run, &stop.stop) {
+            Err(e) if e.downcast_ref::<EvaluationStopped>().is_some() => {
+                let requeue = stop.requeue.load(Ordering::SeqCst);
+                let again = format!(
+                    "`trainer sweep {} --dir {}` evaluates it again",
+                    sweep.file.display(),
+                    sweep.dir.display()
+                );
+                let msg = format!(
+                    "{}: final evaluation stopped by a signal before its last episode; nothing of it is kept: {again}",
+                    run.name
+                );
+                if requeue {
+                    end(crate::error::EXIT_REQUEUE)?;
+                    return Err(crate::error::StoppedForRequeue(msg).into());
+                }
+                eprintln!("{msg}");
+                return end(0);
+            }
+            r => r?,
+        }
     }
     end(0)
 }
 
+/// SIGINT, SIGTERM and SIGUSR1 caught while a run's final evaluation flies, which then stops
+/// within a step; SIGUSR1 marks the stop as one for requeue, and a second SIGINT exits at once.
+/// The handlers go when this does.
+struct EvaluationSignals {
+    stop: Arc<AtomicBool>,
+    requeue: Arc<AtomicBool>,
+    ids: Vec<signal_hook::SigId>,
+}
+
+impl EvaluationSignals {
+    fn catch() -> anyhow::Result<Self> {
+        use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+        let stop = Arc::new(AtomicBool::new(false));
+        let requeue = Arc::new(AtomicBool::new(false));
+        // `requeue` first, so a stop seen set by SIGUSR1 always sees it too.
+        let ids = vec![
+            signal_hook::flag::register_conditional_shutdown(SIGINT, 130, stop.clone())?,
+            signal_hook::flag::register(SIGINT, stop.clone())?,
+            signal_hook::flag::register(SIGTERM, stop.clone())?,
+            signal_hook::flag::register(SIGUSR1, requeue.clone())?,
+            signal_hook::flag::register(SIGUSR1, stop.clone())?,
+        ];
+        Ok(Self { stop, requeue, ids })
+    }
+}
+
+impl Drop for EvaluationSignals {
+    fn drop(&mut self) {
+        for id in self.ids.drain(..) {
+            signal_hook::low_level::unregister(id);
+        }
+    }
+}
+
 /// The final evaluation of a run trained to its end, on its last checkpoint.
-fn final_evaluation(sweep: &Sweep, run: &PlannedRun) -> anyhow::Result<()> {
+fn final_evaluation(sweep: &Sweep, run: &PlannedRun, stop: &AtomicBool) -> anyhow::Result<()> {
     let summary = run.dir.read_summary().ok_or_else(|| {
         anyhow::anyhow!(
             "{}: no summary.json after training",
@@ -520,7 +577,7 @@ fn final_evaluation(sweep: &Sweep, run: &PlannedRun) -> anyhow::Result<()> {
     // A summary of another evaluation must never stand beside this one's files.
     let _ = std::fs::remove_file(out.join(SUMMARY_FILE));
     let protocol = envsim::validation::Protocol::paper(sweep.betas.clone());
-    let e = evaluate_checkpoint(&run.dir, &cfg, step, &protocol, &out)?;
+    let e = evaluate_checkpoint(&run.dir, &cfg, step, &protocol, &out, stop)?;
     eprintln!(
         "{}: final evaluation ({} betas, {} episodes, {:.1} s): landing {:.1} %, inspection {:.1} % (the pilot alone: {:.1} %, {:.1} %); in {}",
         run.name,
