@@ -529,7 +529,7 @@ pub fn run_stoppable(
     let n = assistants.len().max(1) as u32;
     let total = protocol.episodes();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<Result<Option<Vec<(u32, Part)>>, ConfigError>> = std::thread::scope(|scope| {
+    let results: Vec<Result<Option<Parts>, ConfigError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = assistants
             .into_iter()
             .enumerate()
@@ -575,6 +575,9 @@ pub fn run_stoppable(
     parts.sort_by_key(|(k, _)| *k);
     Ok(Some(finish(parts.into_iter().map(|(_, p)| p).collect())))
 }
+
+/// The parts one thread flew, each with its pilot seed.
+type Parts = Vec<(u32, Part)>;
 
 /// One pilot seed's flight of the protocol, its figures not yet averaged.
 struct Part {
