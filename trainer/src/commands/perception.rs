@@ -25,8 +25,12 @@ pub fn run(
 ) -> anyhow::Result<()> {
     run.pin(cfg)?;
     let summary = train(cfg, run, dataset, export)?;
+    let pose = match (summary.eval_before.pose, summary.eval_after.pose) {
+        (Some(b), Some(a)) => format!("; eval pose term {b:.3} -> {a:.3}"),
+        _ => String::new(),
+    };
     eprintln!(
-        "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}); grid {}; encoder {}\n{}",
+        "perception: {} steps ({:.2} s/step); loss {:.1} -> {:.1}; eval cos(mu, mu_bar) {:.3} -> {:.3} (mismatched poses {:.3}){pose}; grid {}; encoder {}\n{}",
         summary.steps,
         summary.s_per_step,
         summary.first.as_ref().map_or(f32::NAN, |s| s.total),

@@ -87,6 +87,11 @@ pub struct CmSvaeConfig {
     pub w_seg: f32,
     pub w_kl: f32,
     pub w_sim: f32,
+    /// Weight of the pose term **[ours]**: a linear head on the mean latent regresses the
+    /// nearest platform's body-frame offset, the height above it and its full relative yaw
+    /// (`cos r`, `sin r`) on poses over a platform, so that the latent must hold the
+    /// orientation marker. 0 (the default, the paper's loss) leaves the head out.
+    pub w_pose: f32,
     /// Seed of the parameter initialisation.
     pub seed: u64,
 }
@@ -106,6 +111,7 @@ impl Default for CmSvaeConfig {
             w_seg: 0.5,
             w_kl: 4.0,
             w_sim: 1.0,
+            w_pose: 0.0,
             seed: 0,
         }
     }
@@ -303,9 +309,19 @@ impl PerceptionConfig {
         if !pos(m.depth_max_m) {
             return err("model.depth_max_m", "must be positive");
         }
-        let w = [m.w_gray, m.w_depth, m.w_seg, m.w_kl, m.w_sim];
-        if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-            return err("model.w_gray", "loss weights must be finite and >= 0");
+        let w = [
+            ("w_gray", m.w_gray),
+            ("w_depth", m.w_depth),
+            ("w_seg", m.w_seg),
+            ("w_kl", m.w_kl),
+            ("w_sim", m.w_sim),
+            ("w_pose", m.w_pose),
+        ];
+        if let Some((name, _)) = w.iter().find(|(_, x)| !(x.is_finite() && *x >= 0.0)) {
+            return err(
+                &format!("model.{name}"),
+                "loss weights must be finite and >= 0",
+            );
         }
         let t = &self.train;
         if t.batch < 2 || t.steps == 0 || !(t.lr.is_finite() && t.lr > 0.0) {

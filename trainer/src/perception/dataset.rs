@@ -35,8 +35,8 @@
 use super::config::{DatasetConfig, Dims, PerceptionConfig};
 use super::error::{PerceptionError, Result};
 use envsim::camera::CameraRig;
-use envsim::math::{UavPose, Vec3};
-use envsim::scene::{Scene, SceneConfig};
+use envsim::math::{UavPose, Vec2, Vec3, wrap_angle};
+use envsim::scene::{Platform, Scene, SceneConfig};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -181,6 +181,85 @@ pub fn scene_and_poses(cfg: &PerceptionConfig, s: usize) -> (Scene, Vec<UavPose>
         .map(|_| random_pose(&cfg.dataset, &cfg.env.scene, &scene, &mut rng))
         .collect();
     (scene, poses)
+}
+
+/// Targets per pose: body-frame dx, dy, height, cos r, sin r, cos 4r, sin 4r.
+pub(crate) const TARGETS: usize = 7;
+
+/// The platform nearest below the UAV (its horizontal distance to the centre).
+pub(crate) fn nearest_platform<'a>(scene: &'a Scene, pose: &UavPose) -> Option<&'a Platform> {
+    let xy = Vec2::new(pose.position.x, pose.position.y);
+    scene.platforms.iter().min_by(|a, b| {
+        (a.center - xy)
+            .length()
+            .total_cmp(&(b.center - xy).length())
+    })
+}
+
+pub(crate) fn targets(p: &Platform, pose: &UavPose) -> [f64; TARGETS] {
+    let d = p.center - Vec2::new(pose.position.x, pose.position.y);
+    let (s, c) = (-pose.yaw).sin_cos();
+    let body = Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y);
+    let r = f64::from(wrap_angle(p.yaw - pose.yaw));
+    [
+        f64::from(body.x),
+        f64::from(body.y),
+        f64::from(pose.position.z - p.height),
+        r.cos(),
+        r.sin(),
+        (4.0 * r).cos(),
+        (4.0 * r).sin(),
+    ]
+}
+
+/// Horizontal distance from a platform's centre within which a pose counts as over it, for
+/// the pose term: the dataset's hovering poses lie within 0.4 m of the centre on each axis.
+pub const OVER_PLATFORM_M: f32 = 0.6;
+
+/// Targets of the pose term: body-frame dx, dy, the height and `(cos r, sin r)`, the first
+/// five of [`targets`].
+pub const POSE_TARGETS: usize = 5;
+
+/// The pose term's target of every `(scene, pose)` of a dataset, `None` where no platform is
+/// within [`OVER_PLATFORM_M`] (a pure function of the config, as the dataset is).
+#[derive(Clone, Debug)]
+pub struct PoseLabels {
+    per_scene: Vec<Vec<Option<[f32; POSE_TARGETS]>>>,
+}
+
+impl PoseLabels {
+    pub fn new(cfg: &PerceptionConfig) -> Self {
+        let per_scene = (0..cfg.dataset.scenes)
+            .map(|s| {
+                let (scene, poses) = scene_and_poses(cfg, s);
+                poses.iter().map(|pose| pose_label(&scene, pose)).collect()
+            })
+            .collect();
+        Self { per_scene }
+    }
+
+    /// The labels of `ids` (`(scene, pose)`), `None` for an id outside the dataset.
+    pub fn of(&self, ids: &[(u32, u32)]) -> Vec<Option<[f32; POSE_TARGETS]>> {
+        ids.iter()
+            .map(|&(s, p)| {
+                *self
+                    .per_scene
+                    .get(s as usize)
+                    .and_then(|v| v.get(p as usize))?
+            })
+            .collect()
+    }
+}
+
+/// The pose term's target of `pose` in `scene`, if it is over a platform.
+pub fn pose_label(scene: &Scene, pose: &UavPose) -> Option<[f32; POSE_TARGETS]> {
+    let p = nearest_platform(scene, pose)?;
+    let d = p.center - Vec2::new(pose.position.x, pose.position.y);
+    if d.length() > OVER_PLATFORM_M {
+        return None;
+    }
+    let t = targets(p, pose);
+    Some(std::array::from_fn(|i| t[i] as f32))
 }
 
 /// Scenes `range` of the dataset `cfg` describes, each with its index and poses.

@@ -18,6 +18,7 @@
 //! the same weights bit for bit.
 
 use super::config::{CmSvaeConfig, Dims};
+use super::dataset::POSE_TARGETS;
 use crate::rl::models::Dense;
 use burn::module::Param;
 use burn::prelude::*;
@@ -271,6 +272,9 @@ pub struct CmSvae {
     pub p_gray: Decoder,
     pub p_depth: Decoder,
     pub p_seg: Decoder,
+    /// The pose head **[ours]**, `mu -> [dx, dy, height, cos r, sin r]` of the nearest
+    /// platform; only with `model.w_pose > 0`.
+    pub pose: Option<Dense>,
 }
 
 /// Reconstructions of a batch of latent samples.
@@ -292,6 +296,9 @@ impl CmSvae {
             p_gray: Decoder::init(cfg, dims, &mut rng, device),
             p_depth: Decoder::init(cfg, dims, &mut rng, device),
             p_seg: Decoder::init(cfg, dims, &mut rng, device),
+            // Drawn last, so the other weights do not depend on whether it exists.
+            pose: (cfg.w_pose > 0.0)
+                .then(|| Dense::init(cfg.latent, POSE_TARGETS, &mut rng, device)),
         }
     }
 
@@ -328,6 +335,41 @@ pub struct Losses {
     pub cos_matched: f32,
     /// Mean cosine similarity of `mu` of pose `i` and `mu_bar` of pose `i + 1` (mismatched).
     pub cos_mismatched: f32,
+    /// The pose term: the squared error of the pose head summed over its targets, mean over
+    /// the latents of poses over a platform (`None` without the head or such poses).
+    pub pose: Option<f32>,
+}
+
+/// The pose term's targets of a batch of `b` poses, for the `2b` latents `[mu_bar, mu]`:
+/// `targets: [2b, 5]`, `mask: [2b, 1]` (1 where the pose is over a platform), `count` the
+/// mask's sum.
+pub struct PoseTargets {
+    pub targets: Tensor<2>,
+    pub mask: Tensor<2>,
+    pub count: usize,
+}
+
+impl PoseTargets {
+    /// From each pose's label (`None`: not over a platform), both fidelities' rows alike.
+    pub fn new(labels: &[Option<[f32; POSE_TARGETS]>], device: &Device) -> Self {
+        let b = labels.len();
+        let (mut y, mut m) = (
+            Vec::with_capacity(2 * b * POSE_TARGETS),
+            Vec::with_capacity(2 * b),
+        );
+        for _ in 0..2 {
+            for l in labels {
+                y.extend_from_slice(&l.unwrap_or([0.0; POSE_TARGETS]));
+                m.push(if l.is_some() { 1.0 } else { 0.0 });
+            }
+        }
+        let count = 2 * labels.iter().filter(|l| l.is_some()).count();
+        Self {
+            targets: Tensor::from_data(TensorData::new(y, [2 * b, POSE_TARGETS]), device),
+            mask: Tensor::from_data(TensorData::new(m, [2 * b, 1]), device),
+            count,
+        }
+    }
 }
 
 fn scalar(t: Tensor<1>) -> f32 {
@@ -360,8 +402,15 @@ impl CmSvae {
 /// dimensions, each averaged over the `2b` samples (the ELBO's scaling); the similarity term is
 /// `1 - cos(mu, mu_bar)` averaged over the `b` poses (the paper's `L_Sim` is the cosine itself,
 /// which training raises, i.e. minimises its negative). `targets: [b, 3, TH, TW]` (grey, depth,
-/// segmentation), reconstructed from both fidelities.
-pub fn loss(cfg: &CmSvaeConfig, fwd: &TrainForward, targets: Tensor<4>) -> Losses {
+/// segmentation), reconstructed from both fidelities. With `pose` and the model's pose head
+/// (`head`), the pose term weighs in with `w_pose`.
+pub fn loss(
+    cfg: &CmSvaeConfig,
+    fwd: &TrainForward,
+    targets: Tensor<4>,
+    head: Option<&Dense>,
+    pose: Option<&PoseTargets>,
+) -> Losses {
     let [b, _, th, tw] = targets.dims();
     let n = 2 * b;
     let y = Tensor::cat(vec![targets.clone(), targets], 0); // [2b, 3, TH, TW]
@@ -396,11 +445,19 @@ pub fn loss(cfg: &CmSvaeConfig, fwd: &TrainForward, targets: Tensor<4>) -> Losse
         f32::NAN
     };
     let _ = (th, tw);
-    let total = l_g.clone().mul_scalar(cfg.w_gray)
+    let mut total = l_g.clone().mul_scalar(cfg.w_gray)
         + l_d.clone().mul_scalar(cfg.w_depth)
         + l_s.clone().mul_scalar(cfg.w_seg)
         + kl.clone().mul_scalar(cfg.w_kl)
         + l_sim.clone().mul_scalar(cfg.w_sim);
+    let mut l_pose = None;
+    if let (Some(head), Some(p)) = (head, pose.filter(|p| p.count > 0)) {
+        let pred = head.forward(fwd.mu.clone()); // [2b, 5]
+        let sq = (pred - p.targets.clone()).powi_scalar(2) * p.mask.clone(); // [2b, 5]
+        let term = sq.sum().div_scalar(p.count as f64); // [1]
+        l_pose = Some(scalar(term.clone()));
+        total = total + term.mul_scalar(cfg.w_pose);
+    }
     Losses {
         total,
         gray: scalar(l_g),
@@ -410,5 +467,6 @@ pub fn loss(cfg: &CmSvaeConfig, fwd: &TrainForward, targets: Tensor<4>) -> Losse
         sim: scalar(l_sim),
         cos_matched: scalar(cos.mean()),
         cos_mismatched: cos_mis,
+        pose: l_pose,
     }
 }

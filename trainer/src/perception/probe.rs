@@ -21,11 +21,9 @@
 //! neighbours whether the latent holds it at all, in whatever form.
 
 use super::config::PerceptionConfig;
-use super::dataset::{batch_views, scene_batch};
+use super::dataset::{TARGETS, batch_views, nearest_platform, scene_batch, targets};
 use super::encoder::FrozenEncoder;
 use super::error::{PerceptionError, Result};
-use envsim::math::{UavPose, Vec2, wrap_angle};
-use envsim::scene::{Platform, Scene};
 use renderer::{Fidelity, ImageBatch, Renderer};
 use serde::{Deserialize, Serialize};
 
@@ -68,35 +66,6 @@ pub struct ProbeReport {
 
 /// The neighbour counts the cross-validation chooses from.
 const NEIGHBOURS: [usize; 6] = [1, 3, 5, 10, 20, 40];
-
-/// Targets per pose: body-frame dx, dy, height, cos r, sin r, cos 4r, sin 4r.
-const TARGETS: usize = 7;
-
-/// The platform nearest below the UAV (its horizontal distance to the centre).
-fn nearest_platform<'a>(scene: &'a Scene, pose: &UavPose) -> Option<&'a Platform> {
-    let xy = Vec2::new(pose.position.x, pose.position.y);
-    scene.platforms.iter().min_by(|a, b| {
-        (a.center - xy)
-            .length()
-            .total_cmp(&(b.center - xy).length())
-    })
-}
-
-fn targets(p: &Platform, pose: &UavPose) -> [f64; TARGETS] {
-    let d = p.center - Vec2::new(pose.position.x, pose.position.y);
-    let (s, c) = (-pose.yaw).sin_cos();
-    let body = Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y);
-    let r = f64::from(wrap_angle(p.yaw - pose.yaw));
-    [
-        f64::from(body.x),
-        f64::from(body.y),
-        f64::from(pose.position.z - p.height),
-        r.cos(),
-        r.sin(),
-        (4.0 * r).cos(),
-        (4.0 * r).sin(),
-    ]
-}
 
 /// Held-out style poses: every pose hovers over a platform, from the probe's own seed.
 fn probe_config(cfg: &PerceptionConfig) -> PerceptionConfig {
@@ -516,6 +485,8 @@ pub fn describe(r: &ProbeReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use envsim::math::{UavPose, Vec2, wrap_angle};
+    use envsim::scene::Platform;
 
     /// A latent that holds the yaw only nonlinearly (the angle itself, one number): the ridge
     /// cannot read `(cos, sin)` off it, the neighbours can.

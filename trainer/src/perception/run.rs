@@ -11,7 +11,7 @@
 //! - `grid.png`, `encoder/` (`encoder.bpk`, `encoder.json`).
 
 use super::config::PerceptionConfig;
-use super::dataset::{self, Batch, Loader, Manifest, Records};
+use super::dataset::{self, Batch, Loader, Manifest, PoseLabels, Records};
 use super::encoder::{EncoderMeta, FrozenEncoder};
 use super::error::{PerceptionError, Result};
 use super::grid::{GridStats, write_grid};
@@ -144,6 +144,11 @@ fn mean_stats(w: &[StepStats]) -> Option<StepStats> {
         sim: m(|s| s.sim),
         cos_matched: m(|s| s.cos_matched),
         cos_mismatched: m(|s| s.cos_mismatched),
+        // Over the steps that had the term (a batch may hold no pose over a platform).
+        pose: {
+            let v: Vec<f32> = w.iter().filter_map(|s| s.pose).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f32>() / v.len() as f32)
+        },
     })
 }
 
@@ -253,6 +258,9 @@ pub fn train(
         .map_err(PerceptionError::Device)?;
     let dims = records.manifest.dims;
     let mut trainer = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    if cfg.model.w_pose > 0.0 {
+        trainer = trainer.with_pose_labels(PoseLabels::new(cfg));
+    }
     let store = run.checkpoints();
     let resumed_from = trainer.load_latest(&store)?;
     if let Some(s) = resumed_from {

@@ -407,3 +407,89 @@ fn checkpoints_resume_exactly() {
     assert_eq!(a, b);
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// The pose term: without `w_pose` the model has no head and the paper's loss is untouched
+/// (the same paper terms, no pose figure); with it, the head learns the platform's pose from the
+/// latent on the poses over a platform.
+#[test]
+fn the_pose_term_trains_a_head_on_the_poses_over_a_platform() {
+    let cfg = tiny_config(8);
+    let mut posed = cfg.clone();
+    posed.model.w_pose = 20.0;
+    posed.validate().unwrap();
+    let records = Arc::new(Records::open(shared_dataset()).unwrap());
+    let device = crate::rl::device::training_device(Default::default(), 0).unwrap();
+    let dims = records.manifest.dims;
+    let plain = Trainer::new(&cfg.model, &cfg.train, dims, &device);
+    let labels = dataset::PoseLabels::new(&posed);
+    let mut trainer =
+        Trainer::new(&posed.model, &posed.train, dims, &device).with_pose_labels(labels.clone());
+    assert!(plain.model.pose.is_none() && trainer.model.pose.is_some());
+    let ids: Vec<(u32, u32)> = (0..8).flat_map(|s| (0..10).map(move |p| (s, p))).collect();
+    let over = labels.of(&ids).iter().filter(|l| l.is_some()).count();
+    assert!(
+        (20..=70).contains(&over),
+        "{over} of 80 poses over a platform"
+    );
+    let eval_idx: Vec<usize> = (0..16).map(|i| i * 5).collect();
+    let eval = records
+        .batch(&eval_idx, &cfg.renderer.noise, 77, cfg.model.depth_max_m)
+        .unwrap();
+    let (untouched, before) = (plain.evaluate(&eval), trainer.evaluate(&eval));
+    assert_eq!(untouched.pose, None);
+    let paper_terms = |s: &super::train::StepStats| {
+        [
+            s.gray,
+            s.depth,
+            s.seg,
+            s.kl,
+            s.sim,
+            s.cos_matched,
+            s.cos_mismatched,
+        ]
+    };
+    assert_eq!(
+        paper_terms(&untouched),
+        paper_terms(&before),
+        "the head is drawn after every other weight, so the rest of the model is the same"
+    );
+    let before = before
+        .pose
+        .expect("the eval batch holds poses over a platform");
+    let loader = dataset::Loader::new(
+        records,
+        8,
+        1,
+        0,
+        cfg.renderer.noise.clone(),
+        cfg.model.depth_max_m,
+    );
+    for _ in 0..300 {
+        trainer.step(&loader.next_batch().unwrap());
+    }
+    let after = trainer.evaluate(&eval).pose.unwrap();
+    eprintln!("pose term {before} -> {after}");
+    assert!(after < 0.5 * before, "pose term {before} -> {after}");
+}
+
+#[test]
+fn a_pose_over_a_platform_centre_aligned_with_it_is_labelled_so() {
+    let cfg = tiny_config(1);
+    let (scene, _) = dataset::scene_and_poses(&cfg, 0);
+    let p = scene.platforms[0];
+    let pose = envsim::math::UavPose {
+        position: envsim::math::Vec3::new(p.center.x, p.center.y, p.height + 1.5),
+        yaw: p.yaw,
+    };
+    let l = dataset::pose_label(&scene, &pose).expect("over the platform");
+    let want = [0.0, 0.0, 1.5, 1.0, 0.0];
+    assert!(
+        l.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-4),
+        "{l:?}"
+    );
+    let far = envsim::math::UavPose {
+        position: envsim::math::Vec3::new(100.0, 100.0, 2.0),
+        yaw: 0.0,
+    };
+    assert!(dataset::pose_label(&scene, &far).is_none());
+}

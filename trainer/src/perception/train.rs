@@ -5,9 +5,9 @@
 //! resumption from the newest one that verifies, and retention that never deletes the newest.
 
 use super::config::{CmSvaeConfig, Dims, TrainConfig};
-use super::dataset::Batch;
+use super::dataset::{Batch, PoseLabels};
 use super::error::{PerceptionError, Result};
-use super::model::{CmSvae, Losses, loss};
+use super::model::{CmSvae, Losses, PoseTargets, loss};
 use crate::checkpoint::{Loaded, Store};
 use crate::modbytes;
 use burn::module::Module;
@@ -32,6 +32,9 @@ pub struct StepStats {
     pub sim: f32,
     pub cos_matched: f32,
     pub cos_mismatched: f32,
+    /// The pose term (`None`, and absent from the logs, without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<f32>,
 }
 
 impl StepStats {
@@ -46,6 +49,7 @@ impl StepStats {
             sim: l.sim,
             cos_matched: l.cos_matched,
             cos_mismatched: l.cos_mismatched,
+            pose: l.pose,
         }
     }
 }
@@ -60,6 +64,8 @@ pub struct Trainer {
     /// Steps done.
     pub step: u64,
     device: Device,
+    /// The pose term's labels of the dataset, with a pose head.
+    labels: Option<PoseLabels>,
 }
 
 /// Input tensors of a batch: `(low, high, targets)` as `[2b, 2, H, W]`, `[2b, 2, H, W]`,
@@ -119,7 +125,21 @@ impl Trainer {
             dims,
             step: 0,
             device: device.clone(),
+            labels: None,
         }
+    }
+
+    /// The trainer with the labels the pose term needs (it has no pose term without them).
+    pub fn with_pose_labels(mut self, labels: PoseLabels) -> Self {
+        self.labels = Some(labels);
+        self
+    }
+
+    /// The pose term's targets of `batch` on `device`, if the model has a head and labels.
+    fn pose_targets(&self, batch: &Batch, device: &Device) -> Option<PoseTargets> {
+        self.model.pose.as_ref()?;
+        let labels = self.labels.as_ref()?.of(&batch.ids);
+        Some(PoseTargets::new(&labels, device))
     }
 
     /// One optimisation step on `batch`.
@@ -133,7 +153,9 @@ impl Trainer {
             &self.device,
         );
         let fwd = self.model.forward_train(low, high, e);
-        let l = loss(&self.model_cfg, &fwd, targets);
+        let pose = self.pose_targets(batch, &self.device);
+        let head = self.model.pose.as_ref();
+        let l = loss(&self.model_cfg, &fwd, targets, head, pose.as_ref());
         let total = scalar(l.total.clone());
         let grads = l.total.backward();
         let grads = GradientsParams::from_grads(grads, &self.model);
@@ -158,7 +180,14 @@ impl Trainer {
             &dev,
         );
         let fwd = model.forward_train(low, high, e);
-        let l = loss(&self.model_cfg, &fwd, targets);
+        let pose = self.pose_targets(batch, &dev);
+        let l = loss(
+            &self.model_cfg,
+            &fwd,
+            targets,
+            model.pose.as_ref(),
+            pose.as_ref(),
+        );
         StepStats::of(self.step, scalar(l.total.clone()), &l)
     }
 
