@@ -92,6 +92,10 @@ pub struct CmSvaeConfig {
     /// (`cos r`, `sin r`) on poses over a platform, so that the latent must hold the
     /// orientation marker. 0 (the default, the paper's loss) leaves the head out.
     pub w_pose: f32,
+    /// The pose term's unit of length in metres (1 by default). The squared error weighs a
+    /// landing's two tolerances unequally in metres: 0.05 m off on both axes costs 0.005, 20
+    /// degrees of yaw 0.12; in units of 0.2 m both cost about 0.12.
+    pub pose_unit_m: f32,
     /// Seed of the parameter initialisation.
     pub seed: u64,
 }
@@ -112,6 +116,7 @@ impl Default for CmSvaeConfig {
             w_kl: 4.0,
             w_sim: 1.0,
             w_pose: 0.0,
+            pose_unit_m: 1.0,
             seed: 0,
         }
     }
@@ -308,6 +313,9 @@ impl PerceptionConfig {
         }
         if !pos(m.depth_max_m) {
             return err("model.depth_max_m", "must be positive");
+        }
+        if !pos(m.pose_unit_m) {
+            return err("model.pose_unit_m", "must be positive");
         }
         let w = [
             ("w_gray", m.w_gray),

@@ -217,7 +217,7 @@ pub(crate) fn targets(p: &Platform, pose: &UavPose) -> [f64; TARGETS] {
 pub const OVER_PLATFORM_M: f32 = 0.6;
 
 /// Targets of the pose term: body-frame dx, dy, the height and `(cos r, sin r)`, the first
-/// five of [`targets`].
+/// five of [`targets`], the lengths in units of `model.pose_unit_m`.
 pub const POSE_TARGETS: usize = 5;
 
 /// The pose term's target of every `(scene, pose)` of a dataset, `None` where no platform is
@@ -232,7 +232,11 @@ impl PoseLabels {
         let per_scene = (0..cfg.dataset.scenes)
             .map(|s| {
                 let (scene, poses) = scene_and_poses(cfg, s);
-                poses.iter().map(|pose| pose_label(&scene, pose)).collect()
+                let unit = cfg.model.pose_unit_m;
+                poses
+                    .iter()
+                    .map(|pose| pose_label(&scene, pose, unit))
+                    .collect()
             })
             .collect();
         Self { per_scene }
@@ -251,15 +255,17 @@ impl PoseLabels {
     }
 }
 
-/// The pose term's target of `pose` in `scene`, if it is over a platform.
-pub fn pose_label(scene: &Scene, pose: &UavPose) -> Option<[f32; POSE_TARGETS]> {
+/// The pose term's target of `pose` in `scene`, if it is over a platform, with lengths in
+/// units of `unit_m` metres.
+pub fn pose_label(scene: &Scene, pose: &UavPose, unit_m: f32) -> Option<[f32; POSE_TARGETS]> {
     let p = nearest_platform(scene, pose)?;
     let d = p.center - Vec2::new(pose.position.x, pose.position.y);
     if d.length() > OVER_PLATFORM_M {
         return None;
     }
     let t = targets(p, pose);
-    Some(std::array::from_fn(|i| t[i] as f32))
+    let unit = |i: usize| if i < 3 { unit_m } else { 1.0 };
+    Some(std::array::from_fn(|i| t[i] as f32 / unit(i)))
 }
 
 /// Scenes `range` of the dataset `cfg` describes, each with its index and poses.

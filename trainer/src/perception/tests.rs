@@ -481,7 +481,7 @@ fn a_pose_over_a_platform_centre_aligned_with_it_is_labelled_so() {
         position: envsim::math::Vec3::new(p.center.x, p.center.y, p.height + 1.5),
         yaw: p.yaw,
     };
-    let l = dataset::pose_label(&scene, &pose).expect("over the platform");
+    let l = dataset::pose_label(&scene, &pose, 1.0).expect("over the platform");
     let want = [0.0, 0.0, 1.5, 1.0, 0.0];
     assert!(
         l.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-4),
@@ -491,5 +491,7 @@ fn a_pose_over_a_platform_centre_aligned_with_it_is_labelled_so() {
         position: envsim::math::Vec3::new(100.0, 100.0, 2.0),
         yaw: 0.0,
     };
-    assert!(dataset::pose_label(&scene, &far).is_none());
+    assert!(dataset::pose_label(&scene, &far, 1.0).is_none());
+    let in_decimetres = dataset::pose_label(&scene, &pose, 0.1).unwrap();
+    assert!((in_decimetres[2] - 15.0).abs() < 1e-3, "{in_decimetres:?}");
 }
