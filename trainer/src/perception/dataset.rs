@@ -258,12 +258,11 @@ impl PoseLabels {
 /// The pose term's target of `pose` in `scene`, if it is over a platform, with lengths in
 /// units of `unit_m` metres.
 pub fn pose_label(scene: &Scene, pose: &UavPose, unit_m: f32) -> Option<[f32; POSE_TARGETS]> {
-    let p = nearest_platform(scene, pose)?;
-    let d = p.center - Vec2::new(pose.position.x, pose.position.y);
-    if d.length() > OVER_PLATFORM_M {
+    let t = targets(nearest_platform(scene, pose)?, pose);
+    // The body-frame offset is as long as the world one.
+    if t[0].hypot(t[1]) > f64::from(OVER_PLATFORM_M) {
         return None;
     }
-    let t = targets(p, pose);
     let unit = |i: usize| if i < 3 { unit_m } else { 1.0 };
     Some(std::array::from_fn(|i| t[i] as f32 / unit(i)))
 }

@@ -256,6 +256,18 @@ fn tensor_shapes() {
     );
 }
 
+/// Batches of 8 from `records`, with the train seed 0 and `cfg`'s noise.
+fn training_loader(records: Arc<Records>, cfg: &PerceptionConfig) -> dataset::Loader {
+    dataset::Loader::new(
+        records,
+        8,
+        1,
+        0,
+        cfg.renderer.noise.clone(),
+        cfg.model.depth_max_m,
+    )
+}
+
 /// Losses fall, and the high- and low-fidelity latents of the same pose line up, during a short
 /// training run on the tiny dataset.
 #[test]
@@ -269,14 +281,7 @@ fn training_reduces_losses_and_aligns_latents() {
         .batch(&eval_idx, &cfg.renderer.noise, 77, cfg.model.depth_max_m)
         .unwrap();
     let before = trainer.evaluate(&eval);
-    let loader = dataset::Loader::new(
-        records,
-        8,
-        1,
-        0,
-        cfg.renderer.noise.clone(),
-        cfg.model.depth_max_m,
-    );
+    let loader = training_loader(records, &cfg);
     let steps = 600;
     let mut mid = None;
     for k in 0..steps {
@@ -456,14 +461,7 @@ fn the_pose_term_trains_a_head_on_the_poses_over_a_platform() {
     let before = before
         .pose
         .expect("the eval batch holds poses over a platform");
-    let loader = dataset::Loader::new(
-        records,
-        8,
-        1,
-        0,
-        cfg.renderer.noise.clone(),
-        cfg.model.depth_max_m,
-    );
+    let loader = training_loader(records, &cfg);
     for _ in 0..300 {
         trainer.step(&loader.next_batch().unwrap());
     }
