@@ -602,6 +602,17 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
         "{meta}"
     );
     assert!(meta.get("run_dir").is_none(), "{meta}");
+    // Its config names the encoder it carries, relative to itself.
+    let config = std::fs::read_to_string(exported.join("config.toml")).unwrap();
+    let config: toml::Value = toml::from_str(&config).unwrap();
+    assert_eq!(config["perception"]["encoder"].as_str(), Some("encoder"));
+    let loaded =
+        trainer::train::config::TrainConfig::load(Some(&exported.join("config.toml")), &[])
+            .unwrap();
+    assert_eq!(
+        loaded.perception.encoder,
+        std::path::absolute(exported.join("encoder")).unwrap()
+    );
     let out2 = scratch("eval-exported");
     let e = run_ok(
         &[

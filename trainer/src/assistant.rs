@@ -58,6 +58,7 @@ pub struct AssistantDir {
 impl AssistantDir {
     const META: &'static str = "assistant.json";
     const CONFIG: &'static str = "config.toml";
+    const ENCODER: &'static str = "encoder";
 
     pub fn new(root: impl Into<PathBuf>) -> Self {
         Self { root: root.into() }
@@ -77,7 +78,7 @@ impl AssistantDir {
     }
 
     pub fn encoder(&self) -> PathBuf {
-        self.root.join("encoder")
+        self.root.join(Self::ENCODER)
     }
 
     /// Writes the assistant into the root, which must be absent or empty unless `force`
@@ -119,8 +120,12 @@ impl AssistantDir {
         let _ = std::fs::remove_dir_all(&tmp);
         let written = (|| -> anyhow::Result<()> {
             std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-            write_atomic(&tmp.join(Self::CONFIG), toml::to_string(cfg)?.as_bytes())?;
-            let enc = tmp.join("encoder");
+            // The assistant carries its encoder: its config names that copy, relative to the
+            // config itself, and no path of the machine it was exported on.
+            let mut own = cfg.clone();
+            own.perception.encoder = PathBuf::from(Self::ENCODER);
+            write_atomic(&tmp.join(Self::CONFIG), toml::to_string(&own)?.as_bytes())?;
+            let enc = tmp.join(Self::ENCODER);
             encoder
                 .save(&enc)
                 .with_context(|| format!("writing {}", enc.display()))?;
