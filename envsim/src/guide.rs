@@ -12,10 +12,11 @@
 //! inspection height once the pilot inspects) and outputs the action that makes the
 //! half-and-half blend with the pilot's stick equal that command. It captures when the pilot
 //! requests a photo, or while a request is pending once the UAV is placed, or just before the
-//! pilot would give up. It shows green while the UAV is placed for the task (a capture or a
-//! descent now would succeed, [`crate::env::placed`]) with margin, so that a pilot who needs
-//! green to progress does the essential action there, and the learned actor, whose prior it
-//! can be, learns when green pays. It shows no red: what red should say, that the pilot heads
+//! pilot would give up. It shows green while the essential action would succeed a few steps
+//! later, when the pilot acts on it ([`crate::env::placed`] with margin): a landing's descent
+//! while the UAV is centred over the goal, a capture while the whole goal is in view. So a
+//! pilot who needs green to progress does the essential action there, one who may react
+//! does it sooner, and the learned actor, whose prior it can be, learns when green pays. It shows no red: what red should say, that the pilot heads
 //! for another platform, depends on the pilot's goal estimate, which the critic's state does
 //! not hold.
 
@@ -35,6 +36,10 @@ const PLACED_YAW_DEG: f32 = 8.0;
 /// Inspection height tolerance (m) and the UAV's speed limit (m/s) for a capture.
 const HEIGHT_TOL_M: f32 = 0.06;
 const STEADY_MPS: f32 = 0.15;
+/// Margins of the inspection's green: the goal's outline grown by this much (m) on every side
+/// must be in view, and the yaw error this much (degrees) within the success threshold.
+const VIEW_MARGIN_M: f32 = 0.1;
+const VIEW_YAW_MARGIN_DEG: f32 = 6.0;
 
 /// The guide, its gains and speeds taken from the pilot's config so that its command is the
 /// one the pilot itself would give with a perfect goal estimate.
@@ -146,20 +151,42 @@ impl Guide {
                 || (placed && at_height && steady)
                 || pending_s >= self.capture_deadline_s);
         // Green says "do the essential action now". The pilot acts on it N steps later, so
-        // it shows only where the action will still succeed then: within the success
-        // tolerance, centred with margin (where the guide descends itself) and, on an
-        // inspection, holding still.
-        // The env's test last: it projects the goal's corners, and runs on every row of a
+        // it shows only where the action will still succeed then. A descent: within the
+        // success tolerance and centred with margin (where the guide descends itself). A
+        // capture, which succeeds wherever the whole goal is in view: with the goal's
+        // outline grown by a margin in view, at whatever height, moving or not.
+        // The env's tests last: they project the goal's corners, and run on every row of a
         // guide-prior batch.
-        let green = placed && (c.task == TaskKind::Land || steady) && self.placed(c);
+        let green = match c.task {
+            TaskKind::Land => placed && self.placed(c),
+            TaskKind::Inspect => self.in_view(c),
+        };
         act(va, wa, photo, green)
     }
 
     /// Whether the UAV is placed for its task ([`crate::env::placed`]), judged from the
     /// critic's state: the goal platform rebuilt around the UAV from its relative pose.
     pub fn placed(&self, c: &CriticState) -> bool {
+        self.goal_around(c, 0.0)
+            .is_some_and(|(goal, pose)| placed(&self.env, &self.rig, c.task, &goal, &pose))
+    }
+
+    /// Whether a capture would still succeed a few steps from now: the goal grown by
+    /// [`VIEW_MARGIN_M`] on every side is in the cameras' combined view, and the yaw error is
+    /// [`VIEW_YAW_MARGIN_DEG`] within the success threshold.
+    pub fn in_view(&self, c: &CriticState) -> bool {
+        let yaw_limit = (self.env.yaw_threshold_deg - VIEW_YAW_MARGIN_DEG).max(0.0);
+        c.goal_relative_yaw.abs() < yaw_limit.to_radians()
+            && self
+                .goal_around(c, VIEW_MARGIN_M)
+                .is_some_and(|(goal, pose)| self.rig.corners_visible(&pose, &goal))
+    }
+
+    /// The goal platform, grown by `margin_m` on every side, and the UAV's pose, rebuilt
+    /// from the critic's state; `None` without a task.
+    fn goal_around(&self, c: &CriticState, margin_m: f32) -> Option<(Platform, UavPose)> {
         if c.goal_size.x <= 0.0 {
-            return false;
+            return None;
         }
         let pose = UavPose {
             position: c.position,
@@ -169,11 +196,11 @@ impl Guide {
         let goal = Platform {
             center: Vec2::new(top.x, top.y),
             yaw: wrap_angle(c.yaw + c.goal_relative_yaw),
-            width: c.goal_size.x,
-            length: c.goal_size.y,
+            width: c.goal_size.x + 2.0 * margin_m,
+            length: c.goal_size.y + 2.0 * margin_m,
             height: top.z,
         };
-        placed(&self.env, &self.rig, c.task, &goal, &pose)
+        Some((goal, pose))
     }
 }
 

@@ -327,6 +327,10 @@ pub struct BaselineArgs {
     /// farther away [default: everywhere].
     #[arg(long, value_name = "M", requires = "guide")]
     pub guide_reach: Option<f32>,
+    /// With --guide: `hidden` flies pilots that never see the guide's lights (against
+    /// `shown`, what its lights add).
+    #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
+    pub lights: Option<LightsArg>,
 }
 
 #[derive(Debug, Args)]
@@ -613,7 +617,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::eval::export(&a.run_dir, a.checkpoint, &a.out, a.force, a.json.json)
         }
         Command::Baseline(a) => {
-            let env = a.config.env()?;
+            let mut env = a.config.env()?;
+            env.pilot.sees_lights = a.lights != Some(LightsArg::Hidden);
             commands::baseline::run(
                 &env,
                 a.beta_step,
