@@ -164,6 +164,27 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
         "{guide}"
     );
     assert_eq!(guide["unassisted_landing_success"], base["landing_success"]);
+    // `trainer baseline --guide` flies the same guide, with the lights shown or hidden as
+    // `trainer eval --lights` does; hiding them changes the flights.
+    let shown = with(&["baseline", "--guide"]);
+    assert_eq!(shown["guide"], guide["assisted"]);
+    let hidden = with(&["baseline", "--guide", "--lights", "hidden"]);
+    let eval_hidden = with(&[
+        "eval",
+        "--assistant",
+        "guide",
+        "--lights",
+        "hidden",
+        "--out",
+        &d("guide-hidden"),
+    ]);
+    assert_eq!(hidden["guide"], eval_hidden["assisted"]);
+    let time = |j: &serde_json::Value| {
+        j["guide"]["inspection"]["time_per_initial_distance_s_per_m"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_ne!(time(&shown), time(&hidden), "{shown} {hidden}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -323,4 +323,37 @@ mod tests {
             guide.action_on(&c, 0.0)
         );
     }
+
+    #[test]
+    fn an_inspections_green_shows_while_the_goal_is_in_view_with_margin() {
+        let cfg = EnvConfig {
+            num_envs: 1,
+            physics_shards: 1,
+            ..EnvConfig::default()
+        };
+        let guide = Guide::new(&cfg);
+        let mut env = crate::VecEnv::new(cfg.clone(), crate::AutoReset::Off).unwrap();
+        let mut c = env.reset(3)[0].critic;
+        c.task = TaskKind::Inspect;
+        c.goal_size = Vec3::new(0.5, 0.5, 0.3);
+        c.yaw = 0.0;
+        c.position.z = c.goal_size.z + 1.4;
+        c.linear_velocity = Vec3::new(0.4, 0.0, 0.0);
+        let green = |c: &CriticState| guide.action_on(c, 0.0).green_on();
+        // At the approach height, 0.1 m off the goal's centre and moving: the whole goal is in
+        // view with room to spare, so a capture now (or N steps later) succeeds.
+        c.goal_offset_body = Vec3::new(0.1, 0.0, -1.4);
+        c.goal_relative_yaw = 0.0;
+        assert!(green(&c) && guide.placed(&c));
+        // The yaw error within the success threshold but not within its margin.
+        c.goal_relative_yaw = (cfg.yaw_threshold_deg - 0.5 * VIEW_YAW_MARGIN_DEG).to_radians();
+        assert!(!green(&c) && guide.placed(&c));
+        // Low over the goal's edge, where the outline leaves the view: no green.
+        c.goal_relative_yaw = 0.0;
+        c.goal_offset_body = Vec3::new(0.3, 0.0, -0.3);
+        assert!(!green(&c) && !guide.placed(&c));
+        // Never green without a task.
+        c.goal_size = Vec3::ZERO;
+        assert!(!green(&c));
+    }
 }
