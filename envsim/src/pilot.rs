@@ -73,6 +73,16 @@ pub enum ValidationFeedback {
 }
 
 impl ValidationFeedback {
+    /// The type's name in configs and on the command line (`may-react`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            ValidationFeedback::Ignores => "ignores",
+            ValidationFeedback::NeedsGreen => "needs-green",
+            ValidationFeedback::MayReact => "may-react",
+            ValidationFeedback::Mixed => "mixed",
+        }
+    }
+
     /// The one type every pilot has (`None` for `mixed`).
     pub fn fixed(self) -> Option<FeedbackType> {
         match self {

@@ -241,7 +241,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0.01)]
     pub beta_step: f32,
     /// Output directory [default: RUN_DIR/eval/<step>-<assistant>, or
-    /// ASSISTANT_DIR/eval/<assistant>; required without a target].
+    /// ASSISTANT_DIR/eval/<assistant>, then `-<feedback>`, `-lights-hidden`, `-seeds-<K>` for
+    /// pilots other than the protocol's; required without a target].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// How the validation pilots respond to the lights: `may-react` (the default of the

@@ -326,12 +326,8 @@ pub struct Pilots {
 
 impl Pilots {
     pub fn of(env: &EnvConfig, protocol: &Protocol, band_edges: [f32; 2]) -> Self {
-        let feedback = serde_json::to_value(env.pilot.validation_feedback)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default();
         Self {
-            feedback,
+            feedback: env.pilot.validation_feedback.name().into(),
             lights: if env.pilot.sees_lights {
                 "shown"
             } else {

@@ -83,7 +83,10 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let name = choice_name(req.assistant);
     let resolved = &req.resolved;
     let out = match (&req.out, &resolved.default_out) {
-        (Some(out), _) | (None, Some(out)) => out.clone(),
+        (Some(out), _) => out.clone(),
+        (None, Some(out)) => {
+            with_pilots_suffix(out, req.feedback, req.lights_hidden, req.pilot_seeds)
+        }
         (None, None) => {
             return Err(bad_input(
                 "eval: --out DIR is needed without a target (the outputs of a run's or an \
@@ -153,6 +156,31 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         crate::output::print_json_line(&summary)?;
     }
     Ok(())
+}
+
+/// A default output directory named for the pilots flown when they are not the protocol's
+/// (`-<feedback>` with --feedback, `-lights-hidden`, `-seeds-<K>`), so that evaluations of one
+/// target with other pilots sit side by side instead of replacing each other.
+fn with_pilots_suffix(
+    out: &Path,
+    feedback: Option<ValidationFeedback>,
+    lights_hidden: bool,
+    pilot_seeds: u32,
+) -> PathBuf {
+    let mut name = out
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    if let Some(f) = feedback {
+        name.push('-');
+        name.push_str(f.name());
+    }
+    if lights_hidden {
+        name.push_str("-lights-hidden");
+    }
+    if pilot_seeds != 1 {
+        name.push_str(&format!("-seeds-{pilot_seeds}"));
+    }
+    out.with_file_name(name)
 }
 
 /// The recorder of `selection` into `out/recordings/`, seeing with the target's renderer and,
@@ -341,4 +369,47 @@ fn walk_size(dir: &Path) -> u64 {
             })
             .sum()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_directories_are_named_for_pilots_other_than_the_protocols() {
+        let out = Path::new("runs/r/eval/240000-policy");
+        let name = |f, hidden, seeds| {
+            with_pilots_suffix(out, f, hidden, seeds)
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        };
+        assert_eq!(name(None, false, 1), "240000-policy");
+        assert_eq!(
+            name(Some(ValidationFeedback::NeedsGreen), false, 1),
+            "240000-policy-needs-green"
+        );
+        assert_eq!(name(None, true, 1), "240000-policy-lights-hidden");
+        assert_eq!(
+            name(Some(ValidationFeedback::Mixed), true, 5),
+            "240000-policy-mixed-lights-hidden-seeds-5"
+        );
+        assert_eq!(
+            with_pilots_suffix(out, None, true, 1).parent(),
+            out.parent()
+        );
+    }
+
+    #[test]
+    fn feedback_names_are_the_configs() {
+        for f in [
+            ValidationFeedback::Ignores,
+            ValidationFeedback::NeedsGreen,
+            ValidationFeedback::MayReact,
+            ValidationFeedback::Mixed,
+        ] {
+            assert_eq!(serde_json::to_value(f).unwrap(), f.name());
+        }
+    }
 }
