@@ -16,9 +16,9 @@
 //! later, when the pilot acts on it ([`crate::env::placed`] with margin): a landing's descent
 //! while the UAV is centred over the goal, a capture while the whole goal is in view. So a
 //! pilot who needs green to progress does the essential action there, one who may react
-//! does it sooner, and the learned actor, whose prior it can be, learns when green pays. It shows no red: what red should say, that the pilot heads
-//! for another platform, depends on the pilot's goal estimate, which the critic's state does
-//! not hold.
+//! does it sooner, and the learned actor, whose prior it can be, learns when green pays. It
+//! shows no red: what red should say, that the pilot heads for another platform, depends on
+//! the pilot's goal estimate, which the critic's state does not hold.
 
 use crate::blend::Blend;
 use crate::camera::CameraRig;
