@@ -306,14 +306,23 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     for want in [
         "## shared-td3\n",
         "## standard-td3\n",
-        "| metric | mean | sd | n | seed 1 | seed 2 |",
+        "| metric | mean | sd | n | paper | seed 1 | seed 2 |",
         "| landing success |",
+        "| novice band: landing success |",
         "the validation protocol at betas 0, 0.25, 0.5, 0.75, 1",
+        "## The paper's ordering\n",
+        "| shared-td3 | standard-td3 | landing success |",
     ] {
         assert!(md.contains(want), "{want:?} in {md}");
     }
+    // The paper's figures beside ours, and its ordering tested on both success rates.
+    let rows = j["variants"][0]["rows"].as_array().unwrap();
+    assert_eq!(rows[0]["paper"], serde_json::json!(0.976f32 as f64), "{j}");
+    let ordering = j["ordering"].as_array().unwrap();
+    assert_eq!(ordering.len(), 2, "{j}");
+    assert_eq!(ordering[0]["pairs"], 4, "{j}");
     let csv = std::fs::read_to_string(j["results_csv"].as_str().unwrap()).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 2 * 8, "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 2 * 12, "{csv}");
     assert!(csv.contains("\nshared-td3,landing_success,"), "{csv}");
     let plots = j["plots"].as_array().unwrap();
     assert_eq!(

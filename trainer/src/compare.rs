@@ -34,7 +34,7 @@ pub struct Member {
 /// The final evaluation figures in the table: name, label, value.
 pub type Metric = (&'static str, &'static str, fn(&EvalSummary) -> Option<f32>);
 
-pub const METRICS: [Metric; 8] = [
+pub const METRICS: [Metric; 12] = [
     ("landing_success", "landing success", |e| {
         Some(e.landing_success)
     }),
@@ -69,7 +69,110 @@ pub const METRICS: [Metric; 8] = [
         "the pilot alone: inspection success",
         |e| Some(e.unassisted_inspection_success),
     ),
+    (
+        "novice_landing_success",
+        "novice band: landing success",
+        |e| novice(e).map(|b| b.assisted.landing.success),
+    ),
+    (
+        "novice_inspection_success",
+        "novice band: inspection success",
+        |e| novice(e).map(|b| b.assisted.inspection.success),
+    ),
+    (
+        "novice_unassisted_landing_success",
+        "novice band, the pilot alone: landing success",
+        |e| novice(e).map(|b| b.unassisted.landing.success),
+    ),
+    (
+        "novice_unassisted_inspection_success",
+        "novice band, the pilot alone: inspection success",
+        |e| novice(e).map(|b| b.unassisted.inspection.success),
+    ),
 ];
+
+/// The first skill band's figures (the novices: beta below 1/3 by default).
+fn novice(e: &EvalSummary) -> Option<&crate::protocol::BandFigures> {
+    e.bands
+        .iter()
+        .find(|b| b.band == crate::protocol::BAND_NAMES[0])
+}
+
+/// The paper's figure of `metric` for `variant` (its validation figures, paper: Policy Module
+/// Ablation; the pilot alone's for any variant), where the paper gives one.
+pub fn paper_value(variant: &str, metric: &str) -> Option<f64> {
+    use crate::protocol::{PAPER_INSPECTION_SUCCESS, PAPER_LANDING_SUCCESS, paper_figures};
+    let p = paper_figures(variant);
+    let v = match metric {
+        "landing_success" => p?.paper_landing_success,
+        "inspection_success" => p?.paper_inspection_success,
+        "capture_request_ratio" => p?.paper_capture_request_ratio,
+        "request_to_capture_steps" => p?.paper_request_to_capture_steps,
+        "unassisted_landing_success" => PAPER_LANDING_SUCCESS,
+        "unassisted_inspection_success" => PAPER_INSPECTION_SUCCESS,
+        _ => return None,
+    };
+    Some(f64::from(v))
+}
+
+/// The paper's ordering of its three variants (paper: Policy Module Ablation), best first.
+pub const PAPER_ORDER: [&str; 3] = ["shared-td3", "no-temporal-decoder", "standard-td3"];
+
+/// Whether one variant's seeds are ahead of another's on a figure.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OrderTest {
+    /// The variant the paper puts ahead, and the one behind.
+    pub ahead: String,
+    pub behind: String,
+    pub metric: &'static str,
+    /// `ahead`'s mean over seeds minus `behind`'s.
+    pub difference: Option<f64>,
+    /// Pairs of seeds (one of each variant) in the paper's order, of all pairs.
+    pub pairs_in_order: usize,
+    pub pairs: usize,
+    /// The one-sided exact permutation p-value of the difference of means
+    /// ([`crate::stats::permutation_p_greater`]).
+    pub p: Option<f64>,
+}
+
+/// The paper's ordering tested on the success rates, for each pair of its variants in
+/// `results` (those whose runs flew one protocol).
+pub fn paper_ordering(results: &[VariantResults]) -> Vec<OrderTest> {
+    let find = |name: &str| {
+        results
+            .iter()
+            .find(|v| v.variant == name && !v.protocols_differ)
+    };
+    let mut out = Vec::new();
+    for (i, ahead) in PAPER_ORDER.iter().enumerate() {
+        for behind in &PAPER_ORDER[i + 1..] {
+            let (Some(a), Some(b)) = (find(ahead), find(behind)) else {
+                continue;
+            };
+            for metric in ["landing_success", "inspection_success"] {
+                let values = |v: &VariantResults| -> Vec<f64> {
+                    v.rows
+                        .iter()
+                        .filter(|r| r.metric == metric)
+                        .flat_map(|r| r.values.iter().filter_map(|x| x.value))
+                        .collect()
+                };
+                let (xa, xb) = (values(a), values(b));
+                let mean = |x: &[f64]| crate::stats::mean_sd(x).map(|m| m.0);
+                out.push(OrderTest {
+                    ahead: a.variant.clone(),
+                    behind: b.variant.clone(),
+                    metric,
+                    difference: mean(&xa).zip(mean(&xb)).map(|(x, y)| x - y),
+                    pairs_in_order: xa.iter().map(|x| xb.iter().filter(|y| x > y).count()).sum(),
+                    pairs: xa.len() * xb.len(),
+                    p: crate::stats::permutation_p_greater(&xa, &xb),
+                });
+            }
+        }
+    }
+    out
+}
 
 /// One figure of one variant over its seeds.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -80,6 +183,8 @@ pub struct Row {
     pub sd: Option<f64>,
     /// Seeds with a value.
     pub n: usize,
+    /// The paper's figure ([`paper_value`]).
+    pub paper: Option<f64>,
     /// Each seed's value.
     pub values: Vec<SeedValue>,
 }
@@ -389,6 +494,7 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
                         mean: stats.map(|s| s.0),
                         sd: stats.and_then(|s| s.1),
                         n: present.len(),
+                        paper: paper_value(&variant, metric),
                         values,
                     }
                 })

@@ -81,9 +81,59 @@ pub fn mcnemar_exact(b: u32, c: u32) -> f64 {
     (2.0 * tail).min(1.0)
 }
 
+/// The one-sided exact permutation test that `a`'s values are larger than `b`'s: the share
+/// of the ways to split the pooled values into groups of `a`'s and `b`'s sizes whose
+/// difference of means is at least the observed one (the observed split included, so never
+/// 0). With three values each the smallest p is 1/20, when every value of `a` is above every
+/// value of `b`. `None` when a group is empty or the pool holds more than 20 values.
+pub fn permutation_p_greater(a: &[f64], b: &[f64]) -> Option<f64> {
+    let (na, n) = (a.len(), a.len() + b.len());
+    if a.is_empty() || b.is_empty() || n > 20 {
+        return None;
+    }
+    let pool: Vec<f64> = a.iter().chain(b).copied().collect();
+    let total: f64 = pool.iter().sum();
+    // The difference of means is increasing in the first group's sum, so compare sums.
+    let observed: f64 = a.iter().sum();
+    let tolerance = 1e-9 * (1.0 + total.abs());
+    let (mut splits, mut as_large) = (0u32, 0u32);
+    for mask in 0u32..(1 << n) {
+        if mask.count_ones() as usize != na {
+            continue;
+        }
+        splits += 1;
+        let sum: f64 = (0..n).filter(|i| mask >> i & 1 == 1).map(|i| pool[i]).sum();
+        if sum >= observed - tolerance {
+            as_large += 1;
+        }
+    }
+    Some(f64::from(as_large) / f64::from(splits))
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{Z95, mcnemar_exact, mean_sd, median, wilson};
+    use super::{Z95, mcnemar_exact, mean_sd, median, permutation_p_greater, wilson};
+
+    #[test]
+    fn the_permutation_test_counts_the_splits_at_least_as_extreme() {
+        // Every value of a above every value of b: 1 of the C(6, 3) = 20 splits.
+        let p = permutation_p_greater(&[3.0, 4.0, 5.0], &[0.0, 1.0, 2.0]).unwrap();
+        assert!((p - 0.05).abs() < 1e-12, "{p}");
+        // The other direction: every split is at least as large.
+        assert_eq!(
+            permutation_p_greater(&[0.0, 1.0, 2.0], &[3.0, 4.0, 5.0]),
+            Some(1.0)
+        );
+        // Ties count as at least as large.
+        assert_eq!(permutation_p_greater(&[1.0, 1.0], &[1.0, 1.0]), Some(1.0));
+        // a = {2, 3} against b = {0, 1}: sums 5 (observed) and 4, 4, 3, 3, 2, 1 of 6 splits.
+        let p = permutation_p_greater(&[2.0, 3.0], &[0.0, 1.0]).unwrap();
+        assert!((p - 1.0 / 6.0).abs() < 1e-12, "{p}");
+        // One value each: p is 1/2 at best.
+        assert_eq!(permutation_p_greater(&[2.0], &[1.0]), Some(0.5));
+        assert_eq!(permutation_p_greater(&[], &[1.0]), None);
+        assert_eq!(permutation_p_greater(&[0.0; 11], &[0.0; 10]), None);
+    }
 
     #[test]
     fn wilson_matches_known_intervals() {

@@ -8,14 +8,17 @@
 //!   standard deviation over those seeds (`success.png`, `cost.png`, `losses.png`,
 //!   `eval.png`).
 //! - Results: per variant, each final evaluation figure's mean, sample standard deviation
-//!   (n - 1) and n over seeds, and each seed's value (`results.md`, `results.csv` and the
-//!   long `per_seed.csv`).
+//!   (n - 1) and n over seeds, the paper's figure where it gives one, and each seed's value
+//!   (`results.md`, `results.csv` and the long `per_seed.csv`); where the table holds two of
+//!   the paper's variants, the paper's ordering tested on their seeds' success rates (the
+//!   difference of means, the pairs of seeds in order, a one-sided exact permutation p).
 //!
 //! A run without a final evaluation is listed as unfinished in the table, its curves drawn as
 //! far as they go and counted in the legend.
 
 use crate::compare::{
-    Comparison, Flown, METRICS, Member, VariantResults, by_variant, protocols, results,
+    Comparison, Flown, METRICS, Member, OrderTest, PAPER_ORDER, VariantResults, by_variant,
+    paper_ordering, protocols, results,
 };
 use crate::curves::{Curves, mean_band, series};
 use crate::error::bad_input;
@@ -103,8 +106,16 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
     for v in results {
         let _ = writeln!(t, "## {}\n", v.variant);
         let seeds: Vec<String> = v.seeds.iter().map(|s| format!("seed {s}")).collect();
-        let _ = writeln!(t, "| metric | mean | sd | n | {} |", seeds.join(" | "));
-        let _ = writeln!(t, "|---|---:|---:|---:|{}", "---:|".repeat(v.seeds.len()));
+        let _ = writeln!(
+            t,
+            "| metric | mean | sd | n | paper | {} |",
+            seeds.join(" | ")
+        );
+        let _ = writeln!(
+            t,
+            "|---|---:|---:|---:|---:|{}",
+            "---:|".repeat(v.seeds.len())
+        );
         for r in &v.rows {
             let cells: Vec<String> = r
                 .values
@@ -117,11 +128,12 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
                 .collect();
             let _ = writeln!(
                 t,
-                "| {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} |",
                 label(r.metric),
                 shown(r.metric, r.mean),
                 shown(r.metric, r.sd),
                 r.n,
+                shown(r.metric, r.paper),
                 cells.join(" | ")
             );
         }
@@ -141,23 +153,62 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
         }
         t.push('\n');
     }
+    ordering_markdown(&mut t, &paper_ordering(results));
     t
+}
+
+/// The section on the paper's ordering of its variants, where the table has two of them.
+fn ordering_markdown(t: &mut String, tests: &[OrderTest]) {
+    if tests.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        t,
+        "## The paper's ordering\n\nThe paper (Policy Module Ablation) orders its variants {} \
+         on both tasks. Per pair: the difference of the means over seeds (percentage points), the pairs \
+         of seeds (one of each variant) in the paper's order, and the one-sided exact \
+         permutation p-value of the difference (the share of the ways to relabel the pooled \
+         seeds that give a difference at least as large; with three seeds each it is 0.05 at \
+         best, when every seed of one is ahead of every seed of the other).\n",
+        PAPER_ORDER.join(" > ")
+    );
+    let _ = writeln!(
+        t,
+        "| ahead | behind | figure | difference | seed pairs in order | p (one-sided) |"
+    );
+    let _ = writeln!(t, "|---|---|---|---:|---:|---:|");
+    for o in tests {
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {} of {} | {} |",
+            o.ahead,
+            o.behind,
+            label(o.metric),
+            o.difference
+                .map_or("-".into(), |d| format!("{:+.1}", 100.0 * d)),
+            o.pairs_in_order,
+            o.pairs,
+            o.p.map_or("-".into(), |p| format!("{p:.2}"))
+        );
+    }
+    t.push('\n');
 }
 
 /// `results.csv`: one row per variant and figure.
 pub fn results_csv(results: &[VariantResults]) -> String {
-    let mut t = String::from("variant,metric,mean,sd,n,unfinished\n");
+    let mut t = String::from("variant,metric,mean,sd,n,paper,unfinished\n");
     let o = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.6}"));
     for v in results {
         for r in &v.rows {
             let _ = writeln!(
                 t,
-                "{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{}",
                 v.variant,
                 r.metric,
                 o(r.mean),
                 o(r.sd),
                 r.n,
+                o(r.paper),
                 v.unfinished.len()
             );
         }
@@ -329,6 +380,8 @@ struct CompareJson<'a> {
     runs: usize,
     finished: usize,
     variants: &'a [VariantResults],
+    /// The paper's ordering of its variants, tested on the seeds.
+    ordering: Vec<OrderTest>,
     warnings: &'a [String],
 }
 
@@ -371,6 +424,7 @@ pub fn run(comparison: &Comparison, out: &Path, json: bool) -> anyhow::Result<()
             runs: members.len(),
             finished: comparison.finished(),
             variants: &results,
+            ordering: paper_ordering(&results),
             warnings,
         })?;
     }
@@ -391,18 +445,19 @@ mod tests {
             "# Final evaluation of 4 runs (3 finished)",
             "the validation protocol at betas 0.5",
             "sample standard deviation (n - 1)",
-            "## a\n\n| metric | mean | sd | n | seed 1 | seed 2 | seed 3 |",
-            "| landing success | 37.5 % | 17.7 % | 2 | 25.0 % | 50.0 % | unfinished |",
-            "| captures per request | - | - | 0 | - | - | unfinished |",
-            "| landing position error, m | 0.500 | 0.000 | 2 |",
+            "## a\n\n| metric | mean | sd | n | paper | seed 1 | seed 2 | seed 3 |",
+            "| landing success | 37.5 % | 17.7 % | 2 | - | 25.0 % | 50.0 % | unfinished |",
+            "| captures per request | - | - | 0 | - | - | - | unfinished |",
+            "| landing position error, m | 0.500 | 0.000 | 2 | - |",
+            "| the pilot alone: landing success | 25.0 % | 0.0 % | 2 | 48.8 % |",
             "Unfinished: seed 3 (training unfinished).",
-            "| landing success | 100.0 % | - | 1 | 100.0 % |",
+            "| landing success | 100.0 % | - | 1 | - | 100.0 % |",
         ] {
             assert!(md.contains(want), "{want:?} missing from\n{md}");
         }
         let csv = results_csv(&r);
         assert!(
-            csv.contains("a,landing_success,0.375000,0.176777,2,1\n"),
+            csv.contains("a,landing_success,0.375000,0.176777,2,,1\n"),
             "{csv}"
         );
         let per = per_seed_csv(&members);
@@ -412,6 +467,10 @@ mod tests {
         );
         assert_eq!(per.lines().count(), 1 + 4 * METRICS.len());
         assert!(!md.contains("WARNING"), "{md}");
+        assert!(
+            !md.contains("ordering"),
+            "no section without the paper's variants"
+        );
     }
 
     #[test]
@@ -433,10 +492,48 @@ mod tests {
             "{md}"
         );
         for want in [
-            "| landing success | - | - | 2 | 25.0 % | 50.0 % | unfinished |",
+            "| landing success | - | - | 2 | - | 25.0 % | 50.0 % | unfinished |",
             "No mean or sd: these runs' final evaluations flew different protocols.",
         ] {
             assert!(md.contains(want), "{want:?} missing from\n{md}");
         }
+    }
+
+    #[test]
+    fn the_paper_s_ordering_is_tested_on_the_seeds() {
+        use crate::compare::tests::member;
+        let members = [
+            member("standard-td3", 0, Some(0.5)),
+            member("standard-td3", 1, Some(0.6)),
+            member("standard-td3", 2, Some(0.4)),
+            member("shared-td3", 0, Some(0.8)),
+            member("shared-td3", 1, Some(0.9)),
+            member("shared-td3", 2, Some(0.7)),
+        ];
+        let r = results(&members);
+        let o = paper_ordering(&r);
+        assert_eq!(o.len(), 2, "one pair, two tasks: {o:?}");
+        let (land, insp) = (&o[0], &o[1]);
+        assert_eq!(
+            (land.ahead.as_str(), land.behind.as_str()),
+            ("shared-td3", "standard-td3")
+        );
+        assert!((land.difference.unwrap() - 0.3).abs() < 1e-6);
+        assert_eq!((land.pairs_in_order, land.pairs), (9, 9));
+        assert!((land.p.unwrap() - 0.05).abs() < 1e-12);
+        // Equal inspection figures: no pair in order, and nothing to reject.
+        assert_eq!(
+            (insp.difference, insp.pairs_in_order, insp.p),
+            (Some(0.0), 0, Some(1.0))
+        );
+        let md = markdown(&members, &r);
+        assert!(
+            md.contains("| shared-td3 | standard-td3 | landing success | +30.0 | 9 of 9 | 0.05 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| landing success | 80.0 % | 10.0 % | 3 | 97.6 % |"),
+            "{md}"
+        );
     }
 }
