@@ -1,9 +1,11 @@
 //! Several runs side by side, grouped by variant (a sweep directory's variants, or a run
 //! directory's `learner.variant`), the seeds of a variant as its replicates: the runs found
 //! ([`Comparison::gather`]) with their curves and final evaluations, and each variant's final
-//! figures over its seeds ([`results`]: mean, sample standard deviation (n - 1), n, and each
-//! seed's value). The deviation is between seeds, never between episodes: each seed's value is
-//! already a mean over the protocol's betas. `trainer compare` writes them out.
+//! figures over its seeds ([`results`]: mean, sample standard deviation (n - 1), n, the
+//! paper's figure, and each seed's value). The deviation is between seeds, never between
+//! episodes: each seed's value is already a mean over the protocol's betas. Where two of the
+//! paper's variants are compared, [`paper_ordering`] tests its ordering on their seeds.
+//! `trainer compare` writes them out.
 //!
 //! A run without a final evaluation (not started, training unfinished, or not evaluated) is
 //! kept as unfinished. The final evaluation is `eval/final/summary.json` (a sweep's), else a
