@@ -322,7 +322,7 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     assert_eq!(ordering.len(), 2, "{j}");
     assert_eq!(ordering[0]["pairs"], 4, "{j}");
     let csv = std::fs::read_to_string(j["results_csv"].as_str().unwrap()).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 2 * 12, "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 2 * 15, "{csv}");
     assert!(csv.contains("\nshared-td3,landing_success,"), "{csv}");
     let plots = j["plots"].as_array().unwrap();
     assert_eq!(

@@ -36,7 +36,7 @@ pub struct Member {
 /// The final evaluation figures in the table: name, label, value.
 pub type Metric = (&'static str, &'static str, fn(&EvalSummary) -> Option<f32>);
 
-pub const METRICS: [Metric; 12] = [
+pub const METRICS: [Metric; 15] = [
     ("landing_success", "landing success", |e| {
         Some(e.landing_success)
     }),
@@ -60,6 +60,19 @@ pub const METRICS: [Metric; 12] = [
         "inspection_position_error_m",
         "inspection position error, m",
         |e| e.assisted.inspection.position_error_m,
+    ),
+    (
+        "inspection_time_per_initial_distance_s_per_m",
+        "inspection time per initial distance, s/m",
+        |e| e.assisted.inspection.time_per_initial_distance_s_per_m,
+    ),
+    ("landing_green_precision", "green precision, landing", |e| {
+        e.assisted.landing.lights.green_precision
+    }),
+    (
+        "inspection_green_precision",
+        "green precision, inspection",
+        |e| e.assisted.inspection.lights.green_precision,
     ),
     (
         "unassisted_landing_success",
