@@ -262,7 +262,8 @@ pub struct VariantResults {
 }
 
 /// The final evaluation of `run` at its last checkpoint `step`: the sweep's `eval/final/`, else
-/// a `trainer eval` of that checkpoint (the one with the most betas).
+/// a `trainer eval` of that checkpoint (one with the paper's pilots where there is one, then
+/// the one with the most betas).
 fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
     let of_step = |e: &EvalSummary| e.assistant == "policy" && e.checkpoint == step;
     let fin = EvalSummary::read(&final_eval_dir(run).join(SUMMARY_FILE)).ok();
@@ -273,7 +274,7 @@ fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
         .iter()
         .filter_map(|d| EvalSummary::read(&d.join(SUMMARY_FILE)).ok())
         .filter(of_step)
-        .max_by_key(|e| e.betas)
+        .max_by_key(|e| (e.pilots.are_the_papers(), e.betas))
 }
 
 /// A run that the paths name, before it is read.
@@ -579,6 +580,32 @@ pub(crate) mod tests {
             member("a", 3, None),
             member("b", 1, Some(1.0)),
         ]
+    }
+
+    #[test]
+    fn a_runs_final_evaluation_is_the_one_with_the_papers_pilots() {
+        let dir =
+            std::env::temp_dir().join(format!("wingman-compare-final-{}", std::process::id()));
+        let run = RunDir::new(&dir);
+        // Evaluations of the last checkpoint (20) by other pilots, named to sort on either side.
+        let write = |name: &str, landing: f32, feedback: &str, lights: &str| {
+            let mut e = member("v", 0, Some(landing)).eval.unwrap();
+            e.pilots.feedback = feedback.into();
+            e.pilots.lights = lights.into();
+            let d = dir.join("eval").join(name);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(SUMMARY_FILE), serde_json::to_vec(&e).unwrap()).unwrap();
+        };
+        write("a-needs-green", 0.9, "needs-green", "shown");
+        write("b", 0.6, "may-react", "shown");
+        write("c-lights-hidden", 0.3, "may-react", "hidden");
+        let e = final_evaluation(&run, Some(20)).unwrap();
+        assert_eq!(e.landing_success, 0.6);
+        assert!(
+            final_evaluation(&run, Some(21)).is_none(),
+            "another checkpoint's"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     fn found(place: &str, variant: &str, seed: u64, dir: &str) -> Found {

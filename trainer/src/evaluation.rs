@@ -338,6 +338,13 @@ impl Pilots {
             band_edges,
         }
     }
+
+    /// The paper's validation pilots: one per mission and beta, who may react to the lights
+    /// and see them (band edges aside, which only group the figures).
+    pub fn are_the_papers(&self) -> bool {
+        let d = Self::default();
+        self.feedback == d.feedback && self.lights == d.lights && self.pilot_seeds == d.pilot_seeds
+    }
 }
 
 impl Default for Pilots {

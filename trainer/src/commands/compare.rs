@@ -46,7 +46,7 @@ fn shown(metric: &str, x: Option<f64>) -> String {
 fn protocol_text(f: &Flown) -> String {
     let p = &f.pilots;
     let mut t = betas_text(&f.betas);
-    if p.feedback != "may-react" || p.lights != "shown" || p.pilot_seeds != 1 {
+    if !p.are_the_papers() {
         let _ = write!(
             t,
             " ({} pilots, lights {}, {} per mission and beta)",
