@@ -165,20 +165,17 @@ pub fn paper_ordering(results: &[VariantResults]) -> Vec<OrderTest> {
                 continue;
             };
             for metric in ["landing_success", "inspection_success"] {
-                let values = |v: &VariantResults| -> Vec<f64> {
-                    v.rows
-                        .iter()
-                        .filter(|r| r.metric == metric)
-                        .flat_map(|r| r.values.iter().filter_map(|x| x.value))
-                        .collect()
+                let (Some(ra), Some(rb)) = (a.row(metric), b.row(metric)) else {
+                    continue;
                 };
-                let (xa, xb) = (values(a), values(b));
-                let mean = |x: &[f64]| crate::stats::mean_sd(x).map(|m| m.0);
+                let values =
+                    |r: &Row| -> Vec<f64> { r.values.iter().filter_map(|x| x.value).collect() };
+                let (xa, xb) = (values(ra), values(rb));
                 out.push(OrderTest {
                     ahead: a.variant.clone(),
                     behind: b.variant.clone(),
                     metric,
-                    difference: mean(&xa).zip(mean(&xb)).map(|(x, y)| x - y),
+                    difference: ra.mean.zip(rb.mean).map(|(x, y)| x - y),
                     pairs_in_order: xa.iter().map(|x| xb.iter().filter(|y| x > y).count()).sum(),
                     pairs: xa.len() * xb.len(),
                     p: crate::stats::permutation_p_greater(&xa, &xb),
@@ -259,6 +256,13 @@ pub struct VariantResults {
     /// Its runs' final evaluations flew different protocols: no mean or sd is given.
     pub protocols_differ: bool,
     pub rows: Vec<Row>,
+}
+
+impl VariantResults {
+    /// The row of figure `metric`.
+    pub fn row(&self, metric: &str) -> Option<&Row> {
+        self.rows.iter().find(|r| r.metric == metric)
+    }
 }
 
 /// The final evaluation of `run` at its last checkpoint `step`: the sweep's `eval/final/`, else

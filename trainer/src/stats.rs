@@ -126,7 +126,7 @@ mod tests {
         );
         // Ties count as at least as large.
         assert_eq!(permutation_p_greater(&[1.0, 1.0], &[1.0, 1.0]), Some(1.0));
-        // a = {2, 3} against b = {0, 1}: sums 5 (observed) and 4, 4, 3, 3, 2, 1 of 6 splits.
+        // a = {2, 3} against b = {0, 1}: the 6 splits sum to 5 (observed), 4, 3, 3, 2 and 1.
         let p = permutation_p_greater(&[2.0, 3.0], &[0.0, 1.0]).unwrap();
         assert!((p - 1.0 / 6.0).abs() < 1e-12, "{p}");
         // One value each: p is 1/2 at best.

@@ -165,11 +165,11 @@ fn ordering_markdown(t: &mut String, tests: &[OrderTest]) {
     let _ = writeln!(
         t,
         "## The paper's ordering\n\nThe paper (Policy Module Ablation) orders its variants {} \
-         on both tasks. Per pair: the difference of the means over seeds (percentage points), the pairs \
-         of seeds (one of each variant) in the paper's order, and the one-sided exact \
-         permutation p-value of the difference (the share of the ways to relabel the pooled \
-         seeds that give a difference at least as large; with three seeds each it is 0.05 at \
-         best, when every seed of one is ahead of every seed of the other).\n",
+         on both tasks. Per pair: the difference of the means over seeds (percentage points), \
+         the pairs of seeds (one of each variant) in the paper's order, and the one-sided \
+         exact permutation p-value of the difference (the share of the ways to relabel the \
+         pooled seeds that give a difference at least as large; with three seeds each it is \
+         0.05 at best, when every seed of one is ahead of every seed of the other).\n",
         PAPER_ORDER.join(" > ")
     );
     let _ = writeln!(
