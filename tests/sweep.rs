@@ -136,24 +136,24 @@ fn the_slurm_array_covers_the_unfinished_runs_and_a_changed_config_is_refused() 
             .contains("variant = \"standard-td3\"")
     );
 
-    // The same sweep with another run length: every run was made with another config.
+    // The same sweep with longer episodes: every run was made with another config.
     let smoke = smoke_sweep();
-    let longer = write(
+    let changed = write(
         &scratch("sweep-emit-file"),
         "smoke.toml",
-        &smoke.replace("overrides = []", "overrides = [\"run.epochs=4\"]"),
+        &smoke.replace("overrides = []", "overrides = [\"env.max_steps=90\"]"),
     );
-    let out = sweep(&longer, &dir, &[]);
+    let out = sweep(&changed, &dir, &[]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     for want in [
         "standard-td3/seed-2",
         "sweep.json",
-        "run.epochs: 3 -> 4",
+        "env.max_steps: 60 -> 90",
         "--force",
     ] {
         assert!(stderr(&out).contains(want), "{want:?} in {}", stderr(&out));
     }
-    let out = sweep(&longer, &dir, &["--emit", "slurm", "--force"]);
+    let out = sweep(&changed, &dir, &["--emit", "slurm", "--force"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let manifest: Value =
         serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
@@ -334,6 +334,60 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
         let img = renderer::image_io::read_png(Path::new(p.as_str().unwrap())).unwrap();
         assert_eq!(img.width, 1000);
     }
+    // A longer run in the sweep file extends the finished runs: each is resumed to the new
+    // length and evaluated again, and ends as the run trained to that length in one go.
+    let longer = write(
+        &scratch("sweep-longer-file"),
+        "smoke.toml",
+        &smoke_sweep().replace("overrides = []", "overrides = [\"run.epochs=4\"]"),
+    );
+    let out = sweep(&longer, &whole, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("standard-td3/seed-1: resumed with run.epochs=4"),
+        "{}",
+        stderr(&out)
+    );
+    let extended = last_json(&out);
+    for run in RUNS {
+        let r = row(&extended, run);
+        assert_eq!(
+            (r["action"].as_str(), r["status"].as_str()),
+            (Some("resume"), Some("finished")),
+            "{r}"
+        );
+        assert_ne!(
+            r["parameters_crc32"],
+            row(&reference, run)["parameters_crc32"]
+        );
+    }
+    let direct = scratch("sweep-longer-cli");
+    let j = run_ok(
+        &[
+            "train",
+            "--config",
+            "configs/smoke.toml",
+            "--set",
+            "learner.variant=standard-td3",
+            "--set",
+            "run.seed=1",
+            "--set",
+            "run.epochs=4",
+            "--run-dir",
+            direct.to_str().unwrap(),
+            "--json",
+        ]
+        .map(String::from),
+    );
+    let r = row(&extended, RUNS[2]);
+    for key in ["parameters_crc32", "replay_crc32"] {
+        assert_eq!(j[key], r[key], "{key}: {j} vs {r}");
+    }
+    assert_eq!(config(&direct), config(&whole.join(RUNS[2])));
+    let out = sweep(&longer, &whole, &[]);
+    let j = last_json(&out);
+    assert!(RUNS.iter().all(|r| row(&j, r)["action"] == "skip"), "{j}");
+
     // Run directories compare too, grouped by their config's variant.
     let out_dir = scratch("sweep-compare-runs");
     let (a, b) = (whole.join(RUNS[0]), whole.join(RUNS[1]));

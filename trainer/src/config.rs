@@ -164,18 +164,22 @@ pub fn load_valid<T: DeserializeOwned>(
 pub fn only_keys(overrides: &[String], allowed: &[&str], why: &str) -> anyhow::Result<()> {
     for o in overrides {
         let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
-        let ok = allowed.iter().any(|a| {
-            if a.ends_with('.') {
-                key.starts_with(a)
-            } else {
-                key == *a
-            }
-        });
-        if !ok {
+        if !key_allowed(key, allowed) {
             return Err(bad_input(format!("--set {o}: {why}")));
         }
     }
     Ok(())
+}
+
+/// Whether dotted `key` is one of `allowed`: equal to an entry, or under one that ends in `.`.
+pub fn key_allowed(key: &str, allowed: &[&str]) -> bool {
+    allowed.iter().any(|a| {
+        if a.ends_with('.') {
+            key.starts_with(a)
+        } else {
+            key == *a
+        }
+    })
 }
 
 /// Sets `a.b.c = value` in a TOML table; `value` is read as a TOML value (number, bool,

@@ -463,12 +463,13 @@ fn run_one(sweep: &Sweep, name: &str, parent: Option<u32>, json: bool) -> anyhow
             )?)
         }
         RunState::Resume => {
-            let cfg = run.dir.resumed_config(&[])?;
+            let overrides = Sweep::extension_of(run).unwrap_or_default();
+            let cfg = run.dir.resumed_config(&overrides)?;
             Some(crate::train::resume_locked(
                 &run.dir,
                 held(&mut lock),
                 cfg,
-                &[],
+                &overrides,
             )?)
         }
         RunState::Evaluate | RunState::Finished => None,

@@ -9,6 +9,9 @@
 //! manifest's, or from its run directory's `config.toml`, is refused ([`Sweep::prepare`])
 //! unless forced, and then its old directory is moved aside to
 //! `seed-<k>.config-<first 8 hex digits of its config's hash>` and the run starts afresh.
+//! Where it differs only in what a resumed run may change (a longer `run.max_iterations` or
+//! `run.epochs`, `checkpoint.*`, `log.*`: [`extension`]), the run is resumed from its newest
+//! checkpoint with the new values, finished or not, as `trainer resume RUN --set ...` would.
 //!
 //! A run's state ([`RunState`]) comes from its directory: `summary.json` with status
 //! `finished` and a final evaluation (`eval/final/summary.json`) of that checkpoint on the
@@ -21,7 +24,7 @@ pub mod slurm;
 use crate::error::bad_input;
 use crate::evaluation::EvalSummary;
 use crate::train::config::TrainConfig;
-use crate::train::run_dir::RunDir;
+use crate::train::run_dir::{RESUMABLE, RunDir};
 use crate::train::summary::Ending;
 use anyhow::Context;
 use file::SweepFile;
@@ -139,9 +142,17 @@ pub fn canonical(cfg: &TrainConfig) -> anyhow::Result<String> {
     Ok(toml::to_string(cfg)?)
 }
 
-/// The dotted keys whose values differ between two configs (TOML), as `key: a -> b`.
-pub fn differences(a: &str, b: &str) -> Vec<String> {
-    fn walk(prefix: &str, a: Option<&toml::Value>, b: Option<&toml::Value>, out: &mut Vec<String>) {
+/// One dotted key whose value differs between two configs (TOML); `None` where it is absent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Change {
+    pub key: String,
+    pub from: Option<toml::Value>,
+    pub to: Option<toml::Value>,
+}
+
+/// The dotted keys whose values differ between two configs (TOML), in key order.
+pub fn changes(a: &str, b: &str) -> Vec<Change> {
+    fn walk(prefix: &str, a: Option<&toml::Value>, b: Option<&toml::Value>, out: &mut Vec<Change>) {
         match (a, b) {
             (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
                 let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
@@ -157,16 +168,43 @@ pub fn differences(a: &str, b: &str) -> Vec<String> {
                 }
             }
             (x, y) if x == y => {}
-            (x, y) => {
-                let show = |v: Option<&toml::Value>| v.map_or("(absent)".into(), |v| v.to_string());
-                out.push(format!("{prefix}: {} -> {}", show(x), show(y)));
-            }
+            (x, y) => out.push(Change {
+                key: prefix.to_string(),
+                from: x.cloned(),
+                to: y.cloned(),
+            }),
         }
     }
     let parse = |t: &str| t.parse::<toml::Table>().ok().map(toml::Value::Table);
     let mut out = Vec::new();
     walk("", parse(a).as_ref(), parse(b).as_ref(), &mut out);
     out
+}
+
+/// The dotted keys whose values differ between two configs (TOML), as `key: a -> b`.
+pub fn differences(a: &str, b: &str) -> Vec<String> {
+    let show = |v: &Option<toml::Value>| v.as_ref().map_or("(absent)".into(), |v| v.to_string());
+    changes(a, b)
+        .iter()
+        .map(|c| format!("{}: {} -> {}", c.key, show(&c.from), show(&c.to)))
+        .collect()
+}
+
+/// The `--set` overrides that take a run made with config `recorded` on to config `planned`
+/// by resuming it, where the two differ and only in what a resumed run may change
+/// ([`RESUMABLE`]: how long it goes on, how it checkpoints and logs); `None` otherwise.
+pub fn extension(recorded: &str, planned: &str) -> Option<Vec<String>> {
+    let changes = changes(recorded, planned);
+    if changes.is_empty() {
+        return None;
+    }
+    changes
+        .iter()
+        .map(|c| {
+            let to = c.to.as_ref()?;
+            crate::config::key_allowed(&c.key, &RESUMABLE).then(|| format!("{}={to}", c.key))
+        })
+        .collect()
 }
 
 /// A run whose resolved config differs from the one recorded for it.
@@ -275,13 +313,22 @@ impl Sweep {
         Ok(Some(canonical(&cfg)?))
     }
 
-    /// The runs whose resolved config differs from the manifest's or from their directory's.
+    /// The overrides that resume `run`'s directory on to its planned config ([`extension`]):
+    /// where the sweep file now asks only for a longer run (or other checkpoints and logs).
+    pub fn extension_of(run: &PlannedRun) -> Option<Vec<String>> {
+        let text = Self::dir_config(run).ok().flatten()?;
+        extension(&text, &run.config)
+    }
+
+    /// The runs whose resolved config differs from the manifest's or from their directory's,
+    /// beyond what resuming them changes ([`extension`]).
     fn conflicts(&self, manifest: Option<&Manifest>) -> anyhow::Result<Vec<Conflict>> {
         let mut out = Vec::new();
         for (i, run) in self.runs.iter().enumerate() {
             let recorded = manifest.and_then(|m| m.runs.iter().find(|m| m.name == run.name));
             if let Some(m) = recorded
                 && m.config_sha256 != run.config_sha256
+                && extension(&m.config, &run.config).is_none()
             {
                 out.push(Conflict {
                     run: i,
@@ -290,6 +337,7 @@ impl Sweep {
                 });
             } else if let Some(text) = Self::dir_config(run)?
                 && config_hash(&text) != run.config_sha256
+                && extension(&text, &run.config).is_none()
             {
                 out.push(Conflict {
                     run: i,
@@ -355,6 +403,15 @@ impl Sweep {
                 ));
             }
         }
+        for run in &self.runs {
+            if let Some(overrides) = Self::extension_of(run) {
+                notes.push(format!(
+                    "{}: resumed with {} (the sweep file asks for no other change)",
+                    run.name,
+                    overrides.join(" ")
+                ));
+            }
+        }
         if let Some(m) = &manifest {
             for old in &m.runs {
                 if !self.runs.iter().any(|r| r.name == old.name) {
@@ -406,8 +463,12 @@ impl Sweep {
         }
     }
 
-    /// What `run` needs ([`RunState`]).
+    /// What `run` needs ([`RunState`]). A run whose directory's config the sweep file extends
+    /// ([`Self::extension_of`]) is resumed, finished or not.
     pub fn state(&self, run: &PlannedRun) -> RunState {
+        if Self::extension_of(run).is_some() {
+            return RunState::Resume;
+        }
         match run.dir.read_summary() {
             Some(s) if s.status == Ending::Finished => {
                 let step = checkpoint_step(&s.checkpoint);
@@ -469,6 +530,34 @@ fn aside(root: &Path, old_hash: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_a_longer_run_or_other_checkpoints_and_logs_extend_a_run() {
+        let a = "[run]\nseed = 0\nmax_iterations = 100\n[checkpoint]\nkeep_last = 2\n";
+        let longer = a.replace("100", "200");
+        assert_eq!(
+            extension(a, &longer),
+            Some(vec!["run.max_iterations=200".to_string()])
+        );
+        let kept = longer.replace("keep_last = 2", "keep_last = 3");
+        assert_eq!(
+            extension(a, &kept),
+            Some(vec![
+                "checkpoint.keep_last=3".to_string(),
+                "run.max_iterations=200".to_string()
+            ])
+        );
+        // Anything else changed with it, a key removed, or nothing changed: no extension.
+        assert_eq!(extension(a, &longer.replace("seed = 0", "seed = 1")), None);
+        assert_eq!(extension(a, &a.replace("keep_last = 2\n", "")), None);
+        assert_eq!(extension(a, a), None);
+        // The overrides read back as the planned values.
+        let mut t: toml::Table = a.parse().unwrap();
+        for o in extension(a, &kept).unwrap() {
+            crate::config::apply_override(&mut t, &o).unwrap();
+        }
+        assert_eq!(t, kept.parse::<toml::Table>().unwrap());
+    }
 
     #[test]
     fn differences_name_the_dotted_keys() {

@@ -21,6 +21,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 const CONFIG_FILE: &str = "config.toml";
+/// The config keys a resumed run may change (an entry ending in `.` covers its section): how
+/// long the run goes on, and how it checkpoints and logs; none changes what the run computes.
+pub const RESUMABLE: [&str; 4] = ["run.epochs", "run.max_iterations", "checkpoint.", "log."];
 const INVOCATION_FILE: &str = "invocation.json";
 const LOCK_FILE: &str = ".lock";
 const SUMMARY_FILE: &str = "summary.json";
@@ -249,11 +252,11 @@ impl RunDir {
     }
 
     /// The run's config as `trainer resume` continues it: `overrides` may change only how long
-    /// it goes on and how it checkpoints and logs.
+    /// it goes on and how it checkpoints and logs ([`RESUMABLE`]).
     pub fn resumed_config(&self, overrides: &[String]) -> anyhow::Result<TrainConfig> {
         crate::config::only_keys(
             overrides,
-            &["run.epochs", "run.max_iterations", "checkpoint.", "log."],
+            &RESUMABLE,
             "a resumed run may change only run.epochs, run.max_iterations, checkpoint.* and log.*",
         )?;
         TrainConfig::load(Some(&self.config()), overrides)
