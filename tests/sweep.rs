@@ -40,6 +40,20 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
     p.to_str().unwrap().to_string()
 }
 
+/// `trainer train` on the smoke config as the sweep's run `standard-td3/seed-1`, with `extra`
+/// overrides, into `dir`: its `--json` summary.
+fn train_standard_seed_1(dir: &Path, extra: &[&str]) -> Value {
+    let mut args = vec!["train", "--config", "configs/smoke.toml"];
+    for o in ["learner.variant=standard-td3", "run.seed=1"]
+        .iter()
+        .chain(extra)
+    {
+        args.extend(["--set", o]);
+    }
+    args.extend(["--run-dir", dir.to_str().unwrap(), "--json"]);
+    run_ok(&args.into_iter().map(String::from).collect::<Vec<_>>())
+}
+
 /// The smoke sweep file's text, its base named absolutely, for copies written elsewhere.
 fn smoke_sweep() -> String {
     let text = std::fs::read_to_string(root().join(SMOKE)).unwrap();
@@ -267,21 +281,7 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
 
     // A sweep's run is the command line's run: the same resolved config, bit for bit.
     let cli = scratch("sweep-cli");
-    let j = run_ok(
-        &[
-            "train",
-            "--config",
-            "configs/smoke.toml",
-            "--set",
-            "learner.variant=standard-td3",
-            "--set",
-            "run.seed=1",
-            "--run-dir",
-            cli.to_str().unwrap(),
-            "--json",
-        ]
-        .map(String::from),
-    );
+    let j = train_standard_seed_1(&cli, &[]);
     assert_eq!(
         j["parameters_crc32"],
         row(&reference, RUNS[2])["parameters_crc32"]
@@ -362,23 +362,7 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
         );
     }
     let direct = scratch("sweep-longer-cli");
-    let j = run_ok(
-        &[
-            "train",
-            "--config",
-            "configs/smoke.toml",
-            "--set",
-            "learner.variant=standard-td3",
-            "--set",
-            "run.seed=1",
-            "--set",
-            "run.epochs=4",
-            "--run-dir",
-            direct.to_str().unwrap(),
-            "--json",
-        ]
-        .map(String::from),
-    );
+    let j = train_standard_seed_1(&direct, &["run.epochs=4"]);
     let r = row(&extended, RUNS[2]);
     for key in ["parameters_crc32", "replay_crc32"] {
         assert_eq!(j[key], r[key], "{key}: {j} vs {r}");
