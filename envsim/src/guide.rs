@@ -10,9 +10,10 @@
 //! Each step it chooses the command a perfectly informed pilot would give (fly over the goal
 //! and align with it; on a landing, descend once placed; on an inspection, hold the
 //! inspection height once the pilot inspects) and outputs the action that makes the
-//! half-and-half blend with the pilot's stick equal that command. It captures when the pilot
-//! requests a photo, or while a request is pending once the UAV is placed, or just before the
-//! pilot would give up. It shows green while the essential action would succeed a few steps
+//! half-and-half blend with the pilot's stick equal that command. While a photo request is
+//! pending it captures once the UAV is placed, just before the pilot would give up, and, as
+//! [`GuideCapture`] says, on the request itself or only once the whole goal is in view. It
+//! shows green while the essential action would succeed a few steps
 //! later, when the pilot acts on it ([`crate::env::placed`] with margin): a landing's descent
 //! while the UAV is centred over the goal, a capture while the whole goal is in view. So a
 //! pilot who needs green to progress does the essential action there, one who may react
@@ -28,6 +29,7 @@ use crate::math::{UavPose, Vec2, Vec3, wrap_angle};
 use crate::obs::{AssistantAction, CriticState, Objective, Observation, TaskKind};
 use crate::scene::Platform;
 use crate::validation::Assistant;
+use serde::{Deserialize, Serialize};
 
 /// Horizontal offset (m) and yaw error (degrees) within which the UAV counts as placed over
 /// the goal.
@@ -40,6 +42,31 @@ const STEADY_MPS: f32 = 0.15;
 /// must be in view, and the yaw error this much (degrees) within the success threshold.
 const VIEW_MARGIN_M: f32 = 0.1;
 const VIEW_YAW_MARGIN_DEG: f32 = 6.0;
+
+/// When the guide, within its reach, captures on a pending photo request. In both modes it
+/// also captures once the UAV is placed at the inspection height and steady, and just before
+/// the pilot would give up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GuideCapture {
+    /// On the pilot's request, wherever the UAV is then.
+    #[default]
+    OnRequest,
+    /// Only while the whole goal is in view with margin, where the inspection's green shows
+    /// ([`Guide::in_view`]): a request made beside the goal waits while the guide flies over it.
+    InView,
+}
+
+impl std::str::FromStr for GuideCapture {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "on-request" => Ok(Self::OnRequest),
+            "in-view" => Ok(Self::InView),
+            _ => Err(format!("expected on-request or in-view, got {s:?}")),
+        }
+    }
+}
 
 /// The guide, its gains and speeds taken from the pilot's config so that its command is the
 /// one the pilot itself would give with a perfect goal estimate.
@@ -57,6 +84,7 @@ pub struct Guide {
     capture_deadline_s: f32,
     /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
     reach_m: f32,
+    capture: GuideCapture,
     /// What the success test needs (yaw threshold, legs, the camera rig), for green.
     env: EnvConfig,
     rig: CameraRig,
@@ -76,6 +104,7 @@ impl Guide {
             inspect_height: p.inspect_height_m,
             capture_deadline_s: (timeout_s - 2.0 * cfg.step_dt_s).max(0.0),
             reach_m: f32::INFINITY,
+            capture: GuideCapture::OnRequest,
             env: cfg.clone(),
             rig: CameraRig::new(&cfg.camera),
         }
@@ -86,6 +115,12 @@ impl Guide {
     /// a learned assistant can see too.
     pub fn with_reach(mut self, reach_m: f32) -> Self {
         self.reach_m = reach_m;
+        self
+    }
+
+    /// A guide that captures, within its reach, as `capture` says.
+    pub fn with_capture(mut self, capture: GuideCapture) -> Self {
+        self.capture = capture;
         self
     }
 
@@ -120,10 +155,19 @@ impl Guide {
         // pilot would: a tighter view, which the guide's placement affords.
         let height = -b.z;
         let dist = offset.length();
+        let pending = pending_s > 0.0 || pilot.photo;
+        let deadline = pending_s >= self.capture_deadline_s;
         if c.goal_size.x <= 0.0 || dist > self.reach_m {
-            // No task, or out of reach: repeat the pilot, photo request included.
+            // No task, or out of reach: repeat the pilot, and its photo request unless the
+            // capture waits for the goal in view.
             let (v, w) = blend_to(pilot.velocity, pilot.yaw_rate);
-            return act(v, w, pilot.photo, false);
+            let photo = match self.capture {
+                GuideCapture::OnRequest => pilot.photo,
+                GuideCapture::InView => {
+                    c.task == TaskKind::Inspect && pending && (deadline || self.in_view(c))
+                }
+            };
+            return act(v, w, photo, false);
         }
         let yaw_err = c.goal_relative_yaw;
         let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
@@ -144,12 +188,6 @@ impl Guide {
         let (va, wa) = blend_to(Vec3::new(v.x, v.y, vz), w);
         let at_height = (height - self.inspect_height).abs() < HEIGHT_TOL_M;
         let steady = c.linear_velocity.length() < STEADY_MPS;
-        let pending = pending_s > 0.0 || pilot.photo;
-        let photo = c.task == TaskKind::Inspect
-            && pending
-            && (pilot.photo
-                || (placed && at_height && steady)
-                || pending_s >= self.capture_deadline_s);
         // Green says "do the essential action now". The pilot acts on it N steps later, so
         // it shows only where the action will still succeed then. A descent: within the
         // success tolerance and centred with margin (where the guide descends itself). A
@@ -157,10 +195,18 @@ impl Guide {
         // outline grown by a margin in view, at whatever height, moving or not.
         // The env's tests last: they project the goal's corners, and run on every row of a
         // guide-prior batch.
+        let in_view = c.task == TaskKind::Inspect && self.in_view(c);
         let green = match c.task {
             TaskKind::Land => placed && self.placed(c),
-            TaskKind::Inspect => self.in_view(c),
+            TaskKind::Inspect => in_view,
         };
+        let on_request = match self.capture {
+            GuideCapture::OnRequest => pilot.photo,
+            GuideCapture::InView => in_view,
+        };
+        let photo = c.task == TaskKind::Inspect
+            && pending
+            && (on_request || (placed && at_height && steady) || deadline);
         act(va, wa, photo, green)
     }
 
@@ -355,5 +401,65 @@ mod tests {
         // Never green without a task.
         c.goal_size = Vec3::ZERO;
         assert!(!green(&c));
+    }
+
+    #[test]
+    fn an_in_view_guide_captures_a_request_only_where_the_capture_succeeds() {
+        let cfg = EnvConfig {
+            num_envs: 1,
+            physics_shards: 1,
+            ..EnvConfig::default()
+        };
+        let on_request = Guide::new(&cfg);
+        let in_view = Guide::new(&cfg).with_capture(GuideCapture::InView);
+        let mut env = crate::VecEnv::new(cfg.clone(), crate::AutoReset::Off).unwrap();
+        let mut c = env.reset(3)[0].critic;
+        c.task = TaskKind::Inspect;
+        c.objective = Objective::Inspecting;
+        c.goal_size = Vec3::new(0.5, 0.5, 0.3);
+        c.yaw = 0.0;
+        c.goal_relative_yaw = 0.0;
+        c.position.z = c.goal_size.z + 0.3;
+        c.linear_velocity = Vec3::new(0.4, 0.0, 0.0);
+        c.pilot.photo = true;
+        let photo =
+            |g: &Guide, c: &CriticState, pending_s: f32| g.action_on(c, pending_s).photo_on();
+        // Low beside the goal's edge: the pilot's request fails if captured now.
+        c.goal_offset_body = Vec3::new(0.3, 0.0, -0.3);
+        assert!(!in_view.in_view(&c));
+        assert!(photo(&on_request, &c, 0.0));
+        assert!(!photo(&in_view, &c, 0.0));
+        // Still pending just before the pilot gives up: both try.
+        c.pilot.photo = false;
+        let deadline = (cfg.pilot.photo_timeout_steps as f32 - 2.0) * cfg.step_dt_s;
+        assert!(!photo(&in_view, &c, 0.5 * deadline));
+        assert!(photo(&in_view, &c, deadline));
+        // Higher, the whole goal in view with margin: the in-view guide captures the pending
+        // request, the on-request one waits for placement.
+        c.goal_offset_body = Vec3::new(0.15, 0.0, -1.4);
+        c.position.z = c.goal_size.z + 1.4;
+        assert!(in_view.in_view(&c));
+        assert!(photo(&in_view, &c, 0.5 * deadline));
+        assert!(!photo(&on_request, &c, 0.5 * deadline));
+        // Out of its reach it repeats the pilot's stick, but its capture still waits for the
+        // goal in view.
+        let near = in_view.clone().with_reach(0.1);
+        assert!(photo(&near, &c, 0.5 * deadline));
+        c.goal_offset_body = Vec3::new(0.3, 0.0, -0.3);
+        c.position.z = c.goal_size.z + 0.3;
+        c.pilot.photo = true;
+        assert!(!photo(&near, &c, 0.0));
+        assert!(photo(&on_request.clone().with_reach(0.1), &c, 0.0));
+        c.pilot.photo = false;
+        c.goal_offset_body = Vec3::new(0.15, 0.0, -1.4);
+        c.position.z = c.goal_size.z + 1.4;
+        // No capture without a request, and never on a landing.
+        assert!(!photo(&in_view, &c, 0.0));
+        c.pilot.photo = true;
+        c.task = TaskKind::Land;
+        assert!(!photo(&in_view, &c, 0.0));
+        assert_eq!("in-view".parse(), Ok(GuideCapture::InView));
+        assert_eq!("on-request".parse(), Ok(GuideCapture::OnRequest));
+        assert!("never".parse::<GuideCapture>().is_err());
     }
 }

@@ -328,6 +328,16 @@ pub struct BaselineArgs {
     /// farther away [default: everywhere].
     #[arg(long, value_name = "M", requires = "guide")]
     pub guide_reach: Option<f32>,
+    /// With --guide: when it captures on a pending photo request, `on-request` (at once) or
+    /// `in-view` (once the whole goal is in view with margin); it captures once placed, or
+    /// just before the pilot gives up, either way.
+    #[arg(
+        long,
+        value_name = "ON-REQUEST|IN-VIEW",
+        requires = "guide",
+        default_value = "on-request"
+    )]
+    pub guide_capture: envsim::guide::GuideCapture,
     /// With --guide: `hidden` flies pilots that never see the guide's lights (against
     /// `shown`, what its lights add).
     #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
@@ -624,7 +634,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &env,
                 a.beta_step,
                 a.out.as_deref(),
-                a.guide.then_some(a.guide_reach.unwrap_or(f32::INFINITY)),
+                a.guide
+                    .then_some((a.guide_reach.unwrap_or(f32::INFINITY), a.guide_capture)),
                 a.json.json,
             )
         }

@@ -34,10 +34,10 @@ pub fn run(
     env: &envsim::EnvConfig,
     beta_step: f32,
     out: Option<&std::path::Path>,
-    guide_reach: Option<f32>,
+    guide: Option<(f32, envsim::guide::GuideCapture)>,
     json: bool,
 ) -> anyhow::Result<()> {
-    if let Some(reach) = guide_reach
+    if let Some((reach, _)) = guide
         && (reach.is_nan() || reach <= 0.0)
     {
         return Err(bad_input(format!(
@@ -52,7 +52,11 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let mut guide = guide_reach.map(|reach| envsim::guide::Guide::new(env).with_reach(reach));
+    let mut guide = guide.map(|(reach, capture)| {
+        envsim::guide::Guide::new(env)
+            .with_reach(reach)
+            .with_capture(capture)
+    });
     let flier = match guide.as_mut() {
         Some(g) => Flier::Other(g),
         None => Flier::Reference(Reference::None),

@@ -149,8 +149,10 @@ impl Default for ReplaySettings {
 /// policy, so the critics' targets still take the learned actor's actions; evaluation always
 /// flies the actor alone, and the guided envs' episodes stay out of the epoch's success
 /// figures (`train/epoch`). `guide_reach_m` limits the guide to that horizontal distance from
-/// the goal (it repeats the pilot farther away); unset, it acts everywhere. The same guide is
-/// the actor step's prior with `learner.prior_target = "guide"`.
+/// the goal (it repeats the pilot farther away); unset, it acts everywhere. `guide_capture`
+/// says when, within its reach, it captures on a pending photo request: `"on-request"` (at
+/// once) or `"in-view"` (once the whole goal is in view with margin, where its green shows).
+/// The same guide is the actor step's prior with `learner.prior_target = "guide"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -164,6 +166,7 @@ pub struct OuConfig {
     pub discrete_flip: f64,
     pub guide_envs: usize,
     pub guide_reach_m: Option<f32>,
+    pub guide_capture: envsim::guide::GuideCapture,
 }
 
 impl Default for OuConfig {
@@ -179,6 +182,7 @@ impl Default for OuConfig {
             discrete_flip: 0.0,
             guide_envs: 0,
             guide_reach_m: None,
+            guide_capture: envsim::guide::GuideCapture::OnRequest,
         }
     }
 }
@@ -186,7 +190,7 @@ impl Default for OuConfig {
 impl OuConfig {
     /// The guide of guided envs and of the guide prior.
     pub fn guide(&self, env: &envsim::EnvConfig) -> envsim::guide::Guide {
-        let g = envsim::guide::Guide::new(env);
+        let g = envsim::guide::Guide::new(env).with_capture(self.guide_capture);
         match self.guide_reach_m {
             Some(r) => g.with_reach(r),
             None => g,
