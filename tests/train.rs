@@ -429,14 +429,16 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
     assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
 }
 
-/// Guided envs and the guide prior keep the run deterministic: a 2-epoch guided run given a
-/// third epoch equals the 3-epoch guided run, and the guide changes what is learned.
+/// Guided envs and the guide prior (a guide that captures in view) keep the run
+/// deterministic: a 2-epoch guided run given a third epoch equals the 3-epoch guided run, and
+/// the guide changes what is learned.
 #[test]
 #[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_guided_run_resumes_as_if_it_had_run_at_once() {
     let guided = [
         "exploration.guide_envs=2",
         "exploration.guide_reach_m=0.6",
+        "exploration.guide_capture=\"in-view\"",
         "learner.prior_target=\"guide\"",
         "learner.pilot_prior=2.0",
     ];
