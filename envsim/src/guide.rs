@@ -43,28 +43,28 @@ const STEADY_MPS: f32 = 0.15;
 const VIEW_MARGIN_M: f32 = 0.1;
 const VIEW_YAW_MARGIN_DEG: f32 = 6.0;
 
-/// When the guide, within its reach, captures on a pending photo request. In both modes it
-/// also captures once the UAV is placed at the inspection height and steady, and just before
-/// the pilot would give up.
+/// When the guide captures on a pending photo request. In both modes it also captures once
+/// the UAV is placed at the inspection height and steady, and just before the pilot would give
+/// up.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GuideCapture {
-    /// On the pilot's request, wherever the UAV is then.
+    /// On the pilot's request, wherever the UAV is then (out of its reach too, where it repeats
+    /// the pilot).
     #[default]
     OnRequest,
     /// Only while the whole goal is in view with margin, where the inspection's green shows
-    /// ([`Guide::in_view`]): a request made beside the goal waits while the guide flies over it.
+    /// ([`Guide::in_view`]): a request made beside the goal waits while the guide flies over it,
+    /// and out of its reach while the pilot flies on.
     InView,
 }
 
+/// The names of the config file (`on-request`, `in-view`), for command-line flags.
 impl std::str::FromStr for GuideCapture {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "on-request" => Ok(Self::OnRequest),
-            "in-view" => Ok(Self::InView),
-            _ => Err(format!("expected on-request or in-view, got {s:?}")),
-        }
+    type Err = serde::de::value::Error;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use serde::de::IntoDeserializer;
+        Self::deserialize(s.into_deserializer())
     }
 }
 
@@ -118,7 +118,7 @@ impl Guide {
         self
     }
 
-    /// A guide that captures, within its reach, as `capture` says.
+    /// A guide that captures as `capture` says.
     pub fn with_capture(mut self, capture: GuideCapture) -> Self {
         self.capture = capture;
         self
@@ -370,16 +370,22 @@ mod tests {
         );
     }
 
-    #[test]
-    fn an_inspections_green_shows_while_the_goal_is_in_view_with_margin() {
+    /// A one-env config and the critic's state of its first step, to edit into cases.
+    fn one_env_critic_state() -> (EnvConfig, CriticState) {
         let cfg = EnvConfig {
             num_envs: 1,
             physics_shards: 1,
             ..EnvConfig::default()
         };
-        let guide = Guide::new(&cfg);
         let mut env = crate::VecEnv::new(cfg.clone(), crate::AutoReset::Off).unwrap();
-        let mut c = env.reset(3)[0].critic;
+        let c = env.reset(3)[0].critic;
+        (cfg, c)
+    }
+
+    #[test]
+    fn an_inspections_green_shows_while_the_goal_is_in_view_with_margin() {
+        let (cfg, mut c) = one_env_critic_state();
+        let guide = Guide::new(&cfg);
         c.task = TaskKind::Inspect;
         c.goal_size = Vec3::new(0.5, 0.5, 0.3);
         c.yaw = 0.0;
@@ -405,15 +411,9 @@ mod tests {
 
     #[test]
     fn an_in_view_guide_captures_a_request_only_where_the_capture_succeeds() {
-        let cfg = EnvConfig {
-            num_envs: 1,
-            physics_shards: 1,
-            ..EnvConfig::default()
-        };
+        let (cfg, mut c) = one_env_critic_state();
         let on_request = Guide::new(&cfg);
         let in_view = Guide::new(&cfg).with_capture(GuideCapture::InView);
-        let mut env = crate::VecEnv::new(cfg.clone(), crate::AutoReset::Off).unwrap();
-        let mut c = env.reset(3)[0].critic;
         c.task = TaskKind::Inspect;
         c.objective = Objective::Inspecting;
         c.goal_size = Vec3::new(0.5, 0.5, 0.3);

@@ -150,8 +150,8 @@ impl Default for ReplaySettings {
 /// flies the actor alone, and the guided envs' episodes stay out of the epoch's success
 /// figures (`train/epoch`). `guide_reach_m` limits the guide to that horizontal distance from
 /// the goal (it repeats the pilot farther away); unset, it acts everywhere. `guide_capture`
-/// says when, within its reach, it captures on a pending photo request: `"on-request"` (at
-/// once) or `"in-view"` (once the whole goal is in view with margin, where its green shows).
+/// says when it captures on a pending photo request: `"on-request"` (at once) or `"in-view"`
+/// (once the whole goal is in view with margin, where its green shows, out of its reach too).
 /// The same guide is the actor step's prior with `learner.prior_target = "guide"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
