@@ -71,6 +71,12 @@ fn bad_config_exits_2_and_names_the_field() {
     assert_eq!(out.status.code(), Some(2));
     let out = trainer(&["no-such-command"]);
     assert_eq!(out.status.code(), Some(2));
+    let out = trainer(&["baseline", "--guide", "--guide-capture-deadline", "25"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--guide-capture-deadline"), "{err}");
+    let out = trainer(&["baseline", "--guide", "--guide-capture", "never"]);
+    assert_eq!(out.status.code(), Some(2));
 }
 
 #[test]

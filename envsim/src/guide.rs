@@ -82,6 +82,7 @@ pub struct Guide {
     /// A pending request is captured at the latest this long after it was made (s), before
     /// the pilot gives up.
     capture_deadline_s: f32,
+    step_dt_s: f32,
     /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
     reach_m: f32,
     capture: GuideCapture,
@@ -103,6 +104,7 @@ impl Guide {
             touchdown_speed: p.touchdown_speed_mps,
             inspect_height: p.inspect_height_m,
             capture_deadline_s: (timeout_s - 2.0 * cfg.step_dt_s).max(0.0),
+            step_dt_s: cfg.step_dt_s,
             reach_m: f32::INFINITY,
             capture: GuideCapture::OnRequest,
             env: cfg.clone(),
@@ -122,6 +124,24 @@ impl Guide {
     pub fn with_capture(mut self, capture: GuideCapture) -> Self {
         self.capture = capture;
         self
+    }
+
+    /// A guide that captures a pending request at the latest `steps` env steps after it was
+    /// made, rather than just before the pilot would give up (the later of the two never
+    /// applies). With [`GuideCapture::InView`] a deadline shorter than the actor's history
+    /// (`learner.seq_len`) is one the actor can see coming: the request is still in its window.
+    pub fn with_capture_deadline(mut self, steps: u32) -> Self {
+        self.capture_deadline_s = self.capture_deadline_s.min(steps as f32 * self.step_dt_s);
+        self
+    }
+
+    /// Why `steps` is no capture deadline for `cfg`'s pilots: it must be positive and below
+    /// their patience (`pilot.photo_timeout_steps`), where they give up.
+    pub fn capture_deadline_error(cfg: &EnvConfig, steps: u32) -> Option<String> {
+        let timeout = cfg.pilot.photo_timeout_steps;
+        (steps == 0 || steps >= timeout).then(|| {
+            format!("must be in 1 .. env.pilot.photo_timeout_steps ({timeout}), exclusive")
+        })
     }
 
     /// The guide's action for one env's observation.
@@ -434,6 +454,18 @@ mod tests {
         let deadline = (cfg.pilot.photo_timeout_steps as f32 - 2.0) * cfg.step_dt_s;
         assert!(!photo(&in_view, &c, 0.5 * deadline));
         assert!(photo(&in_view, &c, deadline));
+        // A shorter deadline captures out of view once it has passed, not before; a longer
+        // one than the pilot's patience changes nothing.
+        let dt = cfg.step_dt_s;
+        let short = in_view.clone().with_capture_deadline(6);
+        assert!(!photo(&short, &c, 5.0 * dt));
+        assert!(photo(&short, &c, 6.0 * dt));
+        assert!(Guide::capture_deadline_error(&cfg, 6).is_none());
+        assert!(Guide::capture_deadline_error(&cfg, 0).is_some());
+        assert!(Guide::capture_deadline_error(&cfg, cfg.pilot.photo_timeout_steps).is_some());
+        let long = in_view.clone().with_capture_deadline(1000);
+        assert!(!photo(&long, &c, 0.5 * deadline));
+        assert!(photo(&long, &c, deadline));
         // Higher, the whole goal in view with margin: the in-view guide captures the pending
         // request, the on-request one waits for placement.
         c.goal_offset_body = Vec3::new(0.15, 0.0, -1.4);

@@ -338,6 +338,10 @@ pub struct BaselineArgs {
         default_value = "on-request"
     )]
     pub guide_capture: envsim::guide::GuideCapture,
+    /// With --guide: it captures a request still pending this many env steps after it was made
+    /// [default: just before the pilot gives up].
+    #[arg(long, value_name = "STEPS", requires = "guide")]
+    pub guide_capture_deadline: Option<u32>,
     /// With --guide: `hidden` flies pilots that never see the guide's lights (against
     /// `shown`, what its lights add).
     #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
@@ -634,8 +638,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &env,
                 a.beta_step,
                 a.out.as_deref(),
-                a.guide
-                    .then_some((a.guide_reach.unwrap_or(f32::INFINITY), a.guide_capture)),
+                a.guide.then_some(commands::baseline::GuideArgs {
+                    reach_m: a.guide_reach.unwrap_or(f32::INFINITY),
+                    capture: a.guide_capture,
+                    deadline_steps: a.guide_capture_deadline,
+                }),
                 a.json.json,
             )
         }

@@ -29,20 +29,36 @@ struct Summary {
     guide: Option<Figures>,
 }
 
+/// The guide of `trainer baseline --guide`: its reach (m), capture mode and capture deadline
+/// (env steps after the request; `None`: just before the pilot gives up).
+#[derive(Clone, Copy, Debug)]
+pub struct GuideArgs {
+    pub reach_m: f32,
+    pub capture: envsim::guide::GuideCapture,
+    pub deadline_steps: Option<u32>,
+}
+
 /// `trainer baseline`: the protocol for `env`, one CSV row per beta to `out`.
 pub fn run(
     env: &envsim::EnvConfig,
     beta_step: f32,
     out: Option<&std::path::Path>,
-    guide: Option<(f32, envsim::guide::GuideCapture)>,
+    guide: Option<GuideArgs>,
     json: bool,
 ) -> anyhow::Result<()> {
-    if let Some((reach, _)) = guide
-        && (reach.is_nan() || reach <= 0.0)
-    {
-        return Err(bad_input(format!(
-            "--guide-reach must be positive, got {reach}"
-        )));
+    if let Some(g) = guide {
+        if g.reach_m.is_nan() || g.reach_m <= 0.0 {
+            return Err(bad_input(format!(
+                "--guide-reach must be positive, got {}",
+                g.reach_m
+            )));
+        }
+        if let Some(why) = g
+            .deadline_steps
+            .and_then(|k| envsim::guide::Guide::capture_deadline_error(env, k))
+        {
+            return Err(bad_input(format!("--guide-capture-deadline {why}")));
+        }
     }
     let protocol = Protocol::paper(protocol::betas(beta_step).map_err(bad_input)?);
     tracing::info!(
@@ -52,10 +68,14 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let mut guide = guide.map(|(reach, capture)| {
-        envsim::guide::Guide::new(env)
-            .with_reach(reach)
-            .with_capture(capture)
+    let mut guide = guide.map(|g| {
+        let guide = envsim::guide::Guide::new(env)
+            .with_reach(g.reach_m)
+            .with_capture(g.capture);
+        match g.deadline_steps {
+            Some(k) => guide.with_capture_deadline(k),
+            None => guide,
+        }
     });
     let flier = match guide.as_mut() {
         Some(g) => Flier::Other(g),

@@ -152,6 +152,8 @@ impl Default for ReplaySettings {
 /// the goal (it repeats the pilot farther away); unset, it acts everywhere. `guide_capture`
 /// says when it captures on a pending photo request: `"on-request"` (at once) or `"in-view"`
 /// (once the whole goal is in view with margin, where its green shows, out of its reach too).
+/// Either way it captures a request still pending `guide_capture_deadline_steps` env steps
+/// after it was made; unset, just before the pilot gives up (`env.pilot.photo_timeout_steps`).
 /// The same guide is the actor step's prior with `learner.prior_target = "guide"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -167,6 +169,7 @@ pub struct OuConfig {
     pub guide_envs: usize,
     pub guide_reach_m: Option<f32>,
     pub guide_capture: envsim::guide::GuideCapture,
+    pub guide_capture_deadline_steps: Option<u32>,
 }
 
 impl Default for OuConfig {
@@ -183,6 +186,7 @@ impl Default for OuConfig {
             guide_envs: 0,
             guide_reach_m: None,
             guide_capture: envsim::guide::GuideCapture::OnRequest,
+            guide_capture_deadline_steps: None,
         }
     }
 }
@@ -190,7 +194,10 @@ impl Default for OuConfig {
 impl OuConfig {
     /// The guide of guided envs and of the guide prior.
     pub fn guide(&self, env: &envsim::EnvConfig) -> envsim::guide::Guide {
-        let g = envsim::guide::Guide::new(env).with_capture(self.guide_capture);
+        let mut g = envsim::guide::Guide::new(env).with_capture(self.guide_capture);
+        if let Some(steps) = self.guide_capture_deadline_steps {
+            g = g.with_capture_deadline(steps);
+        }
         match self.guide_reach_m {
             Some(r) => g.with_reach(r),
             None => g,
@@ -404,6 +411,12 @@ impl TrainConfig {
         if o.guide_reach_m.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
             return err("exploration.guide_reach_m", "must be a positive number (m)");
         }
+        if let Some(why) = o
+            .guide_capture_deadline_steps
+            .and_then(|k| envsim::guide::Guide::capture_deadline_error(&self.env, k))
+        {
+            return err("exploration.guide_capture_deadline_steps", &why);
+        }
         if !(o.dt.is_finite() && o.dt > 0.0) {
             return err("exploration.dt", "must be a positive number");
         }
@@ -524,6 +537,12 @@ mod tests {
         let mut c = TrainConfig::default();
         c.exploration.guide_reach_m = Some(-1.0);
         assert_eq!(c.validate().unwrap_err().0, "exploration.guide_reach_m");
+        for k in [0, c.env.pilot.photo_timeout_steps] {
+            let mut c = TrainConfig::default();
+            c.exploration.guide_capture_deadline_steps = Some(k);
+            let field = c.validate().unwrap_err().0;
+            assert_eq!(field, "exploration.guide_capture_deadline_steps");
+        }
         let mut c = TrainConfig::default();
         c.learner.prior_target = crate::rl::shared_td3::PriorTarget::Guide;
         assert_eq!(c.validate().unwrap_err().0, "learner.prior_target");
