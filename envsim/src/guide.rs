@@ -82,6 +82,7 @@ pub struct Guide {
     /// A pending request is captured at the latest this long after it was made (s), before
     /// the pilot gives up.
     capture_deadline_s: f32,
+    /// The env step (s), to turn a deadline in steps into seconds.
     step_dt_s: f32,
     /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
     reach_m: f32,
@@ -127,11 +128,12 @@ impl Guide {
     }
 
     /// A guide that captures a pending request at the latest `steps` env steps after it was
-    /// made, rather than just before the pilot would give up (the later of the two never
-    /// applies). With [`GuideCapture::InView`] a deadline shorter than the actor's history
-    /// (`learner.seq_len`) is one the actor can see coming: the request is still in its window.
+    /// made, rather than just before the pilot would give up; [`Guide::capture_deadline_error`]
+    /// says which `steps` the pilots wait for. With [`GuideCapture::InView`] a deadline shorter
+    /// than the actor's history (`learner.seq_len`) is one the actor can see coming: the
+    /// request is still in its window.
     pub fn with_capture_deadline(mut self, steps: u32) -> Self {
-        self.capture_deadline_s = self.capture_deadline_s.min(steps as f32 * self.step_dt_s);
+        self.capture_deadline_s = steps as f32 * self.step_dt_s;
         self
     }
 
@@ -454,18 +456,18 @@ mod tests {
         let deadline = (cfg.pilot.photo_timeout_steps as f32 - 2.0) * cfg.step_dt_s;
         assert!(!photo(&in_view, &c, 0.5 * deadline));
         assert!(photo(&in_view, &c, deadline));
-        // A shorter deadline captures out of view once it has passed, not before; a longer
-        // one than the pilot's patience changes nothing.
+        // A shorter deadline captures out of view once it has passed, not before; the last
+        // step the pilot waits for is a deadline too, and its patience bounds them.
         let dt = cfg.step_dt_s;
-        let short = in_view.clone().with_capture_deadline(6);
-        assert!(!photo(&short, &c, 5.0 * dt));
-        assert!(photo(&short, &c, 6.0 * dt));
-        assert!(Guide::capture_deadline_error(&cfg, 6).is_none());
+        let timeout = cfg.pilot.photo_timeout_steps;
+        for k in [1, 6, timeout - 1] {
+            assert!(Guide::capture_deadline_error(&cfg, k).is_none());
+            let g = in_view.clone().with_capture_deadline(k);
+            assert!(!photo(&g, &c, (k - 1) as f32 * dt));
+            assert!(photo(&g, &c, k as f32 * dt));
+        }
         assert!(Guide::capture_deadline_error(&cfg, 0).is_some());
-        assert!(Guide::capture_deadline_error(&cfg, cfg.pilot.photo_timeout_steps).is_some());
-        let long = in_view.clone().with_capture_deadline(1000);
-        assert!(!photo(&long, &c, 0.5 * deadline));
-        assert!(photo(&long, &c, deadline));
+        assert!(Guide::capture_deadline_error(&cfg, timeout).is_some());
         // Higher, the whole goal in view with margin: the in-view guide captures the pending
         // request, the on-request one waits for placement.
         c.goal_offset_body = Vec3::new(0.15, 0.0, -1.4);

@@ -69,13 +69,13 @@ pub fn run(
     );
     let start = Instant::now();
     let mut guide = guide.map(|g| {
-        let guide = envsim::guide::Guide::new(env)
+        let mut guide = envsim::guide::Guide::new(env)
             .with_reach(g.reach_m)
             .with_capture(g.capture);
-        match g.deadline_steps {
-            Some(k) => guide.with_capture_deadline(k),
-            None => guide,
+        if let Some(k) = g.deadline_steps {
+            guide = guide.with_capture_deadline(k);
         }
+        guide
     });
     let flier = match guide.as_mut() {
         Some(g) => Flier::Other(g),
