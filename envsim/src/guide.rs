@@ -68,6 +68,31 @@ impl std::str::FromStr for GuideCapture {
     }
 }
 
+/// How a guide is set up beyond the env's config: its reach (m; `None`: everywhere), its
+/// capture mode and its capture deadline (env steps after the request; `None`: just before
+/// the pilot gives up). One place builds a guide from them, for training and for
+/// `trainer baseline --guide`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GuideSettings {
+    pub reach_m: Option<f32>,
+    pub capture: GuideCapture,
+    pub deadline_steps: Option<u32>,
+}
+
+impl GuideSettings {
+    /// The guide these settings describe for `cfg`'s envs.
+    pub fn guide(&self, cfg: &EnvConfig) -> Guide {
+        let mut g = Guide::new(cfg).with_capture(self.capture);
+        if let Some(r) = self.reach_m {
+            g = g.with_reach(r);
+        }
+        if let Some(k) = self.deadline_steps {
+            g = g.with_capture_deadline(k);
+        }
+        g
+    }
+}
+
 /// The guide, its gains and speeds taken from the pilot's config so that its command is the
 /// one the pilot itself would give with a perfect goal estimate.
 #[derive(Clone, Debug)]

@@ -638,8 +638,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &env,
                 a.beta_step,
                 a.out.as_deref(),
-                a.guide.then_some(commands::baseline::GuideArgs {
-                    reach_m: a.guide_reach.unwrap_or(f32::INFINITY),
+                a.guide.then_some(envsim::guide::GuideSettings {
+                    reach_m: a.guide_reach,
                     capture: a.guide_capture,
                     deadline_steps: a.guide_capture_deadline,
                 }),

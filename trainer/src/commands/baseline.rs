@@ -29,28 +29,20 @@ struct Summary {
     guide: Option<Figures>,
 }
 
-/// The guide of `trainer baseline --guide`: its reach (m), capture mode and capture deadline
-/// (env steps after the request; `None`: just before the pilot gives up).
-#[derive(Clone, Copy, Debug)]
-pub struct GuideArgs {
-    pub reach_m: f32,
-    pub capture: envsim::guide::GuideCapture,
-    pub deadline_steps: Option<u32>,
-}
-
 /// `trainer baseline`: the protocol for `env`, one CSV row per beta to `out`.
 pub fn run(
     env: &envsim::EnvConfig,
     beta_step: f32,
     out: Option<&std::path::Path>,
-    guide: Option<GuideArgs>,
+    guide: Option<envsim::guide::GuideSettings>,
     json: bool,
 ) -> anyhow::Result<()> {
     if let Some(g) = guide {
-        if g.reach_m.is_nan() || g.reach_m <= 0.0 {
+        if let Some(reach) = g.reach_m
+            && (reach.is_nan() || reach <= 0.0)
+        {
             return Err(bad_input(format!(
-                "--guide-reach must be positive, got {}",
-                g.reach_m
+                "--guide-reach must be positive, got {reach}"
             )));
         }
         if let Some(why) = g
@@ -68,15 +60,7 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let mut guide = guide.map(|g| {
-        let mut guide = envsim::guide::Guide::new(env)
-            .with_reach(g.reach_m)
-            .with_capture(g.capture);
-        if let Some(k) = g.deadline_steps {
-            guide = guide.with_capture_deadline(k);
-        }
-        guide
-    });
+    let mut guide = guide.map(|g| g.guide(env));
     let flier = match guide.as_mut() {
         Some(g) => Flier::Other(g),
         None => Flier::Reference(Reference::None),

@@ -194,14 +194,12 @@ impl Default for OuConfig {
 impl OuConfig {
     /// The guide of guided envs and of the guide prior.
     pub fn guide(&self, env: &envsim::EnvConfig) -> envsim::guide::Guide {
-        let mut g = envsim::guide::Guide::new(env).with_capture(self.guide_capture);
-        if let Some(steps) = self.guide_capture_deadline_steps {
-            g = g.with_capture_deadline(steps);
+        envsim::guide::GuideSettings {
+            reach_m: self.guide_reach_m,
+            capture: self.guide_capture,
+            deadline_steps: self.guide_capture_deadline_steps,
         }
-        match self.guide_reach_m {
-            Some(r) => g.with_reach(r),
-            None => g,
-        }
+        .guide(env)
     }
 
     /// The noise scale of epoch `epoch`.
