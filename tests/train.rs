@@ -123,6 +123,9 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
         deterministic_files(&last(&dir)),
         deterministic_files(&last(ref_dir))
     );
+    // Their counters name the layout of their binary files, which a resume checks.
+    let layout = counters(&last(&dir)).map(|c| c.layout);
+    assert_eq!(layout, Some(trainer::train::state::CHECKPOINT_LAYOUT));
 
     // Two segments (the killed one and the resumed one), each readable.
     let mut segs: Vec<PathBuf> = std::fs::read_dir(dir.join("logs"))
@@ -429,9 +432,10 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
     assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
 }
 
-/// Guided envs and the guide prior (a guide that captures in view) keep the run
-/// deterministic: a 2-epoch guided run given a third epoch equals the 3-epoch guided run, and
-/// the guide changes what is learned.
+/// Guided envs and the guide prior (a guide that captures in view and shows red, read from
+/// critics' states that hold the pilot's estimate) keep the run deterministic: a 2-epoch
+/// guided run given a third epoch equals the 3-epoch guided run, and the guide changes what is
+/// learned.
 #[test]
 #[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_guided_run_resumes_as_if_it_had_run_at_once() {
@@ -439,6 +443,8 @@ fn a_guided_run_resumes_as_if_it_had_run_at_once() {
         "exploration.guide_envs=2",
         "exploration.guide_reach_m=0.6",
         "exploration.guide_capture=\"in-view\"",
+        "exploration.guide_red=true",
+        "learner.critic_goal_estimate=true",
         "learner.prior_target=\"guide\"",
         "learner.pilot_prior=2.0",
     ];

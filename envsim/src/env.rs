@@ -10,11 +10,11 @@ use crate::camera::CameraRig;
 use crate::config::{ControllerConfig, EnvConfig};
 use crate::costs::{AssistantCommand, Capture, CostInputs, CostTerms, step_costs};
 use crate::episode::EpisodeSpec;
-use crate::math::{UavPose, Vec2, Vec3, wrap_angle};
+use crate::math::{UavPose, Vec2, Vec3, rotate_z, wrap_angle};
 use crate::mission::{Mission, Task};
 use crate::obs::{
     ActorInput, AssistantAction, CriticState, DecoderTargets, LATENT_DIM, Observation, PilotAction,
-    TaskKind, TemporalRecord,
+    PilotEstimate, TaskKind, TemporalRecord,
 };
 use crate::pilot::{Pilot, PilotView};
 use crate::scene::{Platform, Scene};
@@ -747,6 +747,20 @@ impl EnvState {
             .or_else(|| self.mission.tasks.last().copied())
             .map(|t| t.kind)
             .unwrap_or(TaskKind::Land);
+        // Without a task (a finished mission) the estimate is of nothing: zeros.
+        let estimate = self
+            .task()
+            .map(|t| {
+                let est = self.pilot.estimate;
+                let off = est.position - goal.center;
+                let b = rotate_z(Vec3::new(off.x, off.y, 0.0), -pose.yaw);
+                PilotEstimate {
+                    offset_body: Vec2::new(b.x, b.y),
+                    relative_yaw: wrap_angle(est.yaw - goal.yaw),
+                    misdirected: self.misdirected(t),
+                }
+            })
+            .unwrap_or_default();
         Observation {
             temporal: TemporalRecord {
                 latent: [0.0; LATENT_DIM],
@@ -771,6 +785,7 @@ impl EnvState {
                 red: self.pilot.red_state(),
                 green: self.pilot.green_state(),
                 objective: self.pilot.objective(),
+                estimate,
             },
             targets: DecoderTargets {
                 linear_velocity: s.linear_velocity,

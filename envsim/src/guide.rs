@@ -17,9 +17,12 @@
 //! later, when the pilot acts on it ([`crate::env::placed`] with margin): a landing's descent
 //! while the UAV is centred over the goal, a capture while the whole goal is in view. So a
 //! pilot who needs green to progress does the essential action there, one who may react
-//! does it sooner, and the learned actor, whose prior it can be, learns when green pays. It
-//! shows no red: what red should say, that the pilot heads for another platform, depends on
-//! the pilot's goal estimate, which the critic's state does not hold.
+//! does it sooner, and the learned actor, whose prior it can be, learns when green pays.
+//! With [`Guide::with_red`] it shows red while the pilot heads for another platform (the
+//! platform nearest its goal estimate is not the goal, [`crate::obs::PilotEstimate`]) within
+//! its reach, where it flies to the goal itself: red slows the pilot's stick, so the blend is
+//! more the guide's and the pilot's estimate follows the guide sooner. Without it, it shows no
+//! red.
 
 use crate::blend::Blend;
 use crate::camera::CameraRig;
@@ -69,20 +72,24 @@ impl std::str::FromStr for GuideCapture {
 }
 
 /// How a guide is set up beyond the env's config: its reach (m; `None`: everywhere), its
-/// capture mode and its capture deadline (env steps after the request; `None`: just before
-/// the pilot gives up). One place builds a guide from them, for training and for
+/// capture mode, its capture deadline (env steps after the request; `None`: just before
+/// the pilot gives up) and whether it shows red. One place builds a guide from them, for training and for
 /// `trainer baseline --guide`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GuideSettings {
     pub reach_m: Option<f32>,
     pub capture: GuideCapture,
     pub deadline_steps: Option<u32>,
+    /// Red while the pilot heads for another platform ([`Guide::with_red`]).
+    pub red: bool,
 }
 
 impl GuideSettings {
     /// The guide these settings describe for `cfg`'s envs.
     pub fn guide(&self, cfg: &EnvConfig) -> Guide {
-        let mut g = Guide::new(cfg).with_capture(self.capture);
+        let mut g = Guide::new(cfg)
+            .with_capture(self.capture)
+            .with_red(self.red);
         if let Some(r) = self.reach_m {
             g = g.with_reach(r);
         }
@@ -112,6 +119,8 @@ pub struct Guide {
     /// Farther than this from the goal (horizontally, m) the guide repeats the pilot.
     reach_m: f32,
     capture: GuideCapture,
+    /// Show red while the pilot is misdirected.
+    red: bool,
     /// What the success test needs (yaw threshold, legs, the camera rig), for green.
     env: EnvConfig,
     rig: CameraRig,
@@ -133,6 +142,7 @@ impl Guide {
             step_dt_s: cfg.step_dt_s,
             reach_m: f32::INFINITY,
             capture: GuideCapture::OnRequest,
+            red: false,
             env: cfg.clone(),
             rig: CameraRig::new(&cfg.camera),
         }
@@ -149,6 +159,15 @@ impl Guide {
     /// A guide that captures as `capture` says.
     pub fn with_capture(mut self, capture: GuideCapture) -> Self {
         self.capture = capture;
+        self
+    }
+
+    /// A guide that shows red (`true`) while the pilot heads for another platform, the UAV is
+    /// within its reach and green does not show: the one case the paper's red is for, read from the critic state's
+    /// [`crate::obs::PilotEstimate`]. Out of its reach it shows no light, as it shows no
+    /// green.
+    pub fn with_red(mut self, red: bool) -> Self {
+        self.red = red;
         self
     }
 
@@ -181,13 +200,14 @@ impl Guide {
     pub fn action_on(&self, c: &CriticState, pending_s: f32) -> AssistantAction {
         let pilot = c.pilot;
         let switch = |on: bool| if on { 1.0 } else { -1.0 };
-        let act = |velocity: Vec3, yaw_rate: f32, photo: bool, green: bool| AssistantAction {
-            velocity,
-            yaw_rate,
-            photo: switch(photo),
-            red: -1.0,
-            green: switch(green),
-        };
+        let act =
+            |velocity: Vec3, yaw_rate: f32, photo: bool, red: bool, green: bool| AssistantAction {
+                velocity,
+                yaw_rate,
+                photo: switch(photo),
+                red: switch(red),
+                green: switch(green),
+            };
         let clamp = |x: f32| x.clamp(-1.0, 1.0);
         // The action whose blend with the pilot's stick is the command `(v, w)`.
         let blend_to = |v: Vec3, w: f32| {
@@ -214,7 +234,7 @@ impl Guide {
                     c.task == TaskKind::Inspect && pending && (deadline || self.in_view(c))
                 }
             };
-            return act(v, w, photo, false);
+            return act(v, w, photo, false, false);
         }
         let yaw_err = c.goal_relative_yaw;
         let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
@@ -254,7 +274,9 @@ impl Guide {
         let photo = c.task == TaskKind::Inspect
             && pending
             && (on_request || (placed && at_height && steady) || deadline);
-        act(va, wa, photo, green)
+        // Where green shows, it says what to do there; red would only stop the pilot.
+        let red = self.red && c.estimate.misdirected && !green;
+        act(va, wa, photo, red, green)
     }
 
     /// Whether the UAV is placed for its task ([`crate::env::placed`]), judged from the
@@ -520,5 +542,35 @@ mod tests {
         assert_eq!("in-view".parse(), Ok(GuideCapture::InView));
         assert_eq!("on-request".parse(), Ok(GuideCapture::OnRequest));
         assert!("never".parse::<GuideCapture>().is_err());
+    }
+
+    #[test]
+    fn a_red_guide_shows_red_while_the_pilot_heads_elsewhere_within_its_reach() {
+        let (cfg, mut c) = one_env_critic_state();
+        let plain = Guide::new(&cfg);
+        let red_guide = Guide::new(&cfg).with_red(true);
+        let red = |g: &Guide, c: &CriticState| g.action_on(c, 0.0).red_on();
+        c.task = TaskKind::Land;
+        c.goal_size = Vec3::new(0.5, 0.5, 0.3);
+        c.yaw = 0.0;
+        c.goal_relative_yaw = 0.0;
+        c.goal_offset_body = Vec3::new(0.3, 0.0, -1.0);
+        c.estimate.misdirected = false;
+        assert!(!red(&red_guide, &c) && !red(&plain, &c));
+        c.estimate.misdirected = true;
+        assert!(red(&red_guide, &c) && !red(&plain, &c));
+        // Out of its reach it repeats the pilot and shows nothing.
+        assert!(!red(&red_guide.clone().with_reach(0.2), &c));
+        // Placed over the goal, where green says "land": green, not red.
+        c.goal_offset_body = Vec3::new(0.0, 0.0, -1.0);
+        let a = red_guide.action_on(&c, 0.0);
+        assert!(a.green_on() && !a.red_on(), "{a:?}");
+        // The settings build it.
+        let settings = GuideSettings {
+            red: true,
+            ..GuideSettings::default()
+        };
+        c.goal_offset_body = Vec3::new(0.3, 0.0, -1.0);
+        assert!(red(&settings.guide(&cfg), &c));
     }
 }

@@ -4,7 +4,7 @@
 //! Normalisation: velocities are divided by `controller.assistant_speed_scale` and yaw rates by
 //! `controller.assistant_yaw_rate_scale`, so pilot and assistant actions share one unit.
 
-use crate::math::{UavPose, Vec3};
+use crate::math::{UavPose, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 /// Width of the perception latent (the CM-SVAE mean, paper: 24).
@@ -142,7 +142,8 @@ pub enum Objective {
 }
 
 /// The critic's privileged state `s_C` without the latent (39 values; the learner appends the
-/// mean latent for 63 in all). Available in simulation only.
+/// mean latent for 63 in all, and with `learner.critic_goal_estimate` the pilot's goal
+/// estimate, [`PilotEstimate`], after it). Available in simulation only.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CriticState {
     /// UAV position relative to the arena centre (m), yaw (rad), linear (m/s) and angular
@@ -165,6 +166,9 @@ pub struct CriticState {
     pub red: bool,
     pub green: bool,
     pub objective: Objective,
+    /// The pilot's goal estimate against the goal; not in the 39 values of
+    /// [`write_to`](Self::write_to), but in its own block ([`PilotEstimate::write_to`]).
+    pub estimate: PilotEstimate,
 }
 
 impl CriticState {
@@ -238,6 +242,47 @@ impl CriticState {
             red: on(34),
             green: on(35),
             objective,
+            estimate: PilotEstimate::default(),
+        }
+    }
+}
+
+/// The simulated pilot's goal estimate, as the critic may see it **[ours]**: the paper's
+/// critic state holds the pilot's patience and light states but not where it believes the goal
+/// is, and without that a critic cannot tell a pilot heading for the wrong platform, the one
+/// a red light is for, from one heading for its goal. 5 values.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PilotEstimate {
+    /// The estimated goal centre minus the goal's centre, horizontal, in the UAV's body frame
+    /// (m).
+    pub offset_body: Vec2,
+    /// The estimated goal yaw minus the goal's, wrapped to [-pi, pi).
+    pub relative_yaw: f32,
+    /// The platform nearest the estimate is not the goal: the pilot heads for another
+    /// platform ([`crate::env::EnvState::misdirected`]).
+    pub misdirected: bool,
+}
+
+impl PilotEstimate {
+    pub const DIM: usize = 5;
+
+    /// Layout: offset 2, relative yaw (sin, cos) 2, misdirected 1.
+    pub fn write_to(&self, out: &mut [f32]) {
+        let mut w = Writer { out, at: 0 };
+        w.push(self.offset_body.x);
+        w.push(self.offset_body.y);
+        w.push(self.relative_yaw.sin());
+        w.push(self.relative_yaw.cos());
+        w.push(self.misdirected as u8 as f32);
+        debug_assert_eq!(w.at, Self::DIM);
+    }
+
+    /// Reads what [`write_to`](Self::write_to) wrote.
+    pub fn read_from(inp: &[f32]) -> Self {
+        Self {
+            offset_body: Vec2::new(inp[0], inp[1]),
+            relative_yaw: inp[2].atan2(inp[3]),
+            misdirected: inp[4] > 0.5,
         }
     }
 }
@@ -355,6 +400,7 @@ mod tests {
             red: true,
             green: false,
             objective: Objective::Inspecting,
+            estimate: PilotEstimate::default(),
         };
         let mut flat = [0.0; CriticState::DIM];
         c.write_to(&mut flat, 2.0, 0.5);
@@ -368,5 +414,24 @@ mod tests {
         assert!((back.goal_relative_yaw - c.goal_relative_yaw).abs() < 1e-5);
         assert_eq!((back.task, back.objective), (c.task, c.objective));
         assert!(back.pilot.photo && back.red && !back.green);
+    }
+
+    #[test]
+    fn pilot_estimate_reads_back_what_it_wrote() {
+        for e in [
+            PilotEstimate {
+                offset_body: Vec2::new(0.4, -1.2),
+                relative_yaw: -2.9,
+                misdirected: true,
+            },
+            PilotEstimate::default(),
+        ] {
+            let mut flat = [0.0; PilotEstimate::DIM];
+            e.write_to(&mut flat);
+            let back = PilotEstimate::read_from(&flat);
+            assert_eq!(back.offset_body, e.offset_body);
+            assert!((back.relative_yaw - e.relative_yaw).abs() < 1e-5);
+            assert_eq!(back.misdirected, e.misdirected);
+        }
     }
 }

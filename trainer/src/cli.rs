@@ -342,6 +342,10 @@ pub struct BaselineArgs {
     /// [default: just before the pilot gives up].
     #[arg(long, value_name = "STEPS", requires = "guide")]
     pub guide_capture_deadline: Option<u32>,
+    /// With --guide: it shows red while the pilot heads for another platform (within its
+    /// reach, where green does not show).
+    #[arg(long, requires = "guide")]
+    pub guide_red: bool,
     /// With --guide: `hidden` flies pilots that never see the guide's lights (against
     /// `shown`, what its lights add).
     #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
@@ -642,6 +646,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     reach_m: a.guide_reach,
                     capture: a.guide_capture,
                     deadline_steps: a.guide_capture_deadline,
+                    red: a.guide_red,
                 }),
                 a.json.json,
             )

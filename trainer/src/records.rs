@@ -5,13 +5,26 @@
 use crate::rl::replay::HostBatch;
 use envsim::obs::{
     AssistantAction, CriticState, DecoderTargets, LATENT_DIM, Observation, PilotAction,
-    TemporalRecord,
+    PilotEstimate, TemporalRecord,
 };
 
 /// Width of `s_A`: the current latent plus the pilot's current action.
 pub const ACTOR_DIM: usize = LATENT_DIM + PilotAction::DIM;
-/// Width of `s_C`: the privileged state plus the current latent.
-pub const CRITIC_DIM: usize = CriticState::DIM + LATENT_DIM;
+/// Width of the paper's `s_C`: the privileged state plus the current latent.
+pub const CRITIC_PAPER_DIM: usize = CriticState::DIM + LATENT_DIM;
+/// Width of the full `s_C` record: the paper's, then the pilot's goal estimate. The replay and
+/// the critics take its first [`critic_dim`] values.
+pub const CRITIC_DIM: usize = CRITIC_PAPER_DIM + PilotEstimate::DIM;
+
+/// The critics' `s_C` width: the paper's 63, or 68 with the pilot's goal estimate
+/// (`learner.critic_goal_estimate`).
+pub fn critic_dim(goal_estimate: bool) -> usize {
+    if goal_estimate {
+        CRITIC_DIM
+    } else {
+        CRITIC_PAPER_DIM
+    }
+}
 
 /// The flat records of one env step.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,7 +33,7 @@ pub struct StepRecords {
     pub lag: [f32; TemporalRecord::DIM],
     /// `[latent_t, pilot_t]`, `[29]`.
     pub s_a: [f32; ACTOR_DIM],
-    /// `[privileged_t, latent_t]`, `[63]`.
+    /// `[privileged_t, latent_t, pilot_estimate_t]`, `[68]`.
     pub s_c: [f32; CRITIC_DIM],
     /// `[9]`.
     pub y: [f32; DecoderTargets::DIM],
@@ -66,7 +79,8 @@ pub fn step_records(
         .write_to(&mut r.s_a[LATENT_DIM..], s.speed, s.yaw_rate);
     obs.critic
         .write_to(&mut r.s_c[..CriticState::DIM], s.speed, s.yaw_rate);
-    r.s_c[CriticState::DIM..].copy_from_slice(latent);
+    r.s_c[CriticState::DIM..CRITIC_PAPER_DIM].copy_from_slice(latent);
+    obs.critic.estimate.write_to(&mut r.s_c[CRITIC_PAPER_DIM..]);
     obs.targets.write_to(&mut r.y);
     r
 }
@@ -81,13 +95,20 @@ pub fn action_record(a: &AssistantAction) -> [f32; AssistantAction::DIM] {
 /// The privileged guide's action on every row of a sampled batch, `[batch, 7]`, read from
 /// each row's `s_C` and `y` (the actor step's prior with `learner.prior_target = "guide"`).
 pub fn guide_actions(guide: &envsim::guide::Guide, hb: &HostBatch, s: Scales) -> Vec<f32> {
+    let width = hb.s_c.len() / hb.batch.max(1);
     assert!(
-        hb.s_c.len() == hb.batch * CRITIC_DIM && hb.y.len() == hb.batch * DecoderTargets::DIM,
+        (width == CRITIC_PAPER_DIM || width == CRITIC_DIM)
+            && hb.s_c.len() == hb.batch * width
+            && hb.y.len() == hb.batch * DecoderTargets::DIM,
         "the guide prior needs the full s_C and y records"
     );
     let mut out = vec![0.0; hb.batch * AssistantAction::DIM];
     for (row, o) in out.chunks_exact_mut(AssistantAction::DIM).enumerate() {
-        let c = CriticState::read_from(&hb.s_c[row * CRITIC_DIM..], s.speed, s.yaw_rate);
+        let r = &hb.s_c[row * width..(row + 1) * width];
+        let mut c = CriticState::read_from(r, s.speed, s.yaw_rate);
+        if width == CRITIC_DIM {
+            c.estimate = PilotEstimate::read_from(&r[CRITIC_PAPER_DIM..]);
+        }
         let pending_s = hb.y[row * DecoderTargets::DIM + DecoderTargets::OCT];
         guide.action_on(&c, pending_s).write_to(o);
     }
@@ -108,11 +129,13 @@ mod tests {
             (
                 TemporalRecord::DIM,
                 ACTOR_DIM,
-                CRITIC_DIM,
+                CRITIC_PAPER_DIM,
                 AssistantAction::DIM,
                 DecoderTargets::DIM
             )
         );
+        assert_eq!(critic_dim(false), 63);
+        assert_eq!(critic_dim(true), 68);
     }
 
     #[test]
@@ -146,23 +169,40 @@ mod tests {
         assert_eq!(r.lag[LATENT_DIM], obs.temporal.prev_pilot.velocity.x / 2.0);
         assert_eq!(&r.s_a[..LATENT_DIM], &cur);
         assert_eq!(r.s_a[LATENT_DIM + 3], obs.actor.pilot.yaw_rate);
-        assert_eq!(&r.s_c[CriticState::DIM..], &cur);
+        assert_eq!(&r.s_c[CriticState::DIM..CRITIC_PAPER_DIM], &cur);
+        let mut est = [0.0; PilotEstimate::DIM];
+        obs.critic.estimate.write_to(&mut est);
+        assert_eq!(&r.s_c[CRITIC_PAPER_DIM..], &est);
+        // The estimate is the pilot's, against its goal: at the start it errs, but not by
+        // more than the arena.
+        let e = obs.critic.estimate.offset_body.length();
+        assert!(e > 0.0 && e < 20.0, "{e}");
         assert_eq!(r.s_c[0], obs.critic.position.x);
         assert_eq!(r.y[..3], obs.targets.linear_velocity.to_array());
     }
 
     #[test]
     fn the_guides_batch_prior_is_its_action_on_the_stored_state() {
+        // The paper's s_C with a guide that shows no red, and the full one with a red guide,
+        // which reads the pilot's estimate from it.
+        for (width, red) in [(CRITIC_PAPER_DIM, false), (CRITIC_DIM, true)] {
+            guide_prior_matches_live_actions(width, red);
+        }
+    }
+
+    fn guide_prior_matches_live_actions(width: usize, red: bool) {
         let cfg = EnvConfig {
             num_envs: 3,
             physics_shards: 1,
             ..EnvConfig::default()
         };
-        let guide = envsim::guide::Guide::new(&cfg);
+        let guide = envsim::guide::Guide::new(&cfg).with_red(red);
         let scales = Scales::from_env(&cfg);
         let mut env = VecEnv::new(cfg, AutoReset::Off).unwrap();
         let mut obs = env.reset(9);
-        let rc = crate::rl::shared_td3::SharedTd3Config::new().replay_config(1, 10);
+        let rc = SharedTd3Config::new()
+            .with_d_critic(width)
+            .replay_config(1, 10);
         let mut hb = HostBatch::synthetic(&rc, 3 * 40, 1);
         let mut want = Vec::new();
         for step in 0..40 {
@@ -170,7 +210,7 @@ mod tests {
             for (e, o) in obs.iter().enumerate() {
                 let r = step_records(o, &[0.0; LATENT_DIM], &[0.5; LATENT_DIM], scales);
                 let row = step * 3 + e;
-                hb.s_c[row * CRITIC_DIM..(row + 1) * CRITIC_DIM].copy_from_slice(&r.s_c);
+                hb.s_c[row * width..(row + 1) * width].copy_from_slice(&r.s_c[..width]);
                 hb.y[row * DecoderTargets::DIM..(row + 1) * DecoderTargets::DIM]
                     .copy_from_slice(&r.y);
                 want.extend_from_slice(&action_record(&acts[e]));

@@ -339,11 +339,14 @@ impl Collector {
     pub fn drain_into(&mut self, replay: &mut SequenceReplay) -> anyhow::Result<u64> {
         let staged = std::mem::take(&mut self.state.staged);
         let count = staged.len() as u64;
+        // The replay keeps the critics' width of the full s_C record (`records::critic_dim`).
+        let d_critic = replay.config().d_critic;
         for t in &staged {
             let d = &t.data;
             let (lag, rest) = d.split_at(LAG);
             let (s_a, rest) = rest.split_at(ACTOR_DIM);
             let (s_c, rest) = rest.split_at(CRITIC_DIM);
+            let s_c = &s_c[..d_critic];
             let (action, y) = rest.split_at(ACT);
             replay
                 .push(

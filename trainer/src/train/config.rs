@@ -154,7 +154,10 @@ impl Default for ReplaySettings {
 /// (once the whole goal is in view with margin, where its green shows, out of its reach too).
 /// Either way it captures a request still pending `guide_capture_deadline_steps` env steps
 /// after it was made; unset, just before the pilot gives up (`env.pilot.photo_timeout_steps`).
-/// The same guide is the actor step's prior with `learner.prior_target = "guide"`.
+/// With `guide_red` it shows red while the pilot heads for another platform within its reach
+/// (`envsim::guide::Guide::with_red`). The same guide is the actor step's prior with
+/// `learner.prior_target = "guide"`; a red guide's prior reads the pilot's estimate from
+/// `s_C`, so it needs `learner.critic_goal_estimate`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
@@ -170,6 +173,7 @@ pub struct OuConfig {
     pub guide_reach_m: Option<f32>,
     pub guide_capture: envsim::guide::GuideCapture,
     pub guide_capture_deadline_steps: Option<u32>,
+    pub guide_red: bool,
 }
 
 impl Default for OuConfig {
@@ -187,6 +191,7 @@ impl Default for OuConfig {
             guide_reach_m: None,
             guide_capture: envsim::guide::GuideCapture::OnRequest,
             guide_capture_deadline_steps: None,
+            guide_red: false,
         }
     }
 }
@@ -198,6 +203,7 @@ impl OuConfig {
             reach_m: self.guide_reach_m,
             capture: self.guide_capture,
             deadline_steps: self.guide_capture_deadline_steps,
+            red: self.guide_red,
         }
         .guide(env)
     }
@@ -331,6 +337,9 @@ impl TrainConfig {
     /// The learner's config for these settings.
     pub fn learner_config(&self) -> SharedTd3Config {
         SharedTd3Config::new()
+            .with_d_critic(crate::records::critic_dim(
+                self.learner.critic_goal_estimate,
+            ))
             .with_learner(self.learner.clone())
             .with_seed(self.run.seed)
     }
@@ -404,6 +413,15 @@ impl TrainConfig {
             return err(
                 "learner.prior_target",
                 "\"guide\" needs a prior weight: set learner.pilot_prior > 0",
+            );
+        }
+        if o.guide_red
+            && self.learner.prior_target == crate::rl::shared_td3::PriorTarget::Guide
+            && !self.learner.critic_goal_estimate
+        {
+            return err(
+                "exploration.guide_red",
+                "the guide prior shows red only where s_C holds the pilot's estimate: set learner.critic_goal_estimate = true",
             );
         }
         if o.guide_reach_m.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
@@ -544,6 +562,12 @@ mod tests {
         let mut c = TrainConfig::default();
         c.learner.prior_target = crate::rl::shared_td3::PriorTarget::Guide;
         assert_eq!(c.validate().unwrap_err().0, "learner.prior_target");
+        c.learner.pilot_prior = 2.0;
+        c.exploration.guide_red = true;
+        assert_eq!(c.validate().unwrap_err().0, "exploration.guide_red");
+        c.learner.critic_goal_estimate = true;
+        assert_eq!(c.validate(), Ok(()));
+        assert_eq!(c.learner_config().d_critic, 68);
     }
 
     /// A file and overrides in a fresh directory: the env they resolve to, or the error's

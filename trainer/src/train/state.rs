@@ -18,6 +18,10 @@ use serde::{Deserialize, Serialize};
 const COUNTERS_FILE: &str = "state.json";
 const REPLAY_FILE: &str = "replay.bin";
 const COLLECTOR_FILE: &str = "collector.bin";
+/// The layout of the binary files of a checkpoint (the collector's observations, the staged
+/// records), in `state.json`: a checkpoint of another layout is refused before it is decoded.
+/// 1: the critic state with the pilot's goal estimate; 0 (no field): before it.
+pub const CHECKPOINT_LAYOUT: u32 = 1;
 
 /// Counters of the schedule (a checkpoint's `state.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -34,12 +38,26 @@ pub struct Counters {
     /// The fraction of an iteration owed after the last epoch (`update_to_data` not integral).
     #[serde(default)]
     pub budget_carry: f64,
+    /// The [`CHECKPOINT_LAYOUT`] it was written with (a fresh run's: the current one).
+    #[serde(default)]
+    pub layout: u32,
 }
 
 impl Counters {
     /// Epochs whose transitions are in the replay.
     pub fn epochs_collected(&self) -> u64 {
         self.epoch + u64::from(self.closed)
+    }
+
+    /// Refuses the counters of a checkpoint whose binary files another layout wrote.
+    pub fn check_layout(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.layout == CHECKPOINT_LAYOUT,
+            "{COUNTERS_FILE}: the checkpoint's layout is {} and this build reads {CHECKPOINT_LAYOUT}: \
+             it was written by another version of trainer; resume it with that version",
+            self.layout
+        );
+        Ok(())
     }
 
     /// Whether iterations of the current update phase remain.
@@ -70,7 +88,10 @@ impl State {
             learner,
             policy,
             replay,
-            counters: Counters::default(),
+            counters: Counters {
+                layout: CHECKPOINT_LAYOUT,
+                ..Counters::default()
+            },
         }
     }
 
@@ -106,6 +127,7 @@ impl State {
     ) -> anyhow::Result<()> {
         let get = |name: &str| checkpoint.file(name);
         self.counters = serde_json::from_slice(get(COUNTERS_FILE)?).context(COUNTERS_FILE)?;
+        self.counters.check_layout()?;
         self.learner.load_state_files(get)?;
         self.policy.load_state_files(get)?;
         self.replay = SequenceReplay::from_bytes(get(REPLAY_FILE)?)
@@ -133,5 +155,29 @@ impl State {
             crc32fast::hash(&bytes),
             crc32fast::hash(&self.replay.to_bytes()),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_of_another_layout_is_refused_by_its_counters() {
+        let current = Counters {
+            layout: CHECKPOINT_LAYOUT,
+            ..Counters::default()
+        };
+        assert!(current.check_layout().is_ok());
+        // A state.json from before the layout number has none: layout 0.
+        let old: Counters = serde_json::from_str(
+            r#"{"epoch": 3, "closed": false, "budget": 10, "done": 4, "total_transitions": 99}"#,
+        )
+        .unwrap();
+        let err = old.check_layout().unwrap_err().to_string();
+        assert!(
+            err.contains("state.json") && err.contains("layout is 0"),
+            "{err}"
+        );
     }
 }

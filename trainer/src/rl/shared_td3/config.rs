@@ -142,6 +142,12 @@ pub struct LearnerConfig {
     /// `pilot_prior` to `pilot_prior_final` **[ours]**: the critics learn under the full prior
     /// before the actor is let away from the pilot.
     pub pilot_prior_anneal: [u64; 2],
+    /// The critics' state also holds the pilot's goal estimate against the goal
+    /// (`envsim::obs::PilotEstimate`: 5 values after the latent, `s_C` 68 wide) **[ours]**:
+    /// the paper's critic sees the pilot's patience and lights but not where it believes the
+    /// goal is, so it cannot value a red light, which is for a pilot heading elsewhere, nor
+    /// tell a well-informed pilot from a misled one.
+    pub critic_goal_estimate: bool,
 }
 
 impl Default for LearnerConfig {
@@ -164,6 +170,7 @@ impl Default for LearnerConfig {
             prior_target: PriorTarget::Pilot,
             pilot_prior_final: None,
             pilot_prior_anneal: [0, 0],
+            critic_goal_estimate: false,
         }
     }
 }
