@@ -73,8 +73,8 @@ impl std::str::FromStr for GuideCapture {
 
 /// How a guide is set up beyond the env's config: its reach (m; `None`: everywhere), its
 /// capture mode, its capture deadline (env steps after the request; `None`: just before
-/// the pilot gives up) and whether it shows red. One place builds a guide from them, for training and for
-/// `trainer baseline --guide`.
+/// the pilot gives up) and whether it shows red. One place builds a guide from them, for
+/// training and for `trainer baseline --guide`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GuideSettings {
     pub reach_m: Option<f32>,
@@ -163,9 +163,9 @@ impl Guide {
     }
 
     /// A guide that shows red (`true`) while the pilot heads for another platform, the UAV is
-    /// within its reach and green does not show: the one case the paper's red is for, read from the critic state's
-    /// [`crate::obs::PilotEstimate`]. Out of its reach it shows no light, as it shows no
-    /// green.
+    /// within its reach and green does not show: the one case the paper's red is for, read
+    /// from the critic state's [`crate::obs::PilotEstimate`]. Out of its reach it shows no
+    /// light, as it shows no green.
     pub fn with_red(mut self, red: bool) -> Self {
         self.red = red;
         self
