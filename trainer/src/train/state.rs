@@ -49,6 +49,14 @@ impl Counters {
         self.epoch + u64::from(self.closed)
     }
 
+    /// The counters of a fresh run, in the current layout.
+    pub fn fresh() -> Self {
+        Self {
+            layout: CHECKPOINT_LAYOUT,
+            ..Self::default()
+        }
+    }
+
     /// Refuses the counters of a checkpoint whose binary files another layout wrote.
     pub fn check_layout(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
@@ -88,10 +96,7 @@ impl State {
             learner,
             policy,
             replay,
-            counters: Counters {
-                layout: CHECKPOINT_LAYOUT,
-                ..Counters::default()
-            },
+            counters: Counters::fresh(),
         }
     }
 
@@ -164,11 +169,7 @@ mod tests {
 
     #[test]
     fn a_checkpoint_of_another_layout_is_refused_by_its_counters() {
-        let current = Counters {
-            layout: CHECKPOINT_LAYOUT,
-            ..Counters::default()
-        };
-        assert!(current.check_layout().is_ok());
+        assert!(Counters::fresh().check_layout().is_ok());
         // A state.json from before the layout number has none: layout 0.
         let old: Counters = serde_json::from_str(
             r#"{"epoch": 3, "closed": false, "budget": 10, "done": 4, "total_transitions": 99}"#,
