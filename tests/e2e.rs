@@ -338,9 +338,9 @@ fn a_corrupt_exported_assistant_is_refused_naming_the_file() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The pilots' feedback types, hidden lights and more pilot seeds: each flag reaches the
-/// pilots (the summary says how they were set up), more seeds fly more tasks, and two
-/// assistants flown on the same pilots pair task by task.
+/// The pilots' feedback types, hidden lights, the selection pilots and more pilot seeds: each
+/// flag reaches the pilots (the summary says how they were set up), more seeds fly more tasks,
+/// and two assistants flown on the same pilots pair task by task.
 #[test]
 fn eval_flies_other_pilots_and_pairs_two_assistants() {
     let dir = scratch("eval-pilots");
@@ -368,6 +368,12 @@ fn eval_flies_other_pilots_and_pairs_two_assistants() {
     assert_eq!(mixed["pilots"]["feedback"], "mixed");
     let hidden = run(&["--assistant", "guide", "--lights", "hidden"], "hidden");
     assert_eq!(hidden["pilots"]["lights"], "hidden");
+    // The selection pilots fly the same missions, seeded from the config's eval.seeds.
+    let selection = run(&["--assistant", "guide", "--selection"], "selection");
+    assert_eq!(base["pilots"]["seeds"], 1000);
+    assert_eq!(selection["pilots"]["seeds"], 7000);
+    assert_eq!(selection["episodes"], base["episodes"]);
+    assert_ne!(selection["unassisted"], base["unassisted"]);
     let three = run(
         &[
             "--assistant",
@@ -399,5 +405,20 @@ fn eval_flies_other_pilots_and_pairs_two_assistants() {
         let out = trainer(&all);
         assert_eq!(out.status.code(), Some(2), "{bad:?}");
     }
+    // 601 selection pilots from 7000 reach the validation protocol's 601st, seeded from 7000.
+    let out_dir = dir.join("overlap");
+    let out = trainer(&[
+        "eval",
+        "--assistant",
+        "zero",
+        "--selection",
+        "--pilot-seeds",
+        "601",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--selection"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

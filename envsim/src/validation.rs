@@ -78,6 +78,28 @@ impl Protocol {
         }
     }
 
+    /// The protocol with its pilots seeded from `seeds` (the same missions, other pilots of
+    /// the same traits).
+    pub fn with_seeds(self, seeds: u64) -> Self {
+        Self { seeds, ..self }
+    }
+
+    /// The episode seeds the protocol's pilots fly (one per mission and pilot seed; every
+    /// beta flies the same ones).
+    pub fn episode_seeds(&self) -> impl Iterator<Item = u64> + '_ {
+        let missions = EpisodeSpec::validation_count() as u64;
+        (0..self.pilot_seeds.max(1)).flat_map(move |k| {
+            let base = self.seed_base(k);
+            (0..missions).map(move |m| base + m)
+        })
+    }
+
+    /// Whether any pilot of `self` is one of `other`'s (the same episode seed).
+    pub fn shares_pilots_with(&self, other: &Protocol) -> bool {
+        let theirs: std::collections::HashSet<u64> = other.episode_seeds().collect();
+        self.episode_seeds().any(|s| theirs.contains(&s))
+    }
+
     /// Episodes the protocol flies.
     pub fn episodes(&self) -> usize {
         self.betas.len() * EpisodeSpec::validation_count() * self.pilot_seeds.max(1) as usize
@@ -799,6 +821,35 @@ fn run_seed<'a>(
 mod tests {
     use super::*;
     use crate::reference::{Mirror, Zero};
+
+    #[test]
+    fn protocols_share_pilots_exactly_when_an_episode_seed_is_common() {
+        let paper = Protocol::paper(vec![0.5]);
+        let n = EpisodeSpec::validation_count() as u64;
+        let at = |seeds, k| {
+            Protocol::paper(vec![0.5])
+                .with_seeds(seeds)
+                .with_pilot_seeds(k)
+        };
+        assert!(paper.shares_pilots_with(&paper));
+        // The missions' seeds run from the base: a base one mission short of the end overlaps.
+        assert!(at(1000 + n - 1, 1).shares_pilots_with(&paper));
+        assert!(!at(1000 + n, 1).shares_pilots_with(&paper));
+        assert!(!at(1000 - n, 1).shares_pilots_with(&paper));
+        assert!(at(1000 - n + 1, 1).shares_pilots_with(&paper));
+        // More pilots reach further: the second pilot's missions start a stride on.
+        assert!(!at(7000, 1).shares_pilots_with(&paper.clone().with_pilot_seeds(5)));
+        let second = at(1000 + PILOT_SEED_STRIDE, 1);
+        assert!(!second.shares_pilots_with(&paper));
+        assert!(second.shares_pilots_with(&paper.clone().with_pilot_seeds(2)));
+        assert!(
+            paper
+                .clone()
+                .with_pilot_seeds(2)
+                .shares_pilots_with(&second)
+        );
+        assert_eq!(at(7000, 3).episode_seeds().count(), 3 * n as usize);
+    }
 
     fn quick() -> (EnvConfig, Protocol) {
         let cfg = EnvConfig {

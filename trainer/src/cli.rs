@@ -241,8 +241,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0.01)]
     pub beta_step: f32,
     /// Output directory [default: RUN_DIR/eval/<step>-<assistant>, or
-    /// ASSISTANT_DIR/eval/<assistant>, then `-<feedback>`, `-lights-hidden`, `-seeds-<K>` for
-    /// pilots other than the protocol's; required without a target].
+    /// ASSISTANT_DIR/eval/<assistant>, then `-<feedback>`, `-lights-hidden`, `-seeds-<K>`,
+    /// `-selection` for pilots other than the protocol's; required without a target].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// How the validation pilots respond to the lights: `may-react` (the default of the
@@ -258,6 +258,12 @@ pub struct EvalArgs {
     /// Pilots per mission and beta, from seeds apart (1: the paper's protocol).
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub pilot_seeds: u32,
+    /// Fly the protocol's missions with the pilots of the evaluation during training (seeded
+    /// from the target's `eval.seeds`, the default config's for a reference) instead of the
+    /// validation protocol's: the figures to choose a recipe or a checkpoint on, so that the
+    /// validation figures never steer training.
+    #[arg(long)]
+    pub selection: bool,
     /// A second assistant flown on the same pilots and seeds: a run directory, an exported
     /// assistant or a reference (`none`, `mirror`, `zero`, `guide`); reports the paired
     /// difference with McNemar's exact test.
@@ -627,6 +633,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 feedback,
                 lights_hidden: a.lights == Some(LightsArg::Hidden),
                 pilot_seeds: a.pilot_seeds,
+                selection: a.selection,
                 against,
                 record: a.record,
                 json: a.json.json,

@@ -267,9 +267,13 @@ impl VariantResults {
 
 /// The final evaluation of `run` at its last checkpoint `step`: the sweep's `eval/final/`, else
 /// a `trainer eval` of that checkpoint (one with the paper's pilots where there is one, then
-/// the one with the most betas).
+/// the one with the most betas), never one by the selection pilots (`--selection`), whose
+/// figures are for choosing, not for reporting.
 fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
-    let of_step = |e: &EvalSummary| e.assistant == "policy" && e.checkpoint == step;
+    let validation = envsim::EpisodeSpec::VALIDATION_SEEDS;
+    let of_step = |e: &EvalSummary| {
+        e.assistant == "policy" && e.checkpoint == step && e.pilots.seeds == validation
+    };
     let fin = EvalSummary::read(&final_eval_dir(run).join(SUMMARY_FILE)).ok();
     if let Some(e) = fin.filter(of_step) {
         return Some(e);
@@ -605,6 +609,15 @@ pub(crate) mod tests {
         write("c-lights-hidden", 0.3, "may-react", "hidden");
         let e = final_evaluation(&run, Some(20)).unwrap();
         assert_eq!(e.landing_success, 0.6);
+        // The selection pilots' figures are never the final ones, even the only ones.
+        std::fs::remove_dir_all(dir.join("eval")).unwrap();
+        write("d-selection", 0.8, "may-react", "shown");
+        let d = dir.join("eval/d-selection").join(SUMMARY_FILE);
+        let mut e: EvalSummary = serde_json::from_slice(&std::fs::read(&d).unwrap()).unwrap();
+        assert!(final_evaluation(&run, Some(20)).is_some());
+        e.pilots.seeds = 7000;
+        std::fs::write(&d, serde_json::to_vec(&e).unwrap()).unwrap();
+        assert!(final_evaluation(&run, Some(20)).is_none());
         assert!(
             final_evaluation(&run, Some(21)).is_none(),
             "another checkpoint's"

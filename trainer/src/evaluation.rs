@@ -315,13 +315,21 @@ pub fn policy_label(t: &PolicyOrigin) -> String {
 }
 
 /// How the protocol's pilots were set up: their feedback type, whether they saw the lights,
-/// how many pilots flew each mission and beta, the skill bands' edges.
+/// how many pilots flew each mission and beta, their seed base, the skill bands' edges.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pilots {
     pub feedback: String,
     pub lights: String,
     pub pilot_seeds: u32,
+    /// The seed base of the pilots (the validation protocol's 1000, or the evaluation during
+    /// training's `eval.seeds` for `trainer eval --selection`).
+    #[serde(default = "validation_seeds")]
+    pub seeds: u64,
     pub band_edges: [f32; 2],
+}
+
+fn validation_seeds() -> u64 {
+    envsim::EpisodeSpec::VALIDATION_SEEDS
 }
 
 impl Pilots {
@@ -335,15 +343,19 @@ impl Pilots {
             }
             .into(),
             pilot_seeds: protocol.pilot_seeds,
+            seeds: protocol.seeds,
             band_edges,
         }
     }
 
-    /// The paper's validation pilots: one per mission and beta, who may react to the lights
-    /// and see them (band edges aside, which only group the figures).
+    /// The paper's validation pilots: one per mission and beta, seeded as the protocol's, who
+    /// may react to the lights and see them (band edges aside, which only group the figures).
     pub fn are_the_papers(&self) -> bool {
         let d = Self::default();
-        self.feedback == d.feedback && self.lights == d.lights && self.pilot_seeds == d.pilot_seeds
+        self.feedback == d.feedback
+            && self.lights == d.lights
+            && self.pilot_seeds == d.pilot_seeds
+            && self.seeds == d.seeds
     }
 }
 
@@ -353,6 +365,7 @@ impl Default for Pilots {
             feedback: "may-react".into(),
             lights: "shown".into(),
             pilot_seeds: 1,
+            seeds: validation_seeds(),
             band_edges: protocol::DEFAULT_BAND_EDGES,
         }
     }

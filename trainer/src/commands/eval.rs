@@ -54,6 +54,8 @@ pub struct EvalRequest {
     /// The pilots never see the lights.
     pub lights_hidden: bool,
     pub pilot_seeds: u32,
+    /// The pilots of the evaluation during training (`eval.seeds`) instead of the protocol's.
+    pub selection: bool,
     /// A second assistant flown on the same pilots: a resolved directory (with its path) or a
     /// reference.
     pub against: Option<AgainstTarget>,
@@ -78,15 +80,24 @@ pub fn choice_name(c: AssistantChoice) -> &'static str {
 
 /// `trainer eval`.
 pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
+    let resolved = &req.resolved;
     let protocol = Protocol::paper(protocol::betas(req.beta_step).map_err(bad_input)?)
         .with_pilot_seeds(req.pilot_seeds);
+    let protocol = if req.selection {
+        selection_protocol(protocol, resolved)?
+    } else {
+        protocol
+    };
     let name = choice_name(req.assistant);
-    let resolved = &req.resolved;
     let out = match (&req.out, &resolved.default_out) {
         (Some(out), _) => out.clone(),
-        (None, Some(out)) => {
-            with_pilots_suffix(out, req.feedback, req.lights_hidden, req.pilot_seeds)
-        }
+        (None, Some(out)) => with_pilots_suffix(
+            out,
+            req.feedback,
+            req.lights_hidden,
+            req.pilot_seeds,
+            req.selection,
+        ),
         (None, None) => {
             return Err(bad_input(
                 "eval: --out DIR is needed without a target (the outputs of a run's or an \
@@ -118,7 +129,12 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
         .map_or(protocol::DEFAULT_BAND_EDGES, |(c, _)| c.eval.band_edges);
     let pilots = Pilots::of(&env, &protocol, band_edges);
     tracing::info!(
-        "validation protocol, {label} and the pilot alone: {} missions x {} betas x {} pilots on {} envs ({} pilots, lights {})",
+        "{} protocol, {label} and the pilot alone: {} missions x {} betas x {} pilots on {} envs ({} pilots, lights {})",
+        if req.selection {
+            "the selection pilots' (seeds from eval.seeds)"
+        } else {
+            "validation"
+        },
         envsim::EpisodeSpec::validation_count(),
         protocol.betas.len(),
         protocol.pilot_seeds,
@@ -158,14 +174,36 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--selection`: the protocol's missions and betas flown by the pilots of the evaluation
+/// during training (the target's `eval.seeds`; the default config's for a reference), refused
+/// where any of them would be one of the validation protocol's pilots.
+fn selection_protocol(protocol: Protocol, resolved: &EvalTarget) -> anyhow::Result<Protocol> {
+    let seeds = resolved
+        .cfg
+        .as_ref()
+        .map_or_else(|| TrainConfig::default().eval.seeds, |(c, _)| c.eval.seeds);
+    let validation = protocol.clone();
+    let selection = protocol.with_seeds(seeds);
+    if selection.shares_pilots_with(&validation) {
+        return Err(bad_input(format!(
+            "--selection: the pilots seeded from eval.seeds = {seeds} include validation pilots \
+             with --pilot-seeds {}; fly fewer pilots",
+            selection.pilot_seeds
+        )));
+    }
+    Ok(selection)
+}
+
 /// A default output directory named for the pilots flown when they are not the protocol's
-/// (`-<feedback>` with --feedback, `-lights-hidden`, `-seeds-<K>`), so that evaluations of one
-/// target with other pilots sit side by side instead of replacing each other.
+/// (`-<feedback>` with --feedback, `-lights-hidden`, `-seeds-<K>`, `-selection`), so that
+/// evaluations of one target with other pilots sit side by side instead of replacing each
+/// other.
 fn with_pilots_suffix(
     out: &Path,
     feedback: Option<ValidationFeedback>,
     lights_hidden: bool,
     pilot_seeds: u32,
+    selection: bool,
 ) -> PathBuf {
     let mut name = out
         .file_name()
@@ -179,6 +217,9 @@ fn with_pilots_suffix(
     }
     if pilot_seeds != 1 {
         name.push_str(&format!("-seeds-{pilot_seeds}"));
+    }
+    if selection {
+        name.push_str("-selection");
     }
     out.with_file_name(name)
 }
@@ -379,7 +420,7 @@ mod tests {
     fn default_directories_are_named_for_pilots_other_than_the_protocols() {
         let out = Path::new("runs/r/eval/240000-policy");
         let name = |f, hidden, seeds| {
-            with_pilots_suffix(out, f, hidden, seeds)
+            with_pilots_suffix(out, f, hidden, seeds, false)
                 .file_name()
                 .unwrap()
                 .to_string_lossy()
@@ -396,9 +437,11 @@ mod tests {
             "240000-policy-mixed-lights-hidden-seeds-5"
         );
         assert_eq!(
-            with_pilots_suffix(out, None, true, 1).parent(),
+            with_pilots_suffix(out, None, true, 1, false).parent(),
             out.parent()
         );
+        let selection = with_pilots_suffix(out, None, false, 3, true);
+        assert!(selection.ends_with("240000-policy-seeds-3-selection"));
     }
 
     #[test]

@@ -7,6 +7,7 @@ use crate::perception::config::validate_env_and_renderer;
 use crate::rl::device::DeviceKind;
 use crate::rl::shared_td3::{LearnerConfig, SharedTd3Config};
 use envsim::EnvConfig;
+use envsim::validation::Protocol;
 use renderer::RendererConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -456,10 +457,12 @@ impl TrainConfig {
                 "must be two betas with 0 < first < second <= 1",
             );
         }
-        if e.seeds == envsim::EpisodeSpec::VALIDATION_SEEDS {
+        let paper = Protocol::paper(Vec::new());
+        if paper.clone().with_seeds(e.seeds).shares_pilots_with(&paper) {
             return err(
                 "eval.seeds",
-                "must differ from the validation protocol's seeds (1000): tune on other episodes",
+                "must keep its pilots apart from the validation protocol's (seeds 1000 to 1005): \
+                 tune on other episodes",
             );
         }
         let c = &self.checkpoint;
@@ -568,6 +571,11 @@ mod tests {
         c.learner.critic_goal_estimate = true;
         assert_eq!(c.validate(), Ok(()));
         assert_eq!(c.learner_config().d_critic, 68);
+        for seeds in [1000, 1003, 995] {
+            let mut c = TrainConfig::default();
+            c.eval.seeds = seeds;
+            assert_eq!(c.validate().unwrap_err().0, "eval.seeds", "{seeds}");
+        }
     }
 
     /// A file and overrides in a fresh directory: the env they resolve to, or the error's
