@@ -261,7 +261,9 @@ pub struct EvalArgs {
     /// Fly the protocol's missions with the pilots of the evaluation during training (seeded
     /// from the target's `eval.seeds`, the default config's for a reference) instead of the
     /// validation protocol's: the figures to choose a recipe or a checkpoint on, so that the
-    /// validation figures never steer training.
+    /// validation figures never steer training. Each mission's pilot flies all its betas, so
+    /// compare on many of them: `--pilot-seeds 10 --beta-step 0.1` flies 60 landing pilots in
+    /// about the time of the protocol's six.
     #[arg(long)]
     pub selection: bool,
     /// A second assistant flown on the same pilots and seeds: a run directory, an exported
