@@ -69,7 +69,7 @@ impl EpisodeSpec {
     /// traits (evaluation during training keeps its seeds apart from the final validation's).
     pub fn validation_seeded(cfg: &EnvConfig, mission: usize, beta: f32, seeds: u64) -> Self {
         let missions = validation_missions();
-        let seed = seeds + mission as u64;
+        let seed = Self::validation_seed(seeds, mission);
         let pilot_det_seed = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let pilot = PilotParams::with_traits(
             &cfg.pilot,
@@ -93,6 +93,12 @@ impl EpisodeSpec {
                 yaw: std::f32::consts::FRAC_PI_2,
             },
         }
+    }
+
+    /// The seed of validation mission `mission` flown from seed base `seeds`: its pilot's
+    /// and its env's streams derive from it, the same at every beta.
+    pub fn validation_seed(seeds: u64, mission: usize) -> u64 {
+        seeds + mission as u64
     }
 
     /// Number of validation missions.

@@ -87,10 +87,10 @@ impl Protocol {
     /// The episode seeds the protocol's pilots fly (one per mission and pilot seed; every
     /// beta flies the same ones).
     pub fn episode_seeds(&self) -> impl Iterator<Item = u64> + '_ {
-        let missions = EpisodeSpec::validation_count() as u64;
+        let missions = EpisodeSpec::validation_count();
         (0..self.pilot_seeds.max(1)).flat_map(move |k| {
             let base = self.seed_base(k);
-            (0..missions).map(move |m| base + m)
+            (0..missions).map(move |m| EpisodeSpec::validation_seed(base, m))
         })
     }
 

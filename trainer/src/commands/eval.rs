@@ -23,7 +23,7 @@ use crate::evaluation::{
     seed_threads, write_outputs,
 };
 use crate::protocol;
-use crate::train::config::TrainConfig;
+use crate::train::config::{EvalConfig, TrainConfig};
 use crate::train::run_dir::RunDir;
 use crate::viz::record::{Eyes, RECORDINGS_DIR, Recorder, Selection};
 use envsim::EnvConfig;
@@ -181,7 +181,7 @@ fn selection_protocol(protocol: Protocol, resolved: &EvalTarget) -> anyhow::Resu
     let seeds = resolved
         .cfg
         .as_ref()
-        .map_or_else(|| TrainConfig::default().eval.seeds, |(c, _)| c.eval.seeds);
+        .map_or_else(|| EvalConfig::default().seeds, |(c, _)| c.eval.seeds);
     let validation = protocol.clone();
     let selection = protocol.with_seeds(seeds);
     if selection.shares_pilots_with(&validation) {

@@ -459,10 +459,15 @@ impl TrainConfig {
         }
         let paper = Protocol::paper(Vec::new());
         if paper.clone().with_seeds(e.seeds).shares_pilots_with(&paper) {
+            let seeds: Vec<u64> = paper.episode_seeds().collect();
             return err(
                 "eval.seeds",
-                "must keep its pilots apart from the validation protocol's (seeds 1000 to 1005): \
-                 tune on other episodes",
+                &format!(
+                    "must keep its pilots apart from the validation protocol's (seeds {} to {}): \
+                     tune on other episodes",
+                    seeds[0],
+                    seeds[seeds.len() - 1]
+                ),
             );
         }
         let c = &self.checkpoint;
