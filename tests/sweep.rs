@@ -322,7 +322,7 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
     assert_eq!(ordering.len(), 2, "{j}");
     assert_eq!(ordering[0]["pairs"], 4, "{j}");
     let csv = std::fs::read_to_string(j["results_csv"].as_str().unwrap()).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 2 * 15, "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 2 * 20, "{csv}");
     assert!(csv.contains("\nshared-td3,landing_success,"), "{csv}");
     let plots = j["plots"].as_array().unwrap();
     assert_eq!(
@@ -334,6 +334,96 @@ fn an_interrupted_sweep_skips_finished_runs_resumes_the_killed_one_and_ends_as_t
         let img = renderer::image_io::read_png(Path::new(p.as_str().unwrap())).unwrap();
         assert_eq!(img.width, 1000);
     }
+    // Without lights' evaluations, the lights' rows have no values.
+    let metric = |j: &Value, m: &str| -> Value {
+        let rows = j["variants"][0]["rows"].as_array().unwrap();
+        rows.iter().find(|r| r["metric"] == m).unwrap().clone()
+    };
+    const LIGHTS_ROWS: [&str; 4] = [
+        "needs_green_landing_success",
+        "needs_green_inspection_success",
+        "needs_green_landing_of_may_react",
+        "lights_inspection_time_saved",
+    ];
+    for m in LIGHTS_ROWS {
+        assert_eq!(metric(&j, m)["n"], 0, "{m}: {j}");
+    }
+
+    // The lights' evaluations asked for later: every finished run is evaluated again, by
+    // pilots who need green and with the lights hidden, its final evaluation left as it was.
+    let fin = |run: &str| std::fs::read(whole.join(run).join("eval/final/summary.json")).unwrap();
+    let finals: Vec<Vec<u8>> = RUNS.iter().map(|r| fin(r)).collect();
+    let lit = write(
+        &scratch("sweep-lights-file"),
+        "smoke.toml",
+        &smoke_sweep().replace(
+            "beta_step = 0.25",
+            "beta_step = 0.25\nalso = [\"needs-green\", \"lights-hidden\"]",
+        ),
+    );
+    let out = sweep(&lit, &whole, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    for (run, before) in RUNS.iter().zip(&finals) {
+        let r = row(&j, run);
+        assert_eq!(
+            (r["action"].as_str(), r["status"].as_str()),
+            (Some("evaluate"), Some("finished")),
+            "{r}"
+        );
+        assert_eq!(
+            &fin(run),
+            before,
+            "{run}: its final evaluation was flown again"
+        );
+        for (dir, feedback, lights) in [
+            ("final-needs-green", "needs-green", "shown"),
+            ("final-lights-hidden", "may-react", "hidden"),
+        ] {
+            let path = whole.join(run).join("eval").join(dir).join("summary.json");
+            let e: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+            assert_eq!(e["pilots"]["feedback"], feedback, "{}", path.display());
+            assert_eq!(e["pilots"]["lights"], lights, "{}", path.display());
+            assert_eq!(e["beta_values"].as_array().unwrap().len(), 5);
+        }
+    }
+    let log = std::fs::read_to_string(whole.join(RUNS[0]).join("run.log")).unwrap();
+    assert!(log.contains("final evaluation, lights-hidden"), "{log}");
+    let out = sweep(&lit, &whole, &[]);
+    let again = last_json(&out);
+    assert!(
+        RUNS.iter().all(|r| row(&again, r)["action"] == "skip"),
+        "{again}"
+    );
+    // Compared now, the lights' rows hold every seed.
+    let out = trainer(&["compare", whole.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = last_json(&out);
+    for m in &LIGHTS_ROWS[..2] {
+        assert_eq!(metric(&j, m)["n"], 2, "{m}: {j}");
+    }
+    // The needs-green pilots' success as a share of the paper's pilots' is given wherever
+    // that is not zero (the smoke runs may land on none of their tasks).
+    let values = |m: &str| -> Vec<Option<f64>> {
+        let row = metric(&j, m);
+        let v = row["values"].as_array().unwrap();
+        v.iter().map(|v| v["value"].as_f64()).collect()
+    };
+    let landed: Vec<bool> = values("landing_success")
+        .iter()
+        .map(|v| v.unwrap() > 0.0)
+        .collect();
+    let shared: Vec<bool> = values("needs_green_landing_of_may_react")
+        .iter()
+        .map(Option::is_some)
+        .collect();
+    assert_eq!(shared, landed, "{j}");
+    let md = std::fs::read_to_string(j["markdown"].as_str().unwrap()).unwrap();
+    assert!(
+        md.contains("| needs green: landing success, share of may react's |"),
+        "{md}"
+    );
+
     // A longer run in the sweep file extends the finished runs: each is resumed to the new
     // length and evaluated again, and ends as the run trained to that length in one go.
     let longer = write(

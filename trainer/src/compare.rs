@@ -13,8 +13,8 @@
 
 use crate::curves::Curves;
 use crate::error::bad_input;
-use crate::evaluation::{EvalSummary, SUMMARY_FILE};
-use crate::sweep::{Manifest, checkpoint_step, final_eval_dir};
+use crate::evaluation::{EvalSummary, LightsEval, SUMMARY_FILE};
+use crate::sweep::{Manifest, checkpoint_step, evaluation_dir, final_eval_dir};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::RunDir;
 use crate::train::summary::Ending;
@@ -30,81 +30,151 @@ pub struct Member {
     /// Why it has no final evaluation (`None`: it has one).
     pub unfinished: Option<String>,
     pub eval: Option<EvalSummary>,
+    /// Its lights' evaluations beside the final one.
+    pub lights: LightsFinals,
     pub curves: Curves,
 }
 
-/// The final evaluation figures in the table: name, label, value.
-pub type Metric = (&'static str, &'static str, fn(&EvalSummary) -> Option<f32>);
+impl Member {
+    /// Its value of figure `f` (none without a final evaluation).
+    pub fn value(&self, f: fn(&EvalSummary, &LightsFinals) -> Option<f32>) -> Option<f64> {
+        self.eval
+            .as_ref()
+            .and_then(|e| f(e, &self.lights))
+            .map(f64::from)
+    }
+}
 
-pub const METRICS: [Metric; 15] = [
-    ("landing_success", "landing success", |e| {
+/// The final evaluation figures in the table: name, label, value.
+pub type Metric = (
+    &'static str,
+    &'static str,
+    fn(&EvalSummary, &LightsFinals) -> Option<f32>,
+);
+
+pub const METRICS: [Metric; 20] = [
+    ("landing_success", "landing success", |e, _| {
         Some(e.landing_success)
     }),
-    ("inspection_success", "inspection success", |e| {
+    ("inspection_success", "inspection success", |e, _| {
         Some(e.inspection_success)
     }),
-    ("capture_request_ratio", "captures per request", |e| {
+    ("capture_request_ratio", "captures per request", |e, _| {
         e.capture_request_ratio
     }),
     (
         "request_to_capture_steps",
         "steps from request to capture",
-        |e| e.request_to_capture_steps,
+        |e, _| e.request_to_capture_steps,
     ),
     (
         "landing_position_error_m",
         "landing position error, m",
-        |e| e.assisted.landing.position_error_m,
+        |e, _| e.assisted.landing.position_error_m,
     ),
     (
         "inspection_position_error_m",
         "inspection position error, m",
-        |e| e.assisted.inspection.position_error_m,
+        |e, _| e.assisted.inspection.position_error_m,
     ),
     (
         "inspection_time_per_initial_distance_s_per_m",
         "inspection time per initial distance, s/m",
-        |e| e.assisted.inspection.time_per_initial_distance_s_per_m,
+        |e, _| e.assisted.inspection.time_per_initial_distance_s_per_m,
     ),
-    ("landing_green_precision", "green precision, landing", |e| {
-        e.assisted.landing.lights.green_precision
-    }),
+    (
+        "landing_green_precision",
+        "green precision, landing",
+        |e, _| e.assisted.landing.lights.green_precision,
+    ),
     (
         "inspection_green_precision",
         "green precision, inspection",
-        |e| e.assisted.inspection.lights.green_precision,
+        |e, _| e.assisted.inspection.lights.green_precision,
     ),
     (
         "unassisted_landing_success",
         "the pilot alone: landing success",
-        |e| Some(e.unassisted_landing_success),
+        |e, _| Some(e.unassisted_landing_success),
     ),
     (
         "unassisted_inspection_success",
         "the pilot alone: inspection success",
-        |e| Some(e.unassisted_inspection_success),
+        |e, _| Some(e.unassisted_inspection_success),
     ),
     (
         "novice_landing_success",
         "novice band: landing success",
-        |e| novice(e).map(|b| b.assisted.landing.success),
+        |e, _| novice(e).map(|b| b.assisted.landing.success),
     ),
     (
         "novice_inspection_success",
         "novice band: inspection success",
-        |e| novice(e).map(|b| b.assisted.inspection.success),
+        |e, _| novice(e).map(|b| b.assisted.inspection.success),
     ),
     (
         "novice_unassisted_landing_success",
         "novice band, the pilot alone: landing success",
-        |e| novice(e).map(|b| b.unassisted.landing.success),
+        |e, _| novice(e).map(|b| b.unassisted.landing.success),
     ),
     (
         "novice_unassisted_inspection_success",
         "novice band, the pilot alone: inspection success",
-        |e| novice(e).map(|b| b.unassisted.inspection.success),
+        |e, _| novice(e).map(|b| b.unassisted.inspection.success),
+    ),
+    (
+        "needs_green_landing_success",
+        "needs green: landing success",
+        |_, l| Some(l.needs_green.as_ref()?.landing_success),
+    ),
+    (
+        "needs_green_inspection_success",
+        "needs green: inspection success",
+        |_, l| Some(l.needs_green.as_ref()?.inspection_success),
+    ),
+    (
+        "needs_green_landing_of_may_react",
+        "needs green: landing success, share of may react's",
+        |e, l| share(l.needs_green.as_ref()?.landing_success, e.landing_success),
+    ),
+    (
+        "needs_green_inspection_of_may_react",
+        "needs green: inspection success, share of may react's",
+        |e, l| {
+            share(
+                l.needs_green.as_ref()?.inspection_success,
+                e.inspection_success,
+            )
+        },
+    ),
+    (
+        "lights_inspection_time_saved",
+        "lights shown against hidden: inspection time per initial distance saved",
+        |e, l| {
+            let hidden = l
+                .lights_hidden
+                .as_ref()?
+                .assisted
+                .inspection
+                .time_per_initial_distance_s_per_m?;
+            let shown = e.assisted.inspection.time_per_initial_distance_s_per_m?;
+            (hidden > 0.0).then(|| 1.0 - shown / hidden)
+        },
     ),
 ];
+
+/// `part` as a share of `whole` (none for a zero whole).
+fn share(part: f32, whole: f32) -> Option<f32> {
+    (whole > 0.0).then(|| part / whole)
+}
+
+/// A run's lights' evaluations of its final checkpoint beside the final one, where flown
+/// ([`LightsEval`]): by pilots who need green, and with the lights hidden.
+#[derive(Clone, Debug, Default)]
+pub struct LightsFinals {
+    pub needs_green: Option<EvalSummary>,
+    pub lights_hidden: Option<EvalSummary>,
+}
 
 /// The first skill band's figures (the novices: beta below 1/3 by default).
 fn novice(e: &EvalSummary) -> Option<&crate::protocol::BandFigures> {
@@ -274,15 +344,38 @@ fn final_evaluation(run: &RunDir, step: Option<u64>) -> Option<EvalSummary> {
     let of_step = |e: &EvalSummary| {
         e.assistant == "policy" && e.checkpoint == step && e.pilots.seeds == validation
     };
-    let fin = EvalSummary::read(&final_eval_dir(run).join(SUMMARY_FILE)).ok();
-    if let Some(e) = fin.filter(of_step) {
-        return Some(e);
+    candidates(run, &final_eval_dir(run), of_step)
+        .into_iter()
+        .max_by_key(|e| (e.pilots.are_the_papers(), e.betas))
+}
+
+/// The evaluation in `dir` of `run` if `keep` takes it; else every evaluation of `run` that
+/// `keep` takes, in name order.
+fn candidates(run: &RunDir, dir: &Path, keep: impl Fn(&EvalSummary) -> bool) -> Vec<EvalSummary> {
+    let read = |d: &Path| EvalSummary::read(&d.join(SUMMARY_FILE)).ok();
+    if let Some(e) = read(dir).filter(&keep) {
+        return vec![e];
     }
     run.eval_dirs()
         .iter()
-        .filter_map(|d| EvalSummary::read(&d.join(SUMMARY_FILE)).ok())
-        .filter(of_step)
-        .max_by_key(|e| (e.pilots.are_the_papers(), e.betas))
+        .filter_map(|d| read(d))
+        .filter(keep)
+        .collect()
+}
+
+/// The lights' evaluation `which` of `run` beside its final evaluation `fin`: the sweep's
+/// `eval/final-<name>/`, else a `trainer eval` of the same checkpoint on the same betas by the
+/// same pilots with only the feedback type or the lights changed ([`LightsEval::flown_by`]).
+fn lights_evaluation(run: &RunDir, fin: &EvalSummary, which: LightsEval) -> Option<EvalSummary> {
+    let beside = |e: &EvalSummary| {
+        e.assistant == fin.assistant
+            && e.checkpoint == fin.checkpoint
+            && e.beta_values == fin.beta_values
+            && which.flown_by(&e.pilots, &fin.pilots)
+    };
+    candidates(run, &evaluation_dir(run, Some(which)), beside)
+        .into_iter()
+        .next()
 }
 
 /// A run that the paths name, before it is read.
@@ -343,12 +436,20 @@ fn member(found: Found, group: String, warnings: &mut Vec<String>) -> Member {
             }
         },
     };
+    let lights = match &eval {
+        Some(e) => LightsFinals {
+            needs_green: lights_evaluation(&run, e, LightsEval::NeedsGreen),
+            lights_hidden: lights_evaluation(&run, e, LightsEval::LightsHidden),
+        },
+        None => LightsFinals::default(),
+    };
     Member {
         variant: group,
         seed: found.seed,
         dir,
         unfinished,
         eval,
+        lights,
         curves,
     }
 }
@@ -503,7 +604,7 @@ pub fn results(members: &[Member]) -> Vec<VariantResults> {
                         .iter()
                         .map(|m| SeedValue {
                             seed: m.seed,
-                            value: m.eval.as_ref().and_then(f).map(f64::from),
+                            value: m.value(f),
                             finished: m.unfinished.is_none(),
                         })
                         .collect();
@@ -567,6 +668,7 @@ pub(crate) mod tests {
             dir: PathBuf::from(format!("s/{variant}/seed-{seed}")),
             unfinished: landing.is_none().then(|| "training unfinished".into()),
             eval,
+            lights: LightsFinals::default(),
             curves: Curves::default(),
         }
     }
@@ -623,6 +725,63 @@ pub(crate) mod tests {
             "another checkpoint's"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_lights_evaluations_are_those_beside_the_final_one() {
+        let dir =
+            std::env::temp_dir().join(format!("wingman-compare-lights-{}", std::process::id()));
+        let run = RunDir::new(&dir);
+        let write = |name: &str, landing: f32, feedback: &str, lights: &str, checkpoint: u64| {
+            let mut e = member("v", 0, Some(landing)).eval.unwrap();
+            e.pilots.feedback = feedback.into();
+            e.pilots.lights = lights.into();
+            e.checkpoint = Some(checkpoint);
+            e.assisted.inspection.time_per_initial_distance_s_per_m =
+                Some(if lights == "hidden" { 5.0 } else { 4.0 });
+            let d = dir.join("eval").join(name);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(SUMMARY_FILE), serde_json::to_vec(&e).unwrap()).unwrap();
+            e
+        };
+        let fin = write("final", 0.8, "may-react", "shown", 20);
+        // Another checkpoint's, and pilots who differ in more than the lights.
+        write("a-old-needs-green", 0.1, "needs-green", "shown", 10);
+        write("b-ignores-hidden", 0.2, "ignores", "hidden", 20);
+        let find = |l| lights_evaluation(&run, &fin, l).map(|e| e.landing_success);
+        assert_eq!(find(LightsEval::NeedsGreen), None);
+        assert_eq!(find(LightsEval::LightsHidden), None);
+        write("c-needs-green", 0.6, "needs-green", "shown", 20);
+        write("final-lights-hidden", 0.7, "may-react", "hidden", 20);
+        assert_eq!(find(LightsEval::NeedsGreen), Some(0.6));
+        assert_eq!(find(LightsEval::LightsHidden), Some(0.7));
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let mut m = member("v", 0, Some(0.8));
+        let value = |m: &Member, name: &str| {
+            let f = METRICS.iter().find(|x| x.0 == name).unwrap().2;
+            m.value(f)
+        };
+        assert_eq!(value(&m, "needs_green_landing_of_may_react"), None);
+        let mut ng = m.eval.clone().unwrap();
+        ng.landing_success = 0.6;
+        let mut hidden = m.eval.clone().unwrap();
+        hidden.assisted.inspection.time_per_initial_distance_s_per_m = Some(5.0);
+        m.eval
+            .as_mut()
+            .unwrap()
+            .assisted
+            .inspection
+            .time_per_initial_distance_s_per_m = Some(4.0);
+        m.lights = LightsFinals {
+            needs_green: Some(ng),
+            lights_hidden: Some(hidden),
+        };
+        let close = |x: Option<f64>, want: f64| (x.unwrap() - want).abs() < 1e-6;
+        assert!(close(value(&m, "needs_green_landing_success"), 0.6));
+        assert!(close(value(&m, "needs_green_landing_of_may_react"), 0.75));
+        assert!(close(value(&m, "needs_green_inspection_of_may_react"), 1.0));
+        assert!(close(value(&m, "lights_inspection_time_saved"), 0.2));
     }
 
     fn found(place: &str, variant: &str, seed: u64, dir: &str) -> Found {

@@ -371,6 +371,55 @@ impl Default for Pilots {
     }
 }
 
+/// One of the two evaluations beside the paper's pilots that the lights' figures need: the
+/// same protocol flown by pilots who need green to progress (`trainer eval --feedback
+/// needs-green`), whose success beside the paper's pilots' says whether the assistant shows
+/// green where it is needed, and by pilots who never see the lights (`--lights hidden`), whose
+/// inspection time beside the paper's pilots' says what showing the lights saves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LightsEval {
+    NeedsGreen,
+    LightsHidden,
+}
+
+impl LightsEval {
+    pub const ALL: [Self; 2] = [Self::NeedsGreen, Self::LightsHidden];
+
+    /// Its name in sweep files, and the suffix of its evaluation directory.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NeedsGreen => "needs-green",
+            Self::LightsHidden => "lights-hidden",
+        }
+    }
+
+    /// The validation pilots of `env` changed to this evaluation's: needs green (lights
+    /// shown), or the config's feedback type with the lights hidden.
+    pub fn apply(self, env: &mut EnvConfig) {
+        match self {
+            Self::NeedsGreen => {
+                env.pilot.validation_feedback = envsim::pilot::ValidationFeedback::NeedsGreen;
+                env.pilot.sees_lights = true;
+            }
+            Self::LightsHidden => env.pilot.sees_lights = false,
+        }
+    }
+
+    /// Whether pilots `p` are this evaluation's beside the paper's pilots `paper` (the same
+    /// seeds and count; the feedback type and the lights as [`Self::apply`] sets them).
+    pub fn flown_by(self, p: &Pilots, paper: &Pilots) -> bool {
+        let (feedback, lights) = match self {
+            Self::NeedsGreen => ("needs-green", "shown"),
+            Self::LightsHidden => (paper.feedback.as_str(), "hidden"),
+        };
+        p.feedback == feedback
+            && p.lights == lights
+            && p.pilot_seeds == paper.pilot_seeds
+            && p.seeds == paper.seeds
+    }
+}
+
 /// A second assistant flown on the same pilots and seeds (`trainer eval A --against B`) and
 /// the paired comparison of the first against it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -32,11 +32,19 @@ fn label(metric: &str) -> &'static str {
     METRICS.iter().find(|m| m.0 == metric).map_or("?", |m| m.1)
 }
 
-/// A figure as the table shows it: success rates in percent, other figures as they are.
+/// Whether figure `metric` is a share (a success rate, a share of another figure, a time
+/// saved), shown in percent.
+fn is_share(metric: &str) -> bool {
+    ["_success", "_of_may_react", "_saved"]
+        .iter()
+        .any(|end| metric.ends_with(end))
+}
+
+/// A figure as the table shows it: shares in percent, other figures as they are.
 fn shown(metric: &str, x: Option<f64>) -> String {
     match x {
         None => "-".into(),
-        Some(v) if metric.ends_with("_success") => format!("{:.1} %", 100.0 * v),
+        Some(v) if is_share(metric) => format!("{:.1} %", 100.0 * v),
         Some(v) => format!("{v:.3}"),
     }
 }
@@ -99,7 +107,10 @@ pub fn markdown(members: &[Member], results: &[VariantResults]) -> String {
         t,
         "Each run's policy flew {what}, beside the simulated pilot; \"the pilot alone\" flew the \
          same episodes unassisted. A run's value is its figure averaged over betas, success rates \
-         in percent. mean and sd are over seeds: sd is the sample standard deviation (n - 1) of \
+         and shares in percent. The needs-green rows are of the same protocol flown by pilots who \
+         need green to progress, the time saved of it flown with the lights hidden (a sweep's \
+         `[eval] also`, or `trainer eval RUN --feedback needs-green` and `--lights hidden`). mean \
+         and sd are over seeds: sd is the sample standard deviation (n - 1) of \
          the seeds' values, n the seeds with a value; \"unfinished\" marks a run without a final \
          evaluation, \"-\" a figure undefined for that run.\n"
     );
@@ -226,11 +237,7 @@ pub fn per_seed_csv(members: &[Member]) -> String {
             "finished"
         };
         for (metric, _, f) in METRICS {
-            let value = m
-                .eval
-                .as_ref()
-                .and_then(f)
-                .map_or(String::new(), |v| format!("{v:.6}"));
+            let value = m.value(f).map_or(String::new(), |v| format!("{v:.6}"));
             let _ = writeln!(
                 t,
                 "{},{},{},{status},{metric},{value}",

@@ -6,8 +6,9 @@
 //! A run's process takes the run directory's lock (waiting for a process that is still
 //! stopping), then: a finished run is skipped, a trained one evaluated, a run directory
 //! resumed, anything else trained, and a run trained to its end gets its final evaluation in
-//! `eval/final/`. A failed run does not stop the others; the summary lists each run's status
-//! and the command exits 1 unless every run finished.
+//! `eval/final/` (and the lights' evaluations of `[eval] also` beside it). A failed run does
+//! not stop the others; the summary lists each run's status and the command exits 1 unless
+//! every run finished.
 //!
 //! Signals: SIGINT or SIGTERM to the sweep stops launching runs and is passed on to each
 //! running run once (a second one again: it then exits at once). The runs' processes are in
@@ -16,7 +17,7 @@
 
 use crate::assistant::evaluate_checkpoint;
 use crate::evaluation::{EvalSummary, EvaluationStopped, SUMMARY_FILE};
-use crate::sweep::{PlannedRun, RunState, Sweep, checkpoint_step, final_eval_dir};
+use crate::sweep::{PlannedRun, RunState, Sweep, checkpoint_step, evaluation_dir, final_eval_dir};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::{Invocation, RunLock};
 use crate::train::summary::Ending;
@@ -564,7 +565,8 @@ impl Drop for EvaluationSignals {
     }
 }
 
-/// The final evaluation of a run trained to its end, on its last checkpoint.
+/// The final evaluation of a run trained to its end, on its last checkpoint, and the lights'
+/// evaluations the sweep file asks for beside it: those its directory lacks.
 fn final_evaluation(sweep: &Sweep, run: &PlannedRun, stop: &AtomicBool) -> anyhow::Result<()> {
     let summary = run.dir.read_summary().ok_or_else(|| {
         anyhow::anyhow!(
@@ -573,24 +575,34 @@ fn final_evaluation(sweep: &Sweep, run: &PlannedRun, stop: &AtomicBool) -> anyho
         )
     })?;
     let step = checkpoint_step(&summary.checkpoint);
-    let cfg: TrainConfig = TrainConfig::load(Some(&run.dir.config()), &[])?;
-    let out = final_eval_dir(&run.dir);
-    // A summary of another evaluation must never stand beside this one's files.
-    let _ = std::fs::remove_file(out.join(SUMMARY_FILE));
+    let trained: TrainConfig = TrainConfig::load(Some(&run.dir.config()), &[])?;
     let protocol = envsim::validation::Protocol::paper(sweep.betas.clone());
-    let e = evaluate_checkpoint(&run.dir, &cfg, step, &protocol, &out, stop)?;
-    eprintln!(
-        "{}: final evaluation ({} betas, {} episodes, {:.1} s): landing {:.1} %, inspection {:.1} % (the pilot alone: {:.1} %, {:.1} %); in {}",
-        run.name,
-        e.betas,
-        e.episodes,
-        e.seconds,
-        100.0 * e.landing_success,
-        100.0 * e.inspection_success,
-        100.0 * e.unassisted_landing_success,
-        100.0 * e.unassisted_inspection_success,
-        out.display()
-    );
+    for which in sweep.missing_evaluations(run, step) {
+        let mut cfg = trained.clone();
+        if let Some(l) = which {
+            l.apply(&mut cfg.env);
+        }
+        let out = evaluation_dir(&run.dir, which);
+        // A summary of another evaluation must never stand beside this one's files.
+        let _ = std::fs::remove_file(out.join(SUMMARY_FILE));
+        let e = evaluate_checkpoint(&run.dir, &cfg, step, &protocol, &out, stop)?;
+        eprintln!(
+            "{}: {} ({} betas, {} episodes, {:.1} s): landing {:.1} %, inspection {:.1} % (the pilot alone: {:.1} %, {:.1} %); in {}",
+            run.name,
+            which.map_or("final evaluation".to_string(), |l| format!(
+                "final evaluation, {}",
+                l.name()
+            )),
+            e.betas,
+            e.episodes,
+            e.seconds,
+            100.0 * e.landing_success,
+            100.0 * e.inspection_success,
+            100.0 * e.unassisted_landing_success,
+            100.0 * e.unassisted_inspection_success,
+            out.display()
+        );
+    }
     Ok(())
 }
 

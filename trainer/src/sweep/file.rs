@@ -4,6 +4,7 @@
 //! errors name the file and the field.
 
 use crate::error::bad_input;
+use crate::evaluation::LightsEval;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -57,6 +58,10 @@ pub struct FinalEval {
     pub beta_step: Option<f32>,
     /// Or the betas themselves.
     pub betas: Option<Vec<f32>>,
+    /// The evaluations flown beside it on the same betas for the lights' figures
+    /// (`"needs-green"`, `"lights-hidden"`), each in `eval/final-<name>/`.
+    #[serde(default)]
+    pub also: Vec<LightsEval>,
 }
 
 impl FinalEval {
@@ -248,6 +253,11 @@ impl SweepFile {
             return err("threads".into(), "must be at least 1");
         }
         self.eval.betas()?;
+        for (i, a) in self.eval.also.iter().enumerate() {
+            if self.eval.also[..i].contains(a) {
+                return err("eval.also".into(), "each evaluation once");
+            }
+        }
         let s = &self.slurm;
         if s.cpus_per_task == Some(0) {
             return err("slurm.cpus_per_task".into(), "must be at least 1");
@@ -356,7 +366,16 @@ betas = [0.5]
         assert_eq!(f.variants[1].name, "standard-td3");
         assert_eq!(f.threads, 2);
         assert_eq!(f.eval.betas().unwrap(), [0.5]);
+        assert!(f.eval.also.is_empty());
         assert_eq!(f.slurm.max_requeues, 20);
+        let also = GOOD.replace(
+            "betas = [0.5]",
+            "betas = [0.5]\nalso = [\"lights-hidden\", \"needs-green\"]",
+        );
+        assert_eq!(
+            parse(&also).unwrap().eval.also,
+            [LightsEval::LightsHidden, LightsEval::NeedsGreen]
+        );
         let paper = FinalEval::default().betas().unwrap();
         assert_eq!(paper.len(), 101);
     }
@@ -423,7 +442,17 @@ betas = [0.5]
 
     #[test]
     fn bad_sweep_files_name_the_field() {
-        let cases: [(&str, &str, &str); 10] = [
+        let cases: [(&str, &str, &str); 12] = [
+            (
+                "betas = [0.5]",
+                "betas = [0.5]\nalso = [\"needs-green\", \"needs-green\"]",
+                "eval.also",
+            ),
+            (
+                "betas = [0.5]",
+                "betas = [0.5]\nalso = [\"lights-off\"]",
+                "eval.also",
+            ),
             ("seeds = [1, 2]", "seeds = [1, 1]", "seeds"),
             ("seeds = [1, 2]", "seeds = []", "seeds"),
             (

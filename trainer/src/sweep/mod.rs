@@ -15,14 +15,16 @@
 //!
 //! A run's state ([`RunState`]) comes from its directory: `summary.json` with status
 //! `finished` and a final evaluation (`eval/final/summary.json`) of that checkpoint on the
-//! sweep's betas: finished; finished but not evaluated (or on other betas): evaluate; a run
-//! directory: resume; else train. [`slurm`] writes the job array script.
+//! sweep's betas, with the lights' evaluations the sweep file asks for beside it
+//! (`eval/final-needs-green/`, `eval/final-lights-hidden/`): finished; finished but not
+//! evaluated (or on other betas): evaluate; a run directory: resume; else train. [`slurm`]
+//! writes the job array script.
 
 pub mod file;
 pub mod slurm;
 
 use crate::error::bad_input;
-use crate::evaluation::EvalSummary;
+use crate::evaluation::{EvalSummary, LightsEval, Pilots};
 use crate::train::config::TrainConfig;
 use crate::train::run_dir::{RESUMABLE, RunDir};
 use crate::train::summary::Ending;
@@ -73,6 +75,9 @@ pub struct Manifest {
     pub threads: usize,
     /// The final evaluation's betas.
     pub eval_betas: Vec<f32>,
+    /// The lights' evaluations flown beside it.
+    #[serde(default)]
+    pub eval_also: Vec<LightsEval>,
     pub runs: Vec<ManifestRun>,
 }
 
@@ -111,7 +116,8 @@ impl Manifest {
 pub enum RunState {
     /// Trained to its end and evaluated: skipped.
     Finished,
-    /// Trained to its end; the final evaluation is missing (or on other betas).
+    /// Trained to its end; the final evaluation or a lights' one is missing (or on other
+    /// betas).
     Evaluate,
     /// Has a run directory: resumed from its newest checkpoint.
     Resume,
@@ -276,6 +282,7 @@ impl Sweep {
             base: self.spec.base.clone(),
             threads: self.spec.threads,
             eval_betas: self.betas.clone(),
+            eval_also: self.spec.eval.also.clone(),
             runs: self
                 .runs
                 .iter()
@@ -472,29 +479,54 @@ impl Sweep {
         match run.dir.read_summary() {
             Some(s) if s.status == Ending::Finished => {
                 let step = checkpoint_step(&s.checkpoint);
-                let eval = EvalSummary::read(
-                    &final_eval_dir(&run.dir).join(crate::evaluation::SUMMARY_FILE),
-                );
-                match eval {
-                    Ok(e)
-                        if step.is_some()
-                            && e.checkpoint == step
-                            && e.beta_values == self.betas =>
-                    {
-                        RunState::Finished
-                    }
-                    _ => RunState::Evaluate,
+                if step.is_some() && self.missing_evaluations(run, step).is_empty() {
+                    RunState::Finished
+                } else {
+                    RunState::Evaluate
                 }
             }
             _ if run.dir.holds_run() => RunState::Resume,
             _ => RunState::Train,
         }
     }
+
+    /// The evaluations of `run`'s checkpoint `step` that its directory lacks (or holds for
+    /// another checkpoint, other betas or other pilots), in the order they are flown: the final
+    /// one (`None`), then the lights' ones the sweep file asks for.
+    pub fn missing_evaluations(
+        &self,
+        run: &PlannedRun,
+        step: Option<u64>,
+    ) -> Vec<Option<LightsEval>> {
+        let protocol = envsim::validation::Protocol::paper(self.betas.clone());
+        let paper = Pilots::of(&run.cfg.env, &protocol, run.cfg.eval.band_edges);
+        let done = |which: Option<LightsEval>| {
+            let dir = evaluation_dir(&run.dir, which);
+            EvalSummary::read(&dir.join(crate::evaluation::SUMMARY_FILE)).is_ok_and(|e| {
+                e.checkpoint == step
+                    && e.beta_values == self.betas
+                    && which.is_none_or(|l| l.flown_by(&e.pilots, &paper))
+            })
+        };
+        std::iter::once(None)
+            .chain(self.spec.eval.also.iter().copied().map(Some))
+            .filter(|&which| !done(which))
+            .collect()
+    }
 }
 
 /// A run's final evaluation directory, `eval/final/`.
 pub fn final_eval_dir(run: &RunDir) -> PathBuf {
     run.eval_dir(FINAL_EVAL)
+}
+
+/// The directory of a run's final evaluation (`None`: `eval/final/`) or of a lights' one
+/// beside it (`eval/final-needs-green/`, `eval/final-lights-hidden/`).
+pub fn evaluation_dir(run: &RunDir, which: Option<LightsEval>) -> PathBuf {
+    match which {
+        None => final_eval_dir(run),
+        Some(l) => run.eval_dir(&format!("{FINAL_EVAL}-{}", l.name())),
+    }
 }
 
 /// The step of a checkpoint directory `.../checkpoints/<step>`.
