@@ -604,6 +604,7 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
         serde_json::from_slice(&std::fs::read(exported.join("assistant.json")).unwrap()).unwrap();
     let with = &meta["trained_with"];
     assert_eq!(with["config_file"], "configs/smoke.toml", "{meta}");
+    assert!(with["threads"].as_u64().is_some_and(|t| t >= 1), "{meta}");
     let commit = with["commit"].as_str().unwrap_or_default();
     assert!(
         commit.len() >= 40 && commit[..40].chars().all(|c| c.is_ascii_hexdigit()),
@@ -788,10 +789,24 @@ fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
         .find(|l| l.starts_with("lr = "))
         .expect("the learner's lr in config.toml");
     std::fs::write(&cfg_path, cfg.replace(lr, "lr = 1e30")).unwrap();
+    // As if the first segment had run on one thread: the resume on two says so and records it.
+    let inv_path = dir.join("invocation.json");
+    let mut inv: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&inv_path).unwrap()).unwrap();
+    assert_eq!(inv["threads"], 2, "{inv}");
+    inv["threads"] = 1.into();
+    std::fs::write(&inv_path, serde_json::to_vec(&inv).unwrap()).unwrap();
     let out = trainer(&["resume", dir.to_str().unwrap(), "--set", "run.epochs=2"]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(err.contains("training diverged"), "{err}");
+    assert!(
+        err.contains("this run was started with 1 threads and resumes with 2"),
+        "{err}"
+    );
+    let inv: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&inv_path).unwrap()).unwrap();
+    assert_eq!(inv["resume_threads"], serde_json::json!([2]), "{inv}");
     let steps = checkpoint_steps(&dir);
     assert!(!steps.is_empty(), "{err}");
     let newest = dir

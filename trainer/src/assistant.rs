@@ -43,6 +43,12 @@ pub struct TrainedWith {
     pub config_file: Option<PathBuf>,
     pub overrides: Vec<String>,
     pub resume_overrides: Vec<String>,
+    /// Worker threads of its first segment (none where unrecorded), and the other counts later
+    /// segments ran on: a seed trains the same run only on the same counts.
+    #[serde(default)]
+    pub threads: Option<usize>,
+    #[serde(default)]
+    pub resume_threads: Vec<usize>,
     pub commit: Option<String>,
 }
 

@@ -369,6 +369,8 @@ pub fn export(
             config_file: i.config_file,
             overrides: i.overrides,
             resume_overrides: i.resume_overrides,
+            threads: (i.threads != 0).then_some(i.threads),
+            resume_threads: i.resume_threads,
             commit: i.commit,
         }),
     };

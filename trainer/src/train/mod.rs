@@ -183,6 +183,7 @@ pub fn resume_locked(
             created_unix_s: 0,
             resume_overrides: Vec::new(),
             threads: 0,
+            resume_threads: Vec::new(),
             commit: None,
         });
         inv.resume_overrides.extend(overrides.iter().cloned());
@@ -193,16 +194,20 @@ pub fn resume_locked(
             overrides.join(" ")
         );
     }
-    if let Some(inv) = run.read_invocation()
+    let threads = rayon::current_num_threads();
+    if let Some(mut inv) = run.read_invocation()
         && inv.threads != 0
-        && inv.threads != rayon::current_num_threads()
+        && inv.threads != threads
     {
         tracing::warn!(
-            "this run was started with {} threads and resumes with {} (pass --threads {}): burn's CPU kernels split work by thread, so it will continue validly but not bit for bit as the uninterrupted run",
+            "this run was started with {} threads and resumes with {threads} (pass --threads {}): burn's CPU kernels split work by thread, so it will continue validly but not bit for bit as the uninterrupted run",
             inv.threads,
-            rayon::current_num_threads(),
             inv.threads
         );
+        if !inv.resume_threads.contains(&threads) {
+            inv.resume_threads.push(threads);
+            run.write_invocation(&inv)?;
+        }
     }
     segment.run_to_end()
 }

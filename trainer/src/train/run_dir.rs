@@ -49,6 +49,9 @@ pub struct Invocation {
     /// resume with another count continues differently (validly, but not bit for bit).
     #[serde(default)]
     pub threads: usize,
+    /// The other thread counts later segments ran on, each once, in the order first met.
+    #[serde(default)]
+    pub resume_threads: Vec<usize>,
     /// The commit of the source tree this trainer was built from, when the run started
     /// ([`source_commit`]; `None` where it is not a git checkout).
     #[serde(default)]
@@ -89,6 +92,7 @@ impl Invocation {
                 .map_or(0, |d| d.as_secs()),
             resume_overrides: Vec::new(),
             threads: rayon::current_num_threads(),
+            resume_threads: Vec::new(),
             commit: source_commit(),
         }
     }
