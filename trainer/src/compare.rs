@@ -37,7 +37,7 @@ pub struct Member {
 
 impl Member {
     /// Its value of figure `f` (none without a final evaluation).
-    pub fn value(&self, f: fn(&EvalSummary, &LightsFinals) -> Option<f32>) -> Option<f64> {
+    pub fn value(&self, f: Figure) -> Option<f64> {
         self.eval
             .as_ref()
             .and_then(|e| f(e, &self.lights))
@@ -45,12 +45,11 @@ impl Member {
     }
 }
 
+/// A figure of a run's final evaluation and the lights' ones beside it.
+pub type Figure = fn(&EvalSummary, &LightsFinals) -> Option<f32>;
+
 /// The final evaluation figures in the table: name, label, value.
-pub type Metric = (
-    &'static str,
-    &'static str,
-    fn(&EvalSummary, &LightsFinals) -> Option<f32>,
-);
+pub type Metric = (&'static str, &'static str, Figure);
 
 pub const METRICS: [Metric; 20] = [
     ("landing_success", "landing success", |e, _| {

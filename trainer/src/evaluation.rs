@@ -384,8 +384,6 @@ pub enum LightsEval {
 }
 
 impl LightsEval {
-    pub const ALL: [Self; 2] = [Self::NeedsGreen, Self::LightsHidden];
-
     /// Its name in sweep files, and the suffix of its evaluation directory.
     pub fn name(self) -> &'static str {
         match self {
