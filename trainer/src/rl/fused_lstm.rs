@@ -704,9 +704,22 @@ fn gemm_strided(
     }
 }
 
-/// Rows per rayon chunk: one chunk per thread.
-fn rows_per_chunk(b: usize) -> usize {
-    b.div_ceil(rayon::current_num_threads().max(1)).max(1)
+/// The length of each of the chunks that `rows` rows are split into over the rayon threads
+/// (the last one may be shorter): about one chunk per thread, but no chunk of a single row
+/// unless `rows` is 1. gemm multiplies a single row by another kernel, a matrix-vector product
+/// that sums in another order, so a lone row would round differently from the same row among
+/// others, and the results would depend on the thread count. A chunk of two or more rows
+/// rounds every row as one call over all of them does, so with this split the results are the
+/// same bit for bit on any number of threads.
+fn per_chunk(rows: usize) -> usize {
+    if rows < 2 {
+        return 1;
+    }
+    let mut per = rows.div_ceil(rayon::current_num_threads().max(1)).max(2);
+    while rows % per == 1 {
+        per += 1;
+    }
+    per
 }
 
 /// The forward pass: per rayon chunk of rows, the input projection of all its lags (one gemm),
@@ -715,7 +728,7 @@ fn rows_per_chunk(b: usize) -> usize {
 fn forward(x: Inputs, save: bool) -> (Vec<f32>, Forward) {
     let (b, n, d_in, h) = (x.b, x.n, x.d_in, x.h);
     let g = 4 * h;
-    let rc = rows_per_chunk(b);
+    let rc = per_chunk(b);
     // Every element of these is written before it is read (the initial state's slots are zeroed
     // below), so they come from the scratch store with whatever an earlier call left in them.
     let mut act = scratch::take(b * n * g);
@@ -817,7 +830,7 @@ fn forward(x: Inputs, save: bool) -> (Vec<f32>, Forward) {
 fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let (b, n, h) = (s.inputs.b, s.inputs.n, s.inputs.h);
     let g = 4 * h;
-    let rc = rows_per_chunk(b);
+    let rc = per_chunk(b);
     // W_hh^T as a row-major [4H, H] copy: the per-lag gemm reads its right-hand side row by
     // row, which runs at about twice the speed of reading W_hh column by column.
     let w = &s.inputs.w_hh;
@@ -875,11 +888,12 @@ fn backward(s: &Forward, dh_last: &[f32]) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// `x^T dz` for `x: [rows, d]` and `dz: [rows, g]` (both row-major) -> `[d, g]`: one gemm per
-/// thread over its share of the output rows (gemm's own threading barely scales at these sizes).
+/// thread over its share of the output rows ([`per_chunk`]; gemm's own threading barely scales
+/// at these sizes).
 fn weight_grad(x: &[f32], d: usize, dz: &[f32], g: usize) -> Vec<f32> {
     let rows = dz.len() / g;
     let mut dw = vec![0.0f32; d * g];
-    let per = d.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    let per = per_chunk(d);
     dw.par_chunks_mut(per * g)
         .enumerate()
         .for_each(|(part, dw)| {
@@ -1070,6 +1084,86 @@ mod tests {
             clean == poisoned,
             "a stale scratch value reached the results"
         );
+    }
+
+    /// No chunk of a single row unless there is one row, every row in exactly one chunk, and
+    /// about one chunk per thread.
+    #[test]
+    fn chunks_never_hold_a_lone_row() {
+        for threads in 1..=9 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for rows in 1..=130 {
+                let per = pool.install(|| per_chunk(rows));
+                let last = rows - (rows - 1) / per * per;
+                assert!(
+                    per >= 1 && per <= rows,
+                    "{rows} rows, {threads} threads: {per}"
+                );
+                assert!(
+                    rows == 1 || last >= 2,
+                    "{rows} rows, {threads} threads: {per}"
+                );
+                assert!(rows.div_ceil(per) <= threads.max(1), "{rows} rows: {per}");
+            }
+        }
+    }
+
+    /// The acting path (untracked, batches of 1 to 24 windows as envs finish) and an update's
+    /// gradients are the same bit for bit on 1 to 8 threads, at the sizes where gemm's kernel for
+    /// a single row sums in another order than its kernel for several (a 128-unit LSTM over 36
+    /// inputs).
+    #[test]
+    fn results_do_not_depend_on_threads() {
+        let device = Device::flex().autodiff();
+        let (n, d_in, h) = (10, 36, 128);
+        let pools: Vec<_> = [1, 2, 3, 8]
+            .into_iter()
+            .map(|t| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .unwrap()
+            })
+            .collect();
+        let each = |f: &(dyn Fn() -> Vec<f32> + Sync)| -> Vec<Vec<f32>> {
+            pools.iter().map(|p| p.install(f)).collect()
+        };
+        for b in [1, 2, 3, 5, 7, 13, 24] {
+            let Window {
+                mut enc, s_t, mask, ..
+            } = window(&device, [b, n, d_in, h], 5, b as u64);
+            enc.fused = true;
+            let acted = each(&|| {
+                data(
+                    enc.valid()
+                        .forward(s_t.clone().inner(), mask.clone().inner()),
+                )
+            });
+            assert!(acted.iter().all(|a| *a == acted[0]), "acting, {b} windows");
+        }
+        for b in [3, 5] {
+            let Window {
+                mut enc, s_t, mask, ..
+            } = window(&device, [b, n, d_in, h], 6, 10 + b as u64);
+            enc.fused = true;
+            let grads = each(&|| {
+                let grads = enc
+                    .forward(s_t.clone(), mask.clone())
+                    .powi_scalar(2)
+                    .sum()
+                    .backward();
+                let mut g = data(enc.w_ih.val().grad(&grads).unwrap());
+                g.extend(data(enc.w_hh.val().grad(&grads).unwrap()));
+                g
+            });
+            assert!(
+                grads.iter().all(|g| *g == grads[0]),
+                "gradients, {b} windows"
+            );
+        }
     }
 
     #[test]
