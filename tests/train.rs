@@ -204,6 +204,35 @@ fn kill_9_then_resume_equals_the_uninterrupted_run_bit_for_bit() {
     }
 }
 
+/// A run does not depend on the thread count. Three envs and a 128-unit LSTM are where it
+/// would: the acting batch of three windows, split over two or three threads, would leave a
+/// chunk of a single row, and at that width gemm's kernel for one row sums in another order
+/// than its kernel for several. The same run on 1, 2 and 3 threads trains the same parameters
+/// and replay, and records its thread count.
+#[test]
+#[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
+fn a_run_trains_the_same_on_any_thread_count() {
+    let runs: Vec<serde_json::Value> = [1, 2, 3]
+        .into_iter()
+        .map(|threads| {
+            let dir = scratch(&format!("threads-{threads}"));
+            let args = smoke(&dir, &["env.num_envs=3", "learner.d_hidden=128"]);
+            let out = command_on(threads, &args).output().expect("trainer runs");
+            assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+            let inv: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.join("invocation.json")).unwrap())
+                    .unwrap();
+            assert_eq!(inv["threads"], threads, "{inv}");
+            last_json(&out)
+        })
+        .collect();
+    assert_eq!(runs[0]["status"], "finished");
+    assert!(runs[0]["iterations"].as_u64().unwrap() > 0);
+    for other in &runs[1..] {
+        assert_same_result(&runs[0], other);
+    }
+}
+
 #[test]
 #[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn sigterm_writes_a_checkpoint_and_exits_0() {
@@ -789,7 +818,7 @@ fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
         .find(|l| l.starts_with("lr = "))
         .expect("the learner's lr in config.toml");
     std::fs::write(&cfg_path, cfg.replace(lr, "lr = 1e30")).unwrap();
-    // As if the first segment had run on one thread: the resume on two says so and records it.
+    // As if the first segment had run on one thread: the resume on two records it.
     let inv_path = dir.join("invocation.json");
     let mut inv: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&inv_path).unwrap()).unwrap();
@@ -800,10 +829,6 @@ fn nan_stops_training_and_keeps_the_last_good_checkpoint() {
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(err.contains("training diverged"), "{err}");
-    assert!(
-        err.contains("this run was started with 1 threads and resumes with 2"),
-        "{err}"
-    );
     let inv: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&inv_path).unwrap()).unwrap();
     assert_eq!(inv["resume_threads"], serde_json::json!([2]), "{inv}");

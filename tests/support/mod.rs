@@ -16,12 +16,17 @@ pub fn root() -> PathBuf {
 }
 
 pub fn command<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Command {
+    command_on(2, args)
+}
+
+/// `trainer --threads THREADS ARGS` in the workspace root.
+pub fn command_on<S: AsRef<std::ffi::OsStr>>(threads: usize, args: &[S]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_trainer"));
     c.args(args)
         .current_dir(root())
         .env("RUST_LOG", "info")
         .arg("--threads")
-        .arg("2");
+        .arg(threads.to_string());
     c
 }
 

@@ -435,8 +435,8 @@ fn run_one(sweep: &Sweep, name: &str, parent: Option<u32>, json: bool) -> anyhow
         .num_threads(threads)
         .build_global();
     if rayon::current_num_threads() != threads {
-        tracing::warn!(
-            "the sweep file asks for {threads} threads, this process has {}: the run will not be bit for bit the sweep's",
+        tracing::info!(
+            "the sweep file asks for {threads} threads, this process has {} (the same run, at another speed)",
             rayon::current_num_threads()
         );
     }

@@ -19,8 +19,8 @@ pub struct SweepFile {
     /// `--set` overrides of every run, applied after the base file and before the variant's.
     #[serde(default)]
     pub overrides: Vec<String>,
-    /// Worker threads of each run (its `--threads`): burn's CPU kernels split work by thread,
-    /// so a run equals another bit for bit only on the same count.
+    /// Worker threads of each run (its `--threads`). They set the speed, not the result: a run
+    /// trains the same on any thread count.
     #[serde(default = "default_threads")]
     pub threads: usize,
     /// The sweep directory when `--dir` is not given, relative to the sweep file's directory

@@ -19,8 +19,8 @@
 //!
 //! # Determinism
 //! Everything random is seeded from `run.seed`. A checkpoint holds the whole state between two
-//! steps ([`state`]), so `trainer resume` continues exactly as the uninterrupted run would have
-//! (same thread count: burn's CPU kernels split work by thread). A checkpoint's `<step>` is the
+//! steps ([`state`]), so `trainer resume` continues exactly as the uninterrupted run would have,
+//! on any thread count: no result depends on how work is split over the threads. A checkpoint's `<step>` is the
 //! run's progress: transitions collected plus learner iterations, so it grows with every
 //! checkpoint.
 //!
@@ -194,20 +194,15 @@ pub fn resume_locked(
             overrides.join(" ")
         );
     }
+    // Recorded, not warned about: the run continues bit for bit on any thread count.
     let threads = rayon::current_num_threads();
     if let Some(mut inv) = run.read_invocation()
         && inv.threads != 0
         && inv.threads != threads
+        && !inv.resume_threads.contains(&threads)
     {
-        tracing::warn!(
-            "this run was started with {} threads and resumes with {threads} (pass --threads {}): burn's CPU kernels split work by thread, so it will continue validly but not bit for bit as the uninterrupted run",
-            inv.threads,
-            inv.threads
-        );
-        if !inv.resume_threads.contains(&threads) {
-            inv.resume_threads.push(threads);
-            run.write_invocation(&inv)?;
-        }
+        inv.resume_threads.push(threads);
+        run.write_invocation(&inv)?;
     }
     segment.run_to_end()
 }

@@ -45,8 +45,8 @@ pub struct Invocation {
     /// `--set` overrides of later `trainer resume` calls, in order.
     #[serde(default)]
     pub resume_overrides: Vec<String>,
-    /// Worker threads of the first segment: burn's CPU kernels split work by thread, so a
-    /// resume with another count continues differently (validly, but not bit for bit).
+    /// Worker threads of the first segment. They set the speed, not the result: a resume on
+    /// another count continues bit for bit.
     #[serde(default)]
     pub threads: usize,
     /// The other thread counts later segments ran on, each once, in the order first met.

@@ -3,8 +3,7 @@
 //! replay with its sampling RNG, the collector's epoch (observations, windows, OU state and
 //! RNG, staged transitions, epoch stats) with the vector env's snapshot, and the schedule's
 //! counters. Nothing random lives outside it, so a run restored from a checkpoint continues
-//! exactly as the uninterrupted run would have (same thread count: burn's CPU kernels split
-//! work by thread).
+//! exactly as the uninterrupted run would have, on any thread count.
 
 use super::collector::Collector;
 use super::config::TrainConfig;
