@@ -44,7 +44,7 @@ pub struct TrainedWith {
     pub overrides: Vec<String>,
     pub resume_overrides: Vec<String>,
     /// Worker threads of its first segment (none where unrecorded), and the other counts later
-    /// segments ran on: a seed trains the same run only on the same counts.
+    /// segments ran on: how it was run, not what it trained (any count trains the same run).
     #[serde(default)]
     pub threads: Option<usize>,
     #[serde(default)]

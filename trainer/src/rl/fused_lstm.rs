@@ -1086,8 +1086,8 @@ mod tests {
         );
     }
 
-    /// No chunk of a single row unless there is one row, every row in exactly one chunk, and
-    /// about one chunk per thread.
+    /// No chunk of a single row unless there is one row, no chunk longer than the rows, and no
+    /// more chunks than threads.
     #[test]
     fn chunks_never_hold_a_lone_row() {
         for threads in 1..=9 {

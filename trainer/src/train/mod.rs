@@ -20,9 +20,9 @@
 //! # Determinism
 //! Everything random is seeded from `run.seed`. A checkpoint holds the whole state between two
 //! steps ([`state`]), so `trainer resume` continues exactly as the uninterrupted run would have,
-//! on any thread count: no result depends on how work is split over the threads. A checkpoint's `<step>` is the
-//! run's progress: transitions collected plus learner iterations, so it grows with every
-//! checkpoint.
+//! on any thread count: no result depends on how work is split over the threads. A
+//! checkpoint's `<step>` is the run's progress: transitions collected plus learner iterations,
+//! so it grows with every checkpoint.
 //!
 //! # Stopping
 //! SIGINT or SIGTERM: the step in progress finishes, a checkpoint is written, exit 0 (a second
