@@ -22,7 +22,9 @@
 //! steps ([`state`]), so `trainer resume` continues exactly as the uninterrupted run would have,
 //! on any thread count: no result depends on how work is split over the threads. A
 //! checkpoint's `<step>` is the run's progress: transitions collected plus learner iterations,
-//! so it grows with every checkpoint.
+//! so it grows with every checkpoint. The transitions include those the overlapped collector has
+//! staged so far, which depends on timing: two runs of one seed hold the same state at the same
+//! iteration but may name its checkpoint differently.
 //!
 //! # Stopping
 //! SIGINT or SIGTERM: the step in progress finishes, a checkpoint is written, exit 0 (a second
