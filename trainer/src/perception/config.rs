@@ -144,6 +144,39 @@ pub struct TrainConfig {
     pub grid_poses: usize,
     /// Burn backend.
     pub device: DeviceKind,
+    /// `[train.lr_decay]`: a fall of the learning rate late in training (none: `lr` throughout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lr_decay: Option<LrDecay>,
+}
+
+/// The learning rate's fall from `lr` to `final_lr` along a half cosine over the steps
+/// `start .. start + steps`, `final_lr` after them. The steps before `start` train exactly as
+/// without it, so a run resumed from a checkpoint before `start` with it added is the run
+/// trained with it from the beginning.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LrDecay {
+    /// The first step with a learning rate below `lr`'s.
+    pub start: u64,
+    /// Steps of the fall.
+    pub steps: u64,
+    /// The learning rate at its end and after.
+    pub final_lr: f64,
+}
+
+impl TrainConfig {
+    /// The learning rate of optimisation step `step` (counted from 0).
+    pub fn lr_at(&self, step: u64) -> f64 {
+        let Some(d) = &self.lr_decay else {
+            return self.lr;
+        };
+        if step < d.start {
+            return self.lr;
+        }
+        let done = ((step - d.start + 1) as f64 / d.steps as f64).min(1.0);
+        let cos = 0.5 * (1.0 + (std::f64::consts::PI * done).cos());
+        d.final_lr + (self.lr - d.final_lr) * cos
+    }
 }
 
 impl Default for TrainConfig {
@@ -158,6 +191,7 @@ impl Default for TrainConfig {
             log_every: 10,
             grid_poses: 6,
             device: DeviceKind::Flex,
+            lr_decay: None,
         }
     }
 }
@@ -335,6 +369,14 @@ impl PerceptionConfig {
         if t.batch < 2 || t.steps == 0 || !(t.lr.is_finite() && t.lr > 0.0) {
             return err("train.batch", "need batch >= 2, steps > 0 and lr > 0");
         }
+        if let Some(d) = &t.lr_decay {
+            if d.steps == 0 {
+                return err("train.lr_decay.steps", "must be positive");
+            }
+            if !(d.final_lr.is_finite() && d.final_lr > 0.0 && d.final_lr <= t.lr) {
+                return err("train.lr_decay.final_lr", "need 0 < final_lr <= train.lr");
+            }
+        }
         if t.checkpoint_every == 0 || t.keep_checkpoints == 0 || t.log_every == 0 {
             return err(
                 "train.checkpoint_every",
@@ -345,5 +387,75 @@ impl PerceptionConfig {
             return err("train.grid_poses", "must be in 1..=64");
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decaying(start: u64, steps: u64, final_lr: f64) -> TrainConfig {
+        TrainConfig {
+            lr: 1e-3,
+            lr_decay: Some(LrDecay {
+                start,
+                steps,
+                final_lr,
+            }),
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_learning_rate_falls_only_from_its_start() {
+        let plain = TrainConfig::default();
+        assert!((0..10_000).step_by(97).all(|s| plain.lr_at(s) == plain.lr));
+        let t = decaying(100, 50, 1e-5);
+        assert!(
+            (0..100).all(|s| t.lr_at(s) == 1e-3),
+            "unchanged before start"
+        );
+        assert!(
+            t.lr_at(100) < 1e-3 && t.lr_at(100) > 0.99e-3,
+            "the first step falls a little"
+        );
+        let fall: Vec<f64> = (100..150).map(|s| t.lr_at(s)).collect();
+        assert!(fall.windows(2).all(|w| w[1] < w[0]), "strictly falling");
+        let mid = t.lr_at(124);
+        assert!(
+            (mid - (1e-3 + 1e-5) / 2.0).abs() < 1e-12,
+            "half way at the middle: {mid}"
+        );
+        assert_eq!(t.lr_at(149), 1e-5, "final at the last step of the fall");
+        assert!((150..1000).all(|s| t.lr_at(s) == 1e-5), "and after");
+    }
+
+    #[test]
+    fn a_bad_decay_names_its_field() {
+        let mut cfg = PerceptionConfig::default();
+        assert!(cfg.validate().is_ok());
+        cfg.train = decaying(0, 0, 1e-5);
+        assert_eq!(cfg.validate().unwrap_err().0, "train.lr_decay.steps");
+        for bad in [0.0, -1e-5, 2e-3, f64::NAN] {
+            cfg.train = decaying(0, 10, bad);
+            assert_eq!(cfg.validate().unwrap_err().0, "train.lr_decay.final_lr");
+        }
+    }
+
+    #[test]
+    fn a_config_without_decay_reads_and_writes_as_before() {
+        let plain = PerceptionConfig::default();
+        let text = toml::to_string(&plain).unwrap();
+        assert!(!text.contains("lr_decay"), "no decay, no table");
+        assert_eq!(toml::from_str::<PerceptionConfig>(&text).unwrap(), plain);
+        let with = PerceptionConfig {
+            train: decaying(6000, 3000, 5e-5),
+            ..PerceptionConfig::default()
+        };
+        let text = toml::to_string(&with).unwrap();
+        assert!(text.contains("[train.lr_decay]"), "{text}");
+        assert_eq!(toml::from_str::<PerceptionConfig>(&text).unwrap(), with);
+        let unknown = text.replace("final_lr", "final");
+        assert!(toml::from_str::<PerceptionConfig>(&unknown).is_err());
     }
 }

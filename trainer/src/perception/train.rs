@@ -161,7 +161,7 @@ impl Trainer {
         let grads = GradientsParams::from_grads(grads, &self.model);
         self.model = self
             .optim
-            .step(self.train_cfg.lr, self.model.clone(), grads);
+            .step(self.train_cfg.lr_at(self.step), self.model.clone(), grads);
         let stats = StepStats::of(self.step, total, &l);
         self.step += 1;
         stats
@@ -260,9 +260,15 @@ fn record_error(file: &str) -> impl FnOnce(burn::store::RecordError) -> Percepti
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::perception::config::LrDecay;
 
     /// A tiny model and a batch of constant images (no renderer needed).
     fn tiny() -> (Trainer, Batch) {
+        tiny_with(None)
+    }
+
+    /// [`tiny`] with the learning-rate decay `lr_decay`.
+    fn tiny_with(lr_decay: Option<LrDecay>) -> (Trainer, Batch) {
         let model = CmSvaeConfig {
             stem_filters: 4,
             block_filters: [4, 4, 4],
@@ -279,6 +285,7 @@ mod tests {
         };
         let train = TrainConfig {
             keep_checkpoints: 2,
+            lr_decay,
             ..TrainConfig::default()
         };
         let device = Device::flex().autodiff();
@@ -340,5 +347,24 @@ mod tests {
         let (mut d, _) = tiny();
         assert_eq!(d.load_latest(&Store::new(scratch("empty"))).unwrap(), None);
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// The decay changes the updates from its start, not before.
+    #[test]
+    fn the_decay_acts_from_its_start_step() {
+        let (mut plain, batch) = tiny();
+        let (mut decayed, _) = tiny_with(Some(LrDecay {
+            start: 2,
+            steps: 1,
+            final_lr: 1e-5,
+        }));
+        for step in 0..3 {
+            assert_eq!(plain.step(&batch), decayed.step(&batch), "step {step}");
+        }
+        assert_ne!(
+            plain.step(&batch),
+            decayed.step(&batch),
+            "the losses after step 2's update, made at another learning rate"
+        );
     }
 }
