@@ -3,7 +3,8 @@
 //! grid of inputs and reconstructions, export the encoder and probe it.
 //!
 //! The run directory ([`RunDir`], the only place that spells its layout):
-//! - `config.toml`: the resolved config; a rerun must resolve to the same one;
+//! - `config.toml`: the resolved config; a rerun must resolve to the same one, except that it
+//!   may ask for another `train.steps` (it trains on to them from the newest checkpoint);
 //! - `dataset/`: the dataset (unless the run is given another directory);
 //! - `checkpoints/<step>/`: [`crate::checkpoint`]'s store of the model and the optimiser;
 //! - `logs/seg-NNNN.mcap`: one per invocation; topics `perception/train` every `log_every`
@@ -76,7 +77,7 @@ impl RunDir {
     }
 
     /// Creates the directory and pins `cfg` in it: writes `config.toml`, or checks that the
-    /// one there is `cfg`.
+    /// one there is `cfg` up to `train.steps`, and writes `cfg` there when its steps differ.
     pub fn pin(&self, cfg: &PerceptionConfig) -> Result<()> {
         let bad = |reason: String| PerceptionError::RunDir {
             path: self.root.clone(),
@@ -87,13 +88,23 @@ impl RunDir {
         if let Ok(old) = std::fs::read_to_string(&path) {
             let old: PerceptionConfig =
                 toml::from_str(&old).map_err(|e| bad(format!("{}: {e}", path.display())))?;
-            if &old != cfg {
+            let mut same_steps = old.clone();
+            same_steps.train.steps = cfg.train.steps;
+            if &same_steps != cfg {
                 return Err(bad(format!(
-                    "made with another config ({}); use a new run directory",
+                    "made with another config ({}; only train.steps may change); use a new run directory",
                     path.display()
                 )));
             }
-            return Ok(());
+            if old.train.steps == cfg.train.steps {
+                return Ok(());
+            }
+            tracing::info!(
+                "{}: train.steps {} -> {}",
+                path.display(),
+                old.train.steps,
+                cfg.train.steps
+            );
         }
         let text = toml::to_string(cfg).expect("a perception config serialises");
         crate::fsio::write_atomic(&path, text.as_bytes()).map_err(|e| PerceptionError::Write {
@@ -364,6 +375,7 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::{RunDir, train};
+    use crate::perception::PerceptionConfig;
     use crate::perception::dataset::Records;
     use crate::perception::encoder::FrozenEncoder;
     use crate::perception::tests::{dims, shared_dataset, temp, tiny_config};
@@ -442,6 +454,30 @@ mod tests {
         for (x, y) in latents.iter().zip(&want) {
             assert!((x - y).abs() < 1e-4, "{x} vs {y}");
         }
+        std::fs::remove_dir_all(run).unwrap();
+    }
+
+    /// A run directory keeps its config; a rerun may change `train.steps` only.
+    #[test]
+    fn a_run_directory_pins_its_config_but_its_steps() {
+        let cfg = tiny_config(8);
+        let run = temp("pin");
+        let dir = RunDir::new(&run);
+        dir.pin(&cfg).unwrap();
+        dir.pin(&cfg).unwrap();
+        let mut longer = cfg.clone();
+        longer.train.steps += 10;
+        dir.pin(&longer).unwrap();
+        let text = std::fs::read_to_string(dir.config()).unwrap();
+        let pinned: PerceptionConfig = toml::from_str(&text).unwrap();
+        assert_eq!(pinned, longer, "the new steps are written");
+        let mut other = longer.clone();
+        other.train.lr *= 2.0;
+        let err = dir.pin(&other).unwrap_err().to_string();
+        assert!(err.contains("only train.steps may change"), "{err}");
+        let pinned: PerceptionConfig =
+            toml::from_str(&std::fs::read_to_string(dir.config()).unwrap()).unwrap();
+        assert_eq!(pinned, longer, "a refused config leaves the pinned one");
         std::fs::remove_dir_all(run).unwrap();
     }
 }
