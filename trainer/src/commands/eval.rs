@@ -366,7 +366,9 @@ pub fn export(
         iteration,
         checkpoint: step,
         trained_with: run.read_invocation().map(|i| TrainedWith {
-            config_file: i.config_file,
+            config_file: i
+                .config_file
+                .map(|p| crate::train::run_dir::checkout_relative(&p)),
             overrides: i.overrides,
             resume_overrides: i.resume_overrides,
             threads: (i.threads != 0).then_some(i.threads),

@@ -81,6 +81,20 @@ pub fn source_commit() -> Option<String> {
     Some(if dirty { format!("{head}-dirty") } else { head })
 }
 
+/// `path` as it reads from the root of the git checkout it lies in (the nearest ancestor with a
+/// `.git`), so that a record names the same file on every machine; an absolute path outside
+/// any checkout, or a relative one, is returned as given.
+pub fn checkout_relative(path: &Path) -> PathBuf {
+    if !path.is_absolute() {
+        return path.to_path_buf();
+    }
+    path.ancestors()
+        .skip(1)
+        .find(|dir| dir.join(".git").exists())
+        .and_then(|root| path.strip_prefix(root).ok())
+        .map_or_else(|| path.to_path_buf(), Path::to_path_buf)
+}
+
 impl Invocation {
     /// A new run's record: now, on this process's worker threads.
     pub fn new(config_file: Option<&Path>, overrides: &[String]) -> Self {
@@ -315,6 +329,33 @@ impl RunDir {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_recorded_config_file_reads_from_its_checkout_root() {
+        let root = std::env::temp_dir().join(format!("wingman-checkout-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(root.join("repo/.git")).unwrap();
+        std::fs::create_dir_all(root.join("repo/configs/cpu")).unwrap();
+        let inside = root.join("repo/configs/cpu/shared_td3.toml");
+        assert_eq!(
+            checkout_relative(&inside),
+            Path::new("configs/cpu/shared_td3.toml")
+        );
+        // A git worktree or submodule has a `.git` file, not a directory.
+        std::fs::create_dir_all(root.join("repo/tree/configs")).unwrap();
+        std::fs::write(root.join("repo/tree/.git"), "gitdir: elsewhere").unwrap();
+        assert_eq!(
+            checkout_relative(&root.join("repo/tree/configs/a.toml")),
+            Path::new("configs/a.toml")
+        );
+        let outside = root.join("elsewhere/a.toml");
+        if !root.ancestors().any(|dir| dir.join(".git").exists()) {
+            assert_eq!(checkout_relative(&outside), outside);
+        }
+        let relative = Path::new("configs/smoke.toml");
+        assert_eq!(checkout_relative(relative), relative);
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 
     #[test]
     fn segments_are_numbered_and_listed_in_order() {
