@@ -218,7 +218,10 @@ fn the_committed_assistant_beats_the_pilot_alone() {
     );
     let j = last_json(&out);
     let f = |k: &str| j[k].as_f64().unwrap();
-    assert_eq!(j["variant"], "shared-td3");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(assistant.join("assistant.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["variant"], meta["variant"], "{j}");
     assert!(
         f("landing_success") >= f("unassisted_landing_success") + 0.10,
         "{j}"
