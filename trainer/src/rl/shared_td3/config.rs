@@ -148,6 +148,12 @@ pub struct LearnerConfig {
     /// goal is, so it cannot value a red light, which is for a pilot heading elsewhere, nor
     /// tell a well-informed pilot from a misled one.
     pub critic_goal_estimate: bool,
+    /// Scale on the learning rate at which the critic step moves the encoder the critics read
+    /// (`q_T` in the shared variants; the critics' own LSTM in standard-td3) **[ours]**: 1 is
+    /// the paper's joint optimisation at `lr`; below 1 the shared encoder follows the actor's
+    /// (and the decoder's) gradients more and the critics' less. Each step keeps its own Adam
+    /// state, so the scale is the ratio of the two steps' moves, whatever the loss magnitudes.
+    pub critic_encoder_lr_scale: f64,
 }
 
 impl Default for LearnerConfig {
@@ -171,6 +177,7 @@ impl Default for LearnerConfig {
             pilot_prior_final: None,
             pilot_prior_anneal: [0, 0],
             critic_goal_estimate: false,
+            critic_encoder_lr_scale: 1.0,
         }
     }
 }
@@ -236,6 +243,11 @@ impl LearnerConfig {
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return err("lr", "must be a positive number");
+        }
+        if !(self.critic_encoder_lr_scale.is_finite()
+            && (0.0..=1.0).contains(&self.critic_encoder_lr_scale))
+        {
+            return err("critic_encoder_lr_scale", "must be a number in [0, 1]");
         }
         Ok(())
     }
@@ -321,6 +333,13 @@ mod tests {
             ..LearnerConfig::default()
         };
         assert_eq!(bad.validate().unwrap_err().0, "tau");
+        for scale in [-0.1, 1.5, f64::NAN] {
+            let bad = LearnerConfig {
+                critic_encoder_lr_scale: scale,
+                ..LearnerConfig::default()
+            };
+            assert_eq!(bad.validate().unwrap_err().0, "critic_encoder_lr_scale");
+        }
     }
 
     #[test]

@@ -303,7 +303,8 @@ impl SharedTd3 {
     /// Step 2: `x' = q_T'(s'_T)`; `a' = pi'(x', s'_A) + clip(N(0, sigma^2), -c, c)`;
     /// `Q'_v = cost + gamma max_i Q_i'(x', [s'_C, a'])`; loss on `Q_i(q_T(s_T), [s_C, a]) - Q'_v`
     /// (sum of the two critics' mean squared errors); update `Q_i` and `q_T` (the critics' LSTM
-    /// for standard-td3). Returns the loss and the batch mean of `Q_1`.
+    /// for standard-td3; at `lr` times `learner.critic_encoder_lr_scale`). Returns the loss and
+    /// the batch mean of `Q_1`.
     pub fn critic_step(&mut self, batch: &Batch) -> (f32, f32) {
         let noise = self.target_noise(batch);
         let targets = self.targets();
@@ -334,9 +335,12 @@ impl SharedTd3 {
         let mut grads = loss.backward();
         let g_enc = GradientsParams::from_module(&mut grads, &self.encoder);
         let g_critic = GradientsParams::from_module(&mut grads, &self.critic);
-        let lr = self.config.learner.lr;
+        let l = &self.config.learner;
+        let (lr, lr_enc) = (l.lr, l.lr * l.critic_encoder_lr_scale);
         self.critic = self.opt_critic_step.step(lr, self.critic.clone(), g_critic);
-        self.encoder = self.opt_critic_step.step(lr, self.encoder.clone(), g_enc);
+        self.encoder = self
+            .opt_critic_step
+            .step(lr_enc, self.encoder.clone(), g_enc);
         (scalar(loss), q1_mean)
     }
 
@@ -736,6 +740,62 @@ pub(crate) mod tests {
             if variant == Variant::StandardTd3 {
                 assert_eq!(values(&l.encoder), critic_enc_before, "critic LSTM changed");
             }
+        }
+    }
+
+    /// The critic step moves the encoder the critics read at `lr` times
+    /// `critic_encoder_lr_scale` and the critics at `lr`: from the same start, the encoder's
+    /// move at a scale of 0.25 is a quarter of its move at 1, at 0 there is none, and the
+    /// critics move the same in all three.
+    #[test]
+    fn critic_step_moves_the_encoder_at_its_scaled_rate() {
+        for variant in Variant::ALL {
+            let moves = |scale: f64| {
+                let mut c = small(variant);
+                c.learner.critic_encoder_lr_scale = scale;
+                let mut l = SharedTd3::new(c.clone(), &device());
+                let (enc0, critic0) = (values(&l.encoder), values(&l.critic));
+                l.critic_step(&batch(&c, 3));
+                let diff = |a: Vec<Vec<f32>>, b: Vec<Vec<f32>>| -> Vec<f32> {
+                    a.concat()
+                        .iter()
+                        .zip(b.concat())
+                        .map(|(x, y)| x - y)
+                        .collect()
+                };
+                (
+                    diff(values(&l.encoder), enc0),
+                    diff(values(&l.critic), critic0),
+                )
+            };
+            let (enc_full, critic_full) = moves(1.0);
+            let (enc_quarter, critic_quarter) = moves(0.25);
+            let (enc_none, critic_none) = moves(0.0);
+            let biggest = enc_full.iter().fold(0.0f32, |m, d| m.max(d.abs()));
+            assert!(
+                biggest > 1e-5,
+                "{variant:?}: the encoder did not move at scale 1"
+            );
+            let quarter_err = enc_full
+                .iter()
+                .zip(&enc_quarter)
+                .fold(0.0f32, |m, (f, q)| m.max((0.25 * f - q).abs()));
+            assert!(
+                quarter_err < 1e-3 * biggest,
+                "{variant:?}: scale 0.25 moved the encoder by {quarter_err} off a quarter"
+            );
+            assert!(
+                enc_none.iter().all(|d| *d == 0.0),
+                "{variant:?}: scale 0 moved it"
+            );
+            assert_eq!(
+                critic_full, critic_quarter,
+                "{variant:?}: critics depend on the scale"
+            );
+            assert_eq!(
+                critic_full, critic_none,
+                "{variant:?}: critics depend on the scale"
+            );
         }
     }
 
