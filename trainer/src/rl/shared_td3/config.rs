@@ -154,6 +154,9 @@ pub struct LearnerConfig {
     /// (and the decoder's) gradients more and the critics' less. Each step keeps its own Adam
     /// state, so the scale is the ratio of the two steps' moves, whatever the loss magnitudes.
     pub critic_encoder_lr_scale: f64,
+    /// The same for the decoder step's move of `q_T` (shared-td3) **[ours]**: 1 is the
+    /// paper's; the decoder itself always moves at `lr`.
+    pub decoder_encoder_lr_scale: f64,
 }
 
 impl Default for LearnerConfig {
@@ -178,6 +181,7 @@ impl Default for LearnerConfig {
             pilot_prior_anneal: [0, 0],
             critic_goal_estimate: false,
             critic_encoder_lr_scale: 1.0,
+            decoder_encoder_lr_scale: 1.0,
         }
     }
 }
@@ -244,10 +248,13 @@ impl LearnerConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return err("lr", "must be a positive number");
         }
-        if !(self.critic_encoder_lr_scale.is_finite()
-            && (0.0..=1.0).contains(&self.critic_encoder_lr_scale))
-        {
-            return err("critic_encoder_lr_scale", "must be a number in [0, 1]");
+        for (field, scale) in [
+            ("critic_encoder_lr_scale", self.critic_encoder_lr_scale),
+            ("decoder_encoder_lr_scale", self.decoder_encoder_lr_scale),
+        ] {
+            if !(scale.is_finite() && (0.0..=1.0).contains(&scale)) {
+                return err(field, "must be a number in [0, 1]");
+            }
         }
         Ok(())
     }
@@ -339,6 +346,11 @@ mod tests {
                 ..LearnerConfig::default()
             };
             assert_eq!(bad.validate().unwrap_err().0, "critic_encoder_lr_scale");
+            let bad = LearnerConfig {
+                decoder_encoder_lr_scale: scale,
+                ..LearnerConfig::default()
+            };
+            assert_eq!(bad.validate().unwrap_err().0, "decoder_encoder_lr_scale");
         }
     }
 

@@ -253,9 +253,9 @@ fn decoder_step_on(
     let mut grads = loss.backward();
     let g_enc = GradientsParams::from_module(&mut grads, encoder);
     let g_dec = GradientsParams::from_module(&mut grads, &dec);
-    let lr = config.learner.lr;
-    *decoder = Some(opt.step(lr, dec, g_dec));
-    *encoder = opt.step(lr, encoder.clone(), g_enc);
+    let l = &config.learner;
+    *decoder = Some(opt.step(l.lr, dec, g_dec));
+    *encoder = opt.step(l.lr * l.decoder_encoder_lr_scale, encoder.clone(), g_enc);
     (scalar(loss), groups)
 }
 
@@ -743,60 +743,94 @@ pub(crate) mod tests {
         }
     }
 
+    /// How far one step from a fresh learner moves the encoder the critics read and the step's
+    /// other network, with `set` applied to the config first.
+    fn first_step_moves(
+        variant: Variant,
+        set: impl Fn(&mut LearnerConfig),
+        step: impl Fn(&mut SharedTd3, &Batch),
+        other: impl Fn(&SharedTd3) -> Vec<Vec<f32>>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let mut c = small(variant);
+        set(&mut c.learner);
+        let mut l = SharedTd3::new(c.clone(), &device());
+        let (enc0, other0) = (values(&l.encoder), other(&l));
+        step(&mut l, &batch(&c, 3));
+        let diff = |a: Vec<Vec<f32>>, b: Vec<Vec<f32>>| -> Vec<f32> {
+            a.concat()
+                .iter()
+                .zip(b.concat())
+                .map(|(x, y)| x - y)
+                .collect()
+        };
+        (diff(values(&l.encoder), enc0), diff(other(&l), other0))
+    }
+
+    /// From the same start, the encoder's move at a scale of 0.25 is a quarter of its move at 1
+    /// (Adam's first step is `lr` times the gradient's sign), at 0 there is none, and the other
+    /// network moves the same at every scale.
+    fn assert_scaled_moves(what: &str, moves: impl Fn(f64) -> (Vec<f32>, Vec<f32>)) {
+        let (enc_full, other_full) = moves(1.0);
+        let (enc_quarter, other_quarter) = moves(0.25);
+        let (enc_none, other_none) = moves(0.0);
+        let biggest = enc_full.iter().fold(0.0f32, |m, d| m.max(d.abs()));
+        assert!(
+            biggest > 1e-5,
+            "{what}: the encoder did not move at scale 1"
+        );
+        let quarter_err = enc_full
+            .iter()
+            .zip(&enc_quarter)
+            .fold(0.0f32, |m, (f, q)| m.max((0.25 * f - q).abs()));
+        assert!(
+            quarter_err < 1e-3 * biggest,
+            "{what}: scale 0.25 moved the encoder by {quarter_err} off a quarter"
+        );
+        assert!(
+            enc_none.iter().all(|d| *d == 0.0),
+            "{what}: scale 0 moved it"
+        );
+        assert_eq!(
+            other_full, other_quarter,
+            "{what}: the other network depends on the scale"
+        );
+        assert_eq!(
+            other_full, other_none,
+            "{what}: the other network depends on the scale"
+        );
+    }
+
     /// The critic step moves the encoder the critics read at `lr` times
-    /// `critic_encoder_lr_scale` and the critics at `lr`: from the same start, the encoder's
-    /// move at a scale of 0.25 is a quarter of its move at 1, at 0 there is none, and the
-    /// critics move the same in all three.
+    /// `critic_encoder_lr_scale` and the critics at `lr`.
     #[test]
     fn critic_step_moves_the_encoder_at_its_scaled_rate() {
         for variant in Variant::ALL {
-            let moves = |scale: f64| {
-                let mut c = small(variant);
-                c.learner.critic_encoder_lr_scale = scale;
-                let mut l = SharedTd3::new(c.clone(), &device());
-                let (enc0, critic0) = (values(&l.encoder), values(&l.critic));
-                l.critic_step(&batch(&c, 3));
-                let diff = |a: Vec<Vec<f32>>, b: Vec<Vec<f32>>| -> Vec<f32> {
-                    a.concat()
-                        .iter()
-                        .zip(b.concat())
-                        .map(|(x, y)| x - y)
-                        .collect()
-                };
-                (
-                    diff(values(&l.encoder), enc0),
-                    diff(values(&l.critic), critic0),
+            assert_scaled_moves(&format!("{variant:?} critic step"), |scale| {
+                first_step_moves(
+                    variant,
+                    |l| l.critic_encoder_lr_scale = scale,
+                    |l, b| {
+                        l.critic_step(b);
+                    },
+                    |l| values(&l.critic),
                 )
-            };
-            let (enc_full, critic_full) = moves(1.0);
-            let (enc_quarter, critic_quarter) = moves(0.25);
-            let (enc_none, critic_none) = moves(0.0);
-            let biggest = enc_full.iter().fold(0.0f32, |m, d| m.max(d.abs()));
-            assert!(
-                biggest > 1e-5,
-                "{variant:?}: the encoder did not move at scale 1"
-            );
-            let quarter_err = enc_full
-                .iter()
-                .zip(&enc_quarter)
-                .fold(0.0f32, |m, (f, q)| m.max((0.25 * f - q).abs()));
-            assert!(
-                quarter_err < 1e-3 * biggest,
-                "{variant:?}: scale 0.25 moved the encoder by {quarter_err} off a quarter"
-            );
-            assert!(
-                enc_none.iter().all(|d| *d == 0.0),
-                "{variant:?}: scale 0 moved it"
-            );
-            assert_eq!(
-                critic_full, critic_quarter,
-                "{variant:?}: critics depend on the scale"
-            );
-            assert_eq!(
-                critic_full, critic_none,
-                "{variant:?}: critics depend on the scale"
-            );
+            });
         }
+    }
+
+    /// The decoder step moves `q_T` at `lr` times `decoder_encoder_lr_scale` and `p_T` at `lr`.
+    #[test]
+    fn decoder_step_moves_the_encoder_at_its_scaled_rate() {
+        assert_scaled_moves("decoder step", |scale| {
+            first_step_moves(
+                Variant::SharedTd3,
+                |l| l.decoder_encoder_lr_scale = scale,
+                |l, b| {
+                    l.decoder_step(b);
+                },
+                |l| values(l.decoder.as_ref().unwrap()),
+            )
+        });
     }
 
     /// With a dominant pilot prior the actor step pulls the actor onto the action that repeats
