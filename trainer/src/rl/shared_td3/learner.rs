@@ -773,15 +773,13 @@ pub(crate) mod tests {
         let (enc_full, other_full) = moves(1.0);
         let (enc_quarter, other_quarter) = moves(0.25);
         let (enc_none, other_none) = moves(0.0);
-        let biggest = enc_full.iter().fold(0.0f32, |m, d| m.max(d.abs()));
+        let biggest = max_abs_diff(&enc_full, &vec![0.0; enc_full.len()]);
         assert!(
             biggest > 1e-5,
             "{what}: the encoder did not move at scale 1"
         );
-        let quarter_err = enc_full
-            .iter()
-            .zip(&enc_quarter)
-            .fold(0.0f32, |m, (f, q)| m.max((0.25 * f - q).abs()));
+        let quarter: Vec<f32> = enc_full.iter().map(|f| 0.25 * f).collect();
+        let quarter_err = max_abs_diff(&quarter, &enc_quarter);
         assert!(
             quarter_err < 1e-3 * biggest,
             "{what}: scale 0.25 moved the encoder by {quarter_err} off a quarter"
