@@ -602,6 +602,48 @@ mod tests {
         assert!(differences(a, a).is_empty());
     }
 
+    /// The resolved config of `trainer train --config FILE --set run.seed=K` (and `more`).
+    fn train_config(file: &Path, seed: u64, more: &[&str]) -> String {
+        let mut overrides: Vec<String> = more.iter().map(|s| s.to_string()).collect();
+        overrides.push(format!("run.seed={seed}"));
+        canonical(&TrainConfig::load(Some(file), &overrides).unwrap()).unwrap()
+    }
+
+    /// Each run of the shipped ablation sweep is the run that the README's `trainer train
+    /// --config configs/cpu/<variant>.toml --set run.seed=K` trains; the paper-rates sweep's
+    /// shared runs are those with both encoder rates at 1, and its standard-td3 runs are the
+    /// ablation's own.
+    #[test]
+    fn the_ablation_sweeps_train_the_cpu_recipe() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let ablation = Sweep::open(&configs.join("sweeps/ablation.toml"), None).unwrap();
+        let paper = Sweep::open(&configs.join("sweeps/ablation-paper-rates.toml"), None).unwrap();
+        assert_eq!((ablation.runs.len(), paper.runs.len()), (9, 9));
+        let rates = [
+            "learner.critic_encoder_lr_scale=1",
+            "learner.decoder_encoder_lr_scale=1",
+        ];
+        for (run, old) in ablation.runs.iter().zip(&paper.runs) {
+            assert_eq!(run.name, old.name);
+            let file = configs.join(format!("cpu/{}.toml", run.variant.replace('-', "_")));
+            assert_eq!(
+                run.config,
+                train_config(&file, run.seed, &[]),
+                "{}",
+                run.name
+            );
+            assert_eq!(
+                old.config,
+                train_config(&file, run.seed, &rates),
+                "{}",
+                old.name
+            );
+            let shared = run.variant != "standard-td3";
+            assert_eq!(run.cfg.learner.critic_encoder_lr_scale < 1.0, shared);
+            assert_eq!(run.config == old.config, !shared, "{}", run.name);
+        }
+    }
+
     #[test]
     fn hashes_and_steps() {
         assert_eq!(
