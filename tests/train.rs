@@ -639,6 +639,15 @@ fn eval_flies_a_checkpoint_beside_the_pilot_alone_and_exports_it() {
         commit.len() >= 40 && commit[..40].chars().all(|c| c.is_ascii_hexdigit()),
         "{meta}"
     );
+    // The commit is the one the binary was built from, which `--version` names too.
+    let head = std::process::Command::new("git")
+        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
+        .output()
+        .unwrap();
+    assert_eq!(String::from_utf8_lossy(&head.stdout).trim(), &commit[..40]);
+    let version = trainer(&["--version"]);
+    let version = String::from_utf8_lossy(&version.stdout);
+    assert!(version.contains(&format!("(commit {commit})")), "{version}");
     assert!(meta.get("run_dir").is_none(), "{meta}");
     // Its config names the encoder it carries, relative to itself.
     let config = std::fs::read_to_string(exported.join("config.toml")).unwrap();

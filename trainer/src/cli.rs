@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 /// wingman: a headless, parallel RL training server for a shared-autonomy UAV assistant.
 #[derive(Debug, Parser)]
-#[command(name = "trainer", version, about, after_help = PATHS_HELP)]
+#[command(name = "trainer", version = env!("WINGMAN_VERSION"), about, after_help = PATHS_HELP)]
 pub struct Cli {
     #[command(flatten)]
     pub global: GlobalArgs,

@@ -52,33 +52,18 @@ pub struct Invocation {
     /// The other thread counts later segments ran on, each once, in the order first met.
     #[serde(default)]
     pub resume_threads: Vec<usize>,
-    /// The commit of the source tree this trainer was built from, when the run started
-    /// ([`source_commit`]; `None` where it is not a git checkout).
+    /// The commit of the source tree the trainer that started the run was built from
+    /// ([`source_commit`]; `None` where it was not built in a git checkout).
     #[serde(default)]
     pub commit: Option<String>,
 }
 
 /// `git describe`-like identity of the source tree the binary was built from: its `HEAD`
-/// commit, with `-dirty` when tracked files differ from it; `None` when the tree is gone or
-/// not a git checkout. Read when a run starts, so it names the code that trained it as long
-/// as the binary was built from the tree as it stands.
+/// commit, with `-dirty` when tracked sources differed from it; `None` when it was not built
+/// in a git checkout. Recorded at build time (`trainer/build.rs`), so it names the code that
+/// trains a run even after the checkout has moved on.
 pub fn source_commit() -> Option<String> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent()?;
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .arg("-C")
-            .arg(root)
-            .args(args)
-            .stderr(std::process::Stdio::null())
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    let head = git(&["rev-parse", "HEAD"]).filter(|h| !h.is_empty())?;
-    let dirty =
-        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
-    Some(if dirty { format!("{head}-dirty") } else { head })
+    option_env!("WINGMAN_BUILD_COMMIT").map(str::to_string)
 }
 
 /// `path` as it reads from the root of the git checkout it lies in (the nearest ancestor with a
