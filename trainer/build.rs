@@ -37,7 +37,9 @@ fn main() {
     watched.extend(git(root, &["symbolic-ref", "-q", "HEAD"]));
     for name in watched {
         let args = ["rev-parse", "--path-format=absolute", "--git-path", &name];
-        if let Some(path) = git(root, &args) {
+        // A path that is not there (no packed refs yet, a branch kept only in them) would
+        // count as changed on every build.
+        if let Some(path) = git(root, &args).filter(|p| Path::new(p).exists()) {
             println!("cargo:rerun-if-changed={path}");
         }
     }
@@ -46,9 +48,12 @@ fn main() {
         println!("cargo:rustc-env=WINGMAN_VERSION={version}");
         return;
     };
+    // Without optional locks `git status` leaves the index as it is: rewriting it would make
+    // the next build run this script, and rebuild the trainer, again.
     let dirty = git(
         root,
         &[
+            "--no-optional-locks",
             "status",
             "--porcelain",
             "--untracked-files=no",
