@@ -6,6 +6,9 @@
 use std::path::Path;
 use std::process::Command;
 
+/// What the binary is built from, relative to the workspace root.
+const SOURCES: [&str; 5] = ["envsim", "renderer", "trainer", "Cargo.toml", "Cargo.lock"];
+
 fn git(root: &Path, args: &[&str]) -> Option<String> {
     let out = Command::new("git")
         .arg("-C")
@@ -24,13 +27,7 @@ fn main() {
         .expect("the trainer crate lies in the workspace");
     // Rerun when the commit moves (HEAD, the branch it names, the index a commit rewrites) or
     // when any source the binary is built from changes, so `-dirty` stays true.
-    for path in [
-        "envsim",
-        "renderer",
-        "trainer/src",
-        "Cargo.toml",
-        "Cargo.lock",
-    ] {
+    for path in SOURCES {
         println!("cargo:rerun-if-changed={}", root.join(path).display());
     }
     let mut watched = vec!["HEAD".to_string(), "index".into(), "packed-refs".into()];
@@ -50,22 +47,14 @@ fn main() {
     };
     // Without optional locks `git status` leaves the index as it is: rewriting it would make
     // the next build run this script, and rebuild the trainer, again.
-    let dirty = git(
-        root,
-        &[
-            "--no-optional-locks",
-            "status",
-            "--porcelain",
-            "--untracked-files=no",
-            "--",
-            "envsim",
-            "renderer",
-            "trainer",
-            "Cargo.toml",
-            "Cargo.lock",
-        ],
-    )
-    .is_some_and(|s| !s.is_empty());
+    let status = [
+        "--no-optional-locks",
+        "status",
+        "--porcelain",
+        "--untracked-files=no",
+        "--",
+    ];
+    let dirty = git(root, &[&status[..], &SOURCES[..]].concat()).is_some_and(|s| !s.is_empty());
     let commit = if dirty { format!("{head}-dirty") } else { head };
     println!("cargo:rustc-env=WINGMAN_BUILD_COMMIT={commit}");
     println!("cargo:rustc-env=WINGMAN_VERSION={version} (commit {commit})");
