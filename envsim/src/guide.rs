@@ -21,8 +21,10 @@
 //! With [`Guide::with_red`] it shows red while the pilot heads for another platform (the
 //! platform nearest its goal estimate is not the goal, [`crate::obs::PilotEstimate`]) within
 //! its reach, where it flies to the goal itself: red slows the pilot's stick, so the blend is
-//! more the guide's and the pilot's estimate follows the guide sooner. Without it, it shows no
-//! red.
+//! more the guide's and the pilot's estimate follows the guide sooner. With
+//! [`Guide::with_red_reach`] its red reaches farther than its motion: there it only slows a
+//! misled pilot, whose estimate then has longer to come right before it arrives. Without
+//! red, it shows no red.
 
 use crate::blend::Blend;
 use crate::camera::CameraRig;
@@ -82,6 +84,8 @@ pub struct GuideSettings {
     pub deadline_steps: Option<u32>,
     /// Red while the pilot heads for another platform ([`Guide::with_red`]).
     pub red: bool,
+    /// How close to the goal red shows (m; `None`: within `reach_m`), [`Guide::with_red_reach`].
+    pub red_reach_m: Option<f32>,
 }
 
 impl GuideSettings {
@@ -95,6 +99,9 @@ impl GuideSettings {
         }
         if let Some(k) = self.deadline_steps {
             g = g.with_capture_deadline(k);
+        }
+        if let Some(r) = self.red_reach_m {
+            g = g.with_red_reach(r);
         }
         g
     }
@@ -121,6 +128,8 @@ pub struct Guide {
     capture: GuideCapture,
     /// Show red while the pilot is misdirected.
     red: bool,
+    /// Red shows this close to the goal (horizontally, m); `None`: within `reach_m`.
+    red_reach_m: Option<f32>,
     /// What the success test needs (yaw threshold, legs, the camera rig), for green.
     env: EnvConfig,
     rig: CameraRig,
@@ -143,6 +152,7 @@ impl Guide {
             reach_m: f32::INFINITY,
             capture: GuideCapture::OnRequest,
             red: false,
+            red_reach_m: None,
             env: cfg.clone(),
             rig: CameraRig::new(&cfg.camera),
         }
@@ -168,6 +178,14 @@ impl Guide {
     /// light, as it shows no green.
     pub fn with_red(mut self, red: bool) -> Self {
         self.red = red;
+        self
+    }
+
+    /// A red guide whose red shows within `red_reach_m` of the goal rather than within its
+    /// reach. Farther than its reach it still repeats the pilot, and there red only slows a
+    /// pilot who heads for another platform ([`crate::pilot`]'s `S_r`).
+    pub fn with_red_reach(mut self, red_reach_m: f32) -> Self {
+        self.red_reach_m = Some(red_reach_m);
         self
     }
 
@@ -224,6 +242,10 @@ impl Guide {
         let dist = offset.length();
         let pending = pending_s > 0.0 || pilot.photo;
         let deadline = pending_s >= self.capture_deadline_s;
+        let misled = self.red
+            && c.goal_size.x > 0.0
+            && c.estimate.misdirected
+            && dist <= self.red_reach_m.unwrap_or(self.reach_m);
         if c.goal_size.x <= 0.0 || dist > self.reach_m {
             // No task, or out of reach: repeat the pilot, and its photo request unless the
             // capture waits for the goal in view.
@@ -234,7 +256,7 @@ impl Guide {
                     c.task == TaskKind::Inspect && pending && (deadline || self.in_view(c))
                 }
             };
-            return act(v, w, photo, false, false);
+            return act(v, w, photo, misled, false);
         }
         let yaw_err = c.goal_relative_yaw;
         let placed = dist < PLACED_M && yaw_err.abs() < PLACED_YAW_DEG.to_radians();
@@ -275,8 +297,7 @@ impl Guide {
             && pending
             && (on_request || (placed && at_height && steady) || deadline);
         // Where green shows, it says what to do there; red would only stop the pilot.
-        let red = self.red && c.estimate.misdirected && !green;
-        act(va, wa, photo, red, green)
+        act(va, wa, photo, misled && !green, green)
     }
 
     /// Whether the UAV is placed for its task ([`crate::env::placed`]), judged from the
@@ -559,8 +580,19 @@ mod tests {
         assert!(!red(&red_guide, &c) && !red(&plain, &c));
         c.estimate.misdirected = true;
         assert!(red(&red_guide, &c) && !red(&plain, &c));
-        // Out of its reach it repeats the pilot and shows nothing.
+        // Out of its reach it repeats the pilot and shows nothing, unless its red reaches
+        // farther; and no red beyond the red's reach.
         assert!(!red(&red_guide.clone().with_reach(0.2), &c));
+        let far_red = red_guide.clone().with_reach(0.2).with_red_reach(0.5);
+        assert!(red(&far_red, &c));
+        let far = far_red.action_on(&c, 0.0);
+        let repeat = red_guide.clone().with_reach(0.2).action_on(&c, 0.0);
+        assert_eq!(
+            (far.velocity, far.yaw_rate),
+            (repeat.velocity, repeat.yaw_rate)
+        );
+        assert!(!red(&red_guide.clone().with_red_reach(0.2), &c));
+        assert!(!red(&plain.clone().with_red_reach(0.5), &c));
         // Placed over the goal, where green says "land": green, not red.
         c.goal_offset_body = Vec3::new(0.0, 0.0, -1.0);
         let a = red_guide.action_on(&c, 0.0);
@@ -571,6 +603,12 @@ mod tests {
             ..GuideSettings::default()
         };
         c.goal_offset_body = Vec3::new(0.3, 0.0, -1.0);
+        assert!(red(&settings.guide(&cfg), &c));
+        let settings = GuideSettings {
+            reach_m: Some(0.2),
+            red_reach_m: Some(0.5),
+            ..settings
+        };
         assert!(red(&settings.guide(&cfg), &c));
     }
 }

@@ -354,6 +354,10 @@ pub struct BaselineArgs {
     /// reach, where green does not show).
     #[arg(long, requires = "guide")]
     pub guide_red: bool,
+    /// With --guide-red: red shows within this distance of the goal (m), farther than the
+    /// guide's reach too, where it only slows the pilot [default: the guide's reach].
+    #[arg(long, value_name = "M", requires = "guide_red")]
+    pub guide_red_reach: Option<f32>,
     /// With --guide: `hidden` flies pilots that never see the guide's lights (against
     /// `shown`, what its lights add).
     #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
@@ -656,6 +660,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     capture: a.guide_capture,
                     deadline_steps: a.guide_capture_deadline,
                     red: a.guide_red,
+                    red_reach_m: a.guide_red_reach,
                 }),
                 a.json.json,
             )

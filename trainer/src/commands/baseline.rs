@@ -38,12 +38,15 @@ pub fn run(
     json: bool,
 ) -> anyhow::Result<()> {
     if let Some(g) = guide {
-        if let Some(reach) = g.reach_m
-            && (reach.is_nan() || reach <= 0.0)
-        {
-            return Err(bad_input(format!(
-                "--guide-reach must be positive, got {reach}"
-            )));
+        for (flag, reach) in [
+            ("--guide-reach", g.reach_m),
+            ("--guide-red-reach", g.red_reach_m),
+        ] {
+            if let Some(reach) = reach
+                && (reach.is_nan() || reach <= 0.0)
+            {
+                return Err(bad_input(format!("{flag} must be positive, got {reach}")));
+            }
         }
         if let Some(why) = g
             .deadline_steps

@@ -156,7 +156,8 @@ impl Default for ReplaySettings {
 /// Either way it captures a request still pending `guide_capture_deadline_steps` env steps
 /// after it was made; unset, just before the pilot gives up (`env.pilot.photo_timeout_steps`).
 /// With `guide_red` it shows red while the pilot heads for another platform within its reach
-/// (`envsim::guide::Guide::with_red`). The same guide is the actor step's prior with
+/// (`envsim::guide::Guide::with_red`), or within `guide_red_reach_m` of the goal where that is
+/// set (`envsim::guide::Guide::with_red_reach`: beyond its reach red only slows the pilot). The same guide is the actor step's prior with
 /// `learner.prior_target = "guide"`; a red guide's prior reads the pilot's estimate from
 /// `s_C`, so it needs `learner.critic_goal_estimate`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -175,6 +176,7 @@ pub struct OuConfig {
     pub guide_capture: envsim::guide::GuideCapture,
     pub guide_capture_deadline_steps: Option<u32>,
     pub guide_red: bool,
+    pub guide_red_reach_m: Option<f32>,
 }
 
 impl Default for OuConfig {
@@ -193,6 +195,7 @@ impl Default for OuConfig {
             guide_capture: envsim::guide::GuideCapture::OnRequest,
             guide_capture_deadline_steps: None,
             guide_red: false,
+            guide_red_reach_m: None,
         }
     }
 }
@@ -205,6 +208,7 @@ impl OuConfig {
             capture: self.guide_capture,
             deadline_steps: self.guide_capture_deadline_steps,
             red: self.guide_red,
+            red_reach_m: self.guide_red_reach_m,
         }
         .guide(env)
     }
@@ -428,6 +432,20 @@ impl TrainConfig {
         if o.guide_reach_m.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
             return err("exploration.guide_reach_m", "must be a positive number (m)");
         }
+        if let Some(r) = o.guide_red_reach_m {
+            if !o.guide_red {
+                return err(
+                    "exploration.guide_red_reach_m",
+                    "is the reach of the guide's red: set exploration.guide_red = true",
+                );
+            }
+            if !(r.is_finite() && r > 0.0) {
+                return err(
+                    "exploration.guide_red_reach_m",
+                    "must be a positive number (m)",
+                );
+            }
+        }
         if let Some(why) = o
             .guide_capture_deadline_steps
             .and_then(|k| envsim::guide::Guide::capture_deadline_error(&self.env, k))
@@ -561,6 +579,12 @@ mod tests {
         let mut c = TrainConfig::default();
         c.exploration.guide_reach_m = Some(-1.0);
         assert_eq!(c.validate().unwrap_err().0, "exploration.guide_reach_m");
+        let mut c = TrainConfig::default();
+        c.exploration.guide_red_reach_m = Some(2.0);
+        assert_eq!(c.validate().unwrap_err().0, "exploration.guide_red_reach_m");
+        c.exploration.guide_red = true;
+        c.exploration.guide_red_reach_m = Some(0.0);
+        assert_eq!(c.validate().unwrap_err().0, "exploration.guide_red_reach_m");
         for k in [0, c.env.pilot.photo_timeout_steps] {
             let mut c = TrainConfig::default();
             c.exploration.guide_capture_deadline_steps = Some(k);
