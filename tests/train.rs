@@ -461,8 +461,8 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
     assert!(stderr(&out).contains("manifest says"), "{}", stderr(&out));
 }
 
-/// Guided envs and the guide prior (a guide that captures in view and shows red, read from
-/// critics' states that hold the pilot's estimate) keep the run deterministic: a 2-epoch
+/// Guided envs and the guide prior (a guide that captures in view and shows red farther than
+/// its reach, read from critics' states that hold the pilot's estimate) keep the run deterministic: a 2-epoch
 /// guided run given a third epoch equals the 3-epoch guided run, and the guide changes what is
 /// learned.
 #[test]
@@ -473,6 +473,7 @@ fn a_guided_run_resumes_as_if_it_had_run_at_once() {
         "exploration.guide_reach_m=0.6",
         "exploration.guide_capture=\"in-view\"",
         "exploration.guide_red=true",
+        "exploration.guide_red_reach_m=2.0",
         "learner.critic_goal_estimate=true",
         "learner.prior_target=\"guide\"",
         "learner.pilot_prior=2.0",

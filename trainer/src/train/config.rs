@@ -157,9 +157,10 @@ impl Default for ReplaySettings {
 /// after it was made; unset, just before the pilot gives up (`env.pilot.photo_timeout_steps`).
 /// With `guide_red` it shows red while the pilot heads for another platform within its reach
 /// (`envsim::guide::Guide::with_red`), or within `guide_red_reach_m` of the goal where that is
-/// set (`envsim::guide::Guide::with_red_reach`: beyond its reach red only slows the pilot). The same guide is the actor step's prior with
-/// `learner.prior_target = "guide"`; a red guide's prior reads the pilot's estimate from
-/// `s_C`, so it needs `learner.critic_goal_estimate`.
+/// set (`envsim::guide::Guide::with_red_reach`: beyond its reach red only slows the pilot).
+/// The same guide is the actor step's prior with `learner.prior_target = "guide"`; a red
+/// guide's prior reads the pilot's estimate from `s_C`, so it needs
+/// `learner.critic_goal_estimate`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OuConfig {
