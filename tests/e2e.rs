@@ -80,7 +80,13 @@ fn bad_config_exits_2_and_names_the_field() {
     // The red's reach needs a red guide, and a positive distance.
     let out = trainer(&["baseline", "--guide", "--guide-red-reach", "1"]);
     assert_eq!(out.status.code(), Some(2));
-    let red_reach = ["baseline", "--guide", "--guide-red", "--guide-red-reach", "0"];
+    let red_reach = [
+        "baseline",
+        "--guide",
+        "--guide-red",
+        "--guide-red-reach",
+        "0",
+    ];
     let out = trainer(&red_reach);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
