@@ -462,9 +462,9 @@ fn a_corrupt_checkpoint_is_skipped_with_a_clear_message() {
 }
 
 /// Guided envs and the guide prior (a guide that captures in view and shows red farther than
-/// its reach, read from critics' states that hold the pilot's estimate) keep the run deterministic: a 2-epoch
-/// guided run given a third epoch equals the 3-epoch guided run, and the guide changes what is
-/// learned.
+/// its reach, read from critics' states that hold the pilot's estimate) keep the run
+/// deterministic: a 2-epoch guided run given a third epoch equals the 3-epoch guided run, and
+/// the guide changes what is learned.
 #[test]
 #[ignore = "slow: trains the smoke run several times; run with --include-ignored"]
 fn a_guided_run_resumes_as_if_it_had_run_at_once() {
