@@ -610,37 +610,44 @@ mod tests {
     }
 
     /// Each run of the shipped ablation sweep is the run that the README's `trainer train
-    /// --config configs/cpu/<variant>.toml --set run.seed=K` trains; the paper-rates sweep's
-    /// shared runs are those with both encoder rates at 1, and its standard-td3 runs are the
-    /// ablation's own.
+    /// --config configs/cpu/<variant>.toml --set run.seed=K` trains; the reach-0.6 sweep's runs
+    /// are those with the guide acting within 0.6 m, and the paper-rates sweep's are those with
+    /// both encoder rates at 1 as well, so its standard-td3 runs are the reach-0.6 sweep's.
     #[test]
     fn the_ablation_sweeps_train_the_cpu_recipe() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-        let ablation = Sweep::open(&configs.join("sweeps/ablation.toml"), None).unwrap();
-        let paper = Sweep::open(&configs.join("sweeps/ablation-paper-rates.toml"), None).unwrap();
-        assert_eq!((ablation.runs.len(), paper.runs.len()), (9, 9));
+        let open = |f: &str| Sweep::open(&configs.join("sweeps").join(f), None).unwrap();
+        let (ablation, narrow, paper) = (
+            open("ablation.toml"),
+            open("ablation-reach06.toml"),
+            open("ablation-paper-rates.toml"),
+        );
+        for s in [&narrow, &paper] {
+            assert_eq!(s.runs.len(), ablation.runs.len());
+        }
+        assert_eq!(ablation.runs.len(), 9);
+        let reach = "exploration.guide_reach_m=0.6";
         let rates = [
+            reach,
             "learner.critic_encoder_lr_scale=1",
             "learner.decoder_encoder_lr_scale=1",
         ];
-        for (run, old) in ablation.runs.iter().zip(&paper.runs) {
-            assert_eq!(run.name, old.name);
+        for ((run, near), old) in ablation.runs.iter().zip(&narrow.runs).zip(&paper.runs) {
+            assert_eq!((&run.name, &run.name), (&near.name, &old.name));
             let file = configs.join(format!("cpu/{}.toml", run.variant.replace('-', "_")));
-            assert_eq!(
-                run.config,
-                train_config(&file, run.seed, &[]),
-                "{}",
-                run.name
-            );
-            assert_eq!(
-                old.config,
-                train_config(&file, run.seed, &rates),
-                "{}",
-                old.name
-            );
+            let planned = [
+                (run, train_config(&file, run.seed, &[])),
+                (near, train_config(&file, run.seed, &[reach])),
+                (old, train_config(&file, run.seed, &rates)),
+            ];
+            for (r, config) in planned {
+                assert_eq!(r.config, config, "{}", r.name);
+            }
             let shared = run.variant != "standard-td3";
             assert_eq!(run.cfg.learner.critic_encoder_lr_scale < 1.0, shared);
-            assert_eq!(run.config == old.config, !shared, "{}", run.name);
+            assert_eq!(run.cfg.exploration.guide_reach_m, Some(0.8), "{}", run.name);
+            assert_eq!(differences(&run.config, &near.config).len(), 1);
+            assert_eq!(near.config == old.config, !shared, "{}", run.name);
         }
     }
 
