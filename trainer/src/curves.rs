@@ -144,12 +144,17 @@ pub fn interpolate(s: &[(f64, f64)], x: f64) -> Option<f64> {
 /// A band's `(x, low, high)` points.
 pub type BandPoints = Vec<(f64, f64, f64)>;
 
-/// The mean over `series` at each grid step, and the band of plus and minus one sample
-/// standard deviation where at least two series cover the step.
+/// The mean over `series` at each grid step that every series covers, and the band of plus
+/// and minus one sample standard deviation there (when there are at least two series): a
+/// line that is the mean of n series is that at every step, never the mean of the few that
+/// ran longest.
 pub fn mean_band(series: &[Vec<(f64, f64)>]) -> (Vec<(f64, f64)>, BandPoints) {
     let (mut mean, mut band) = (Vec::new(), Vec::new());
     for x in grid(series, 200) {
         let at: Vec<f64> = series.iter().filter_map(|s| interpolate(s, x)).collect();
+        if at.len() < series.len() {
+            continue;
+        }
         if let Some((m, sd)) = crate::stats::mean_sd(&at) {
             mean.push((x, m));
             if let Some(sd) = sd {
@@ -177,10 +182,15 @@ mod tests {
         assert_eq!(interpolate(&a, 5.0), Some(0.5));
         assert_eq!(interpolate(&b, 20.0), Some(4.0));
         assert_eq!(interpolate(&a, 11.0), None);
-        let (mean, band) = mean_band(&[a, b]);
-        assert_eq!(mean, [(0.0, 0.5), (5.0, 0.75), (10.0, 1.5), (20.0, 4.0)]);
-        // Step 20 is covered by one run only: no band there.
+        let (mean, band) = mean_band(&[a.clone(), b.clone()]);
+        // Step 20 is covered by one run only: neither mean nor band there.
+        assert_eq!(mean, [(0.0, 0.5), (5.0, 0.75), (10.0, 1.5)]);
         assert_eq!(band.len(), 3);
+        // One series: its own points, no band.
+        assert_eq!(mean_band(std::slice::from_ref(&b)), (b.clone(), Vec::new()));
+        // Series that do not overlap have no mean.
+        let late = vec![(30.0, 1.0), (40.0, 2.0)];
+        assert_eq!(mean_band(&[a, late]), (Vec::new(), Vec::new()));
         let sd0 = 0.5f64.sqrt();
         assert!((band[0].1 - (0.5 - sd0)).abs() < 1e-12 && (band[0].2 - (0.5 + sd0)).abs() < 1e-12);
     }
