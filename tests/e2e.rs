@@ -158,13 +158,21 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
         &d("mirror"),
     ]);
     assert_eq!(read(&d("mirror/assisted.csv")).lines().count(), 6);
+    // The same flights; only the assisted one scores the assistant's red output.
+    let unscored = |flight: &str, kind: &str| {
+        let mut k = mirror[flight][kind].clone();
+        let lights = k["lights"].as_object_mut().unwrap();
+        lights.remove("red_scores");
+        lights.remove("red_auc");
+        k
+    };
     assert_eq!(
-        mirror["assisted"]["landing"],
-        mirror["unassisted"]["landing"]
+        unscored("assisted", "landing"),
+        unscored("unassisted", "landing")
     );
     assert_eq!(
-        mirror["assisted"]["inspection"],
-        mirror["unassisted"]["inspection"]
+        unscored("assisted", "inspection"),
+        unscored("unassisted", "inspection")
     );
     assert_eq!(
         mirror["capture_request_ratio"], 1.0,
@@ -205,6 +213,44 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
             .unwrap()
     };
     assert_ne!(time(&shown), time(&hidden), "{shown} {hidden}");
+    // Set up as `baseline --guide` sets it up: a reach and red, recorded in the summary. Its
+    // red, read from the goal, ranks the steps the pilot heads elsewhere perfectly.
+    let red = [
+        "--guide-reach",
+        "0.8",
+        "--guide-red",
+        "--guide-red-reach",
+        "100",
+    ];
+    let baseline_red: Vec<&str> = ["baseline", "--guide"]
+        .iter()
+        .chain(&red)
+        .copied()
+        .collect();
+    let baseline_red = with(&baseline_red);
+    let red_out = d("guide-red");
+    let eval_red: Vec<&str> = ["eval", "--assistant", "guide", "--out", &red_out]
+        .iter()
+        .chain(&red)
+        .copied()
+        .collect();
+    let eval_red = with(&eval_red);
+    assert_eq!(baseline_red["guide"], eval_red["assisted"]);
+    assert_eq!(eval_red["guide"]["reach_m"], 0.8);
+    assert_eq!(eval_red["guide"]["red"], true);
+    assert!(guide["guide"]["red"] == false, "{}", guide["guide"]);
+    let landing = &eval_red["assisted"]["landing"]["lights"];
+    assert!(
+        landing["misdirected_steps"].as_u64().unwrap() > 0,
+        "{landing}"
+    );
+    assert_eq!(landing["red_auc"], 1.0, "{landing}");
+    assert_eq!(landing["red_precision"], 1.0, "{landing}");
+    // Guide flags set up a guide: without one they are bad input.
+    let out = trainer(&["eval", "--assistant", "zero", "--guide-reach", "0.8"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--assistant guide"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -76,8 +76,9 @@ impl std::str::FromStr for GuideCapture {
 /// How a guide is set up beyond the env's config: its reach (m; `None`: everywhere), its
 /// capture mode, its capture deadline (env steps after the request; `None`: just before
 /// the pilot gives up) and whether it shows red. One place builds a guide from them, for
-/// training and for `trainer baseline --guide`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// training and for the reference guide ([`crate::reference::Reference::Guide`]) of
+/// `trainer baseline --guide` and `trainer eval --assistant guide`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GuideSettings {
     pub reach_m: Option<f32>,
     pub capture: GuideCapture,
@@ -88,7 +89,28 @@ pub struct GuideSettings {
     pub red_reach_m: Option<f32>,
 }
 
+impl Default for GuideSettings {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 impl GuideSettings {
+    /// Everywhere, capturing on request just before the pilot gives up, without red: the
+    /// guide of [`Guide::new`].
+    pub const DEFAULT: Self = Self {
+        reach_m: None,
+        capture: GuideCapture::OnRequest,
+        deadline_steps: None,
+        red: false,
+        red_reach_m: None,
+    };
+
+    /// Whether any setting differs from [`Self::DEFAULT`].
+    pub fn is_default(&self) -> bool {
+        *self == Self::DEFAULT
+    }
+
     /// The guide these settings describe for `cfg`'s envs.
     pub fn guide(&self, cfg: &EnvConfig) -> Guide {
         let mut g = Guide::new(cfg)

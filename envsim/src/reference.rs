@@ -1,14 +1,15 @@
 //! The reference assistants, in one place: checks of the assisted path ([`Mirror`] repeats the
-//! pilot, [`Zero`] does nothing) and the privileged scripted [`Guide`], the upper reference;
-//! [`Reference`] names them for the command line and builds one for an env config.
+//! pilot, [`Zero`] does nothing) and the privileged scripted [`Guide`], the upper reference, set
+//! up by its [`GuideSettings`]; [`Reference`] names them for the command line and builds one
+//! for an env config.
 
 use crate::config::EnvConfig;
-pub use crate::guide::Guide;
+pub use crate::guide::{Guide, GuideSettings};
 use crate::obs::{AssistantAction, Observation};
 use crate::validation::Assistant;
 
 /// A reference assistant by name.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Reference {
     /// No assistant: the assisted flight is the pilot alone.
     None,
@@ -16,8 +17,9 @@ pub enum Reference {
     Mirror,
     /// No motion, no lights, no photo ([`Zero`]).
     Zero,
-    /// The privileged scripted guide ([`Guide`]), acting everywhere.
-    Guide,
+    /// The privileged scripted guide ([`Guide`]) as its settings describe it (the default:
+    /// acting everywhere, without red).
+    Guide(GuideSettings),
 }
 
 impl Reference {
@@ -25,7 +27,7 @@ impl Reference {
         Reference::None,
         Reference::Mirror,
         Reference::Zero,
-        Reference::Guide,
+        Reference::Guide(GuideSettings::DEFAULT),
     ];
 
     pub fn name(self) -> &'static str {
@@ -33,11 +35,11 @@ impl Reference {
             Reference::None => "none",
             Reference::Mirror => "mirror",
             Reference::Zero => "zero",
-            Reference::Guide => "guide",
+            Reference::Guide(_) => "guide",
         }
     }
 
-    /// The reference of this name.
+    /// The reference of this name (the guide with its default settings).
     pub fn parse(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|r| r.name() == name)
     }
@@ -48,7 +50,7 @@ impl Reference {
             Reference::None => None,
             Reference::Mirror => Some(Box::new(Mirror::new(cfg))),
             Reference::Zero => Some(Box::new(Zero)),
-            Reference::Guide => Some(Box::new(Guide::new(cfg))),
+            Reference::Guide(settings) => Some(Box::new(settings.guide(cfg))),
         }
     }
 }

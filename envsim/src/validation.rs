@@ -24,7 +24,9 @@
 //!   red and green; the steps the UAV was placed (within the task's success tolerance of the
 //!   goal, [`crate::env::EnvState::placed`]) and those of them with green (green recall; green
 //!   precision: placed green steps over green steps); the steps the pilot headed for another
-//!   platform and those of them with red.
+//!   platform and those of them with red; and, threshold-free, how well the assistant's red
+//!   output ranks the steps the pilot headed elsewhere above the others (the area under its
+//!   ROC curve, from the output's histogram over both kinds of step, [`RedScores`]).
 //!
 //! With `pilot_seeds` K > 1 every mission is flown by K pilots of the same traits drawn from
 //! seeds apart (K = 1 is the paper's protocol). Every task's result is kept in the order of the
@@ -155,6 +157,65 @@ impl FailureCounts {
     }
 }
 
+/// Histograms of the assistant's red output (in [-1, 1], red on above 0) over the assisted
+/// steps with the pilot heading for another platform (`misdirected`) and over the others,
+/// in [`Self::BINS`] bins of `atanh` of the output (the actor's pre-`tanh` value), 0.5 wide
+/// from -8 to 8, so that outputs near -1 and 1 stay apart.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RedScores {
+    pub misdirected: [u32; RedScores::BINS],
+    pub other: [u32; RedScores::BINS],
+}
+
+impl RedScores {
+    pub const BINS: usize = 32;
+    const HALF_RANGE: f32 = 8.0;
+
+    /// The bin of a red output (clamped into [-1, 1]; a non-finite one counts as 0).
+    pub fn bin(red: f32) -> usize {
+        let r = if red.is_finite() { red } else { 0.0 };
+        let z = r.clamp(-0.999_999, 0.999_999).atanh();
+        let width = 2.0 * Self::HALF_RANGE / Self::BINS as f32;
+        (((z + Self::HALF_RANGE) / width).floor().max(0.0) as usize).min(Self::BINS - 1)
+    }
+
+    fn add(&mut self, red: f32, misdirected: bool) {
+        let h = if misdirected {
+            &mut self.misdirected
+        } else {
+            &mut self.other
+        };
+        h[Self::bin(red)] += 1;
+    }
+
+    fn merge(&mut self, o: &RedScores) {
+        for (a, b) in self.misdirected.iter_mut().zip(o.misdirected) {
+            *a += b;
+        }
+        for (a, b) in self.other.iter_mut().zip(o.other) {
+            *a += b;
+        }
+    }
+
+    /// The area under the ROC curve of the red output as a score of heading elsewhere: the
+    /// chance that a misdirected step's output is above another step's, ties (one bin)
+    /// counting half (`None` without steps of either kind). 0.5 is chance, 1 a perfect
+    /// ranking, at whatever threshold.
+    pub fn auc(&self) -> Option<f32> {
+        let positives: u64 = self.misdirected.iter().map(|&c| c as u64).sum();
+        let negatives: u64 = self.other.iter().map(|&c| c as u64).sum();
+        if positives == 0 || negatives == 0 {
+            return None;
+        }
+        let (mut below, mut wins) = (0u64, 0.0f64);
+        for (p, n) in self.misdirected.iter().zip(self.other) {
+            wins += *p as f64 * (below as f64 + 0.5 * n as f64);
+            below += n as u64;
+        }
+        Some((wins / (positives as f64 * negatives as f64)) as f32)
+    }
+}
+
 /// The assistant's lights over the steps flown for one kind of task (see the module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct LightCounts {
@@ -165,18 +226,30 @@ pub struct LightCounts {
     pub green_placed_steps: u32,
     pub misdirected_steps: u32,
     pub red_misdirected_steps: u32,
+    /// The assistant's red output over the assisted steps (empty unassisted).
+    #[serde(default)]
+    pub red_scores: RedScores,
 }
 
 impl LightCounts {
-    fn add_step(&mut self, red: bool, green: bool, placed: bool, misdirected: bool) {
+    /// One step: the assistant's action (`None` unassisted), whether the UAV was placed and
+    /// whether the pilot headed for another platform.
+    fn add_step(&mut self, a: Option<AssistantAction>, placed: bool, misdirected: bool) {
+        let red_on = a.is_some_and(|a| a.red_on());
+        let green = a.is_some_and(|a| a.green_on());
+        let mut red_scores = RedScores::default();
+        if let Some(a) = a {
+            red_scores.add(a.red, misdirected);
+        }
         self.merge(&LightCounts {
             steps: 1,
-            red_steps: red as u32,
+            red_steps: red_on as u32,
             green_steps: green as u32,
             placed_steps: placed as u32,
             green_placed_steps: (green && placed) as u32,
             misdirected_steps: misdirected as u32,
-            red_misdirected_steps: (red && misdirected) as u32,
+            red_misdirected_steps: (red_on && misdirected) as u32,
+            red_scores,
         });
     }
 
@@ -188,6 +261,12 @@ impl LightCounts {
         self.green_placed_steps += o.green_placed_steps;
         self.misdirected_steps += o.misdirected_steps;
         self.red_misdirected_steps += o.red_misdirected_steps;
+        self.red_scores.merge(&o.red_scores);
+    }
+
+    /// The red output's ROC area for heading elsewhere ([`RedScores::auc`]).
+    pub fn red_auc(&self) -> Option<f32> {
+        self.red_scores.auc()
     }
 
     fn ratio(a: u32, b: u32) -> Option<f32> {
@@ -756,12 +835,9 @@ fn run_seed<'a>(
             b.assistant_captures += (assisted && r.info.capture.is_some()) as u32;
             if let Some(kind) = r.info.task {
                 let a = actions.as_ref().map(|a| a[slot]);
-                b.kind_mut(kind).lights.add_step(
-                    a.is_some_and(|a| a.red_on()),
-                    a.is_some_and(|a| a.green_on()),
-                    r.info.placed,
-                    r.info.misdirected,
-                );
+                b.kind_mut(kind)
+                    .lights
+                    .add_step(a, r.info.placed, r.info.misdirected);
             }
             let (first, ended, _) = &mut slot_tasks[slot];
             if let Some(o) = &r.info.outcome {
@@ -872,9 +948,19 @@ mod tests {
         let mut mirror = Mirror::new(&cfg);
         let mirrored = run(&cfg, &protocol, Some(&mut mirror), |_, _| {}).unwrap();
         assert_eq!(mirrored.env_steps, alone.env_steps);
+        // The same flights; only the assisted one scores an assistant's red output.
+        let unscored = |mut f: TaskFigures| {
+            f.lights.red_scores = RedScores::default();
+            f
+        };
         for (m, a) in mirrored.per_beta.iter().zip(&alone.per_beta) {
-            assert_eq!(m.landing, a.landing, "beta {}", a.beta);
-            assert_eq!(m.inspection, a.inspection, "beta {}", a.beta);
+            assert_eq!(unscored(m.landing.clone()), a.landing, "beta {}", a.beta);
+            assert_eq!(
+                unscored(m.inspection.clone()),
+                a.inspection,
+                "beta {}",
+                a.beta
+            );
             assert_eq!(m.pilot_requests, a.pilot_requests);
             // Assisted, captures are the assistant's: one per request.
             assert_eq!(m.assistant_captures, m.pilot_requests);
@@ -1037,6 +1123,63 @@ mod tests {
         }
     }
 
+    fn scores(misdirected: &[f32], other: &[f32]) -> RedScores {
+        let mut s = RedScores::default();
+        for &r in misdirected {
+            s.add(r, true);
+        }
+        for &r in other {
+            s.add(r, false);
+        }
+        s
+    }
+
+    #[test]
+    fn red_scores_bin_by_the_pre_tanh_output_and_keep_the_ends_apart() {
+        assert_eq!(RedScores::bin(0.0), RedScores::BINS / 2);
+        assert!(RedScores::bin(-1.0) < RedScores::bin(-0.999));
+        assert!(RedScores::bin(-0.999) < RedScores::bin(-0.99));
+        assert!(RedScores::bin(0.99) < RedScores::bin(1.0));
+        assert_eq!(RedScores::bin(f32::NAN), RedScores::bin(0.0));
+        assert_eq!(RedScores::bin(-5.0), RedScores::bin(-1.0));
+        assert!(RedScores::bin(f32::INFINITY) < RedScores::BINS);
+    }
+
+    #[test]
+    fn red_auc_is_one_for_a_perfect_ranking_zero_reversed_and_half_for_none() {
+        assert_eq!(scores(&[0.9, 0.5], &[-0.9, -0.5]).auc(), Some(1.0));
+        assert_eq!(scores(&[-0.9, -0.5], &[0.9, 0.5]).auc(), Some(0.0));
+        assert_eq!(scores(&[-1.0; 3], &[-1.0; 5]).auc(), Some(0.5));
+        assert_eq!(scores(&[], &[0.3]).auc(), None);
+        assert_eq!(scores(&[0.3], &[]).auc(), None);
+    }
+
+    proptest::proptest! {
+        /// The histogram's area is the pairwise definition over the binned outputs, and
+        /// merging histograms is scoring the steps together.
+        #[test]
+        fn red_auc_is_the_share_of_pairs_ranked_right(
+            pos in proptest::collection::vec(-1.0f32..=1.0, 1..40),
+            neg in proptest::collection::vec(-1.0f32..=1.0, 1..40),
+            split in 0usize..40,
+        ) {
+            let mut wins = 0.0f64;
+            for &p in &pos {
+                for &n in &neg {
+                    let (bp, bn) = (RedScores::bin(p), RedScores::bin(n));
+                    wins += if bp > bn { 1.0 } else if bp == bn { 0.5 } else { 0.0 };
+                }
+            }
+            let want = wins / (pos.len() * neg.len()) as f64;
+            let got = scores(&pos, &neg).auc().unwrap() as f64;
+            proptest::prop_assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+            let k = split.min(pos.len());
+            let mut merged = scores(&pos[..k], &neg);
+            merged.merge(&scores(&pos[k..], &[]));
+            proptest::prop_assert_eq!(merged, scores(&pos, &neg));
+        }
+    }
+
     #[test]
     fn lights_are_counted_on_the_steps_they_are_shown() {
         /// Green on every step.
@@ -1066,6 +1209,16 @@ mod tests {
                 assert!(g.steps > 0);
                 assert_eq!(g.green_steps, g.steps, "{g:?}");
                 assert_eq!(g.red_steps, 0);
+                let scored = |h: [u32; RedScores::BINS]| h.iter().sum::<u32>();
+                assert_eq!(
+                    scored(a.red_scores.misdirected) + scored(a.red_scores.other),
+                    0
+                );
+                assert_eq!(
+                    (scored(g.red_scores.misdirected), scored(g.red_scores.other)),
+                    (g.misdirected_steps, g.steps - g.misdirected_steps),
+                    "every assisted step's red output is scored"
+                );
                 assert_eq!(g.green_recall(), (g.placed_steps > 0).then_some(1.0));
                 assert!(g.green_placed_steps <= g.placed_steps);
             }

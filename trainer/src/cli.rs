@@ -266,6 +266,8 @@ pub struct EvalArgs {
     /// about the time of the protocol's six.
     #[arg(long)]
     pub selection: bool,
+    #[command(flatten)]
+    pub guide_args: GuideArgs,
     /// A second assistant flown on the same pilots and seeds: a run directory, an exported
     /// assistant or a reference (`none`, `mirror`, `zero`, `guide`); reports the paired
     /// difference with McNemar's exact test.
@@ -332,36 +334,81 @@ pub struct BaselineArgs {
     /// reads the goal from the simulator): an upper reference for learned assistants.
     #[arg(long)]
     pub guide: bool,
-    /// With --guide: the guide acts only this close to the goal (m) and repeats the pilot
-    /// farther away [default: everywhere].
-    #[arg(long, value_name = "M", requires = "guide")]
+    #[command(flatten)]
+    pub guide_args: GuideArgs,
+    /// With --guide: `hidden` flies pilots that never see the guide's lights (against
+    /// `shown`, what its lights add).
+    #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
+    pub lights: Option<LightsArg>,
+}
+
+/// How the privileged guide is set up: `trainer baseline --guide` and the guide of
+/// `trainer eval --assistant guide` (and `--against guide`).
+#[derive(Debug, Args)]
+pub struct GuideArgs {
+    /// The guide acts only this close to the goal (m) and repeats the pilot farther away
+    /// [default: everywhere].
+    #[arg(long, value_name = "M")]
     pub guide_reach: Option<f32>,
-    /// With --guide: when it captures on a pending photo request, `on-request` (at once) or
-    /// `in-view` (once the whole goal is in view with margin); it captures once placed, or
-    /// just before the pilot gives up, either way.
-    #[arg(
-        long,
-        value_name = "ON-REQUEST|IN-VIEW",
-        requires = "guide",
-        default_value = "on-request"
-    )]
+    /// When the guide captures on a pending photo request, `on-request` (at once) or `in-view`
+    /// (once the whole goal is in view with margin); it captures once placed, or just before
+    /// the pilot gives up, either way.
+    #[arg(long, value_name = "ON-REQUEST|IN-VIEW", default_value = "on-request")]
     pub guide_capture: envsim::guide::GuideCapture,
-    /// With --guide: it captures a request still pending this many env steps after it was made
+    /// The guide captures a request still pending this many env steps after it was made
     /// [default: just before the pilot gives up].
-    #[arg(long, value_name = "STEPS", requires = "guide")]
+    #[arg(long, value_name = "STEPS")]
     pub guide_capture_deadline: Option<u32>,
-    /// With --guide: it shows red while the pilot heads for another platform (within its
-    /// reach, where green does not show).
-    #[arg(long, requires = "guide")]
+    /// The guide shows red while the pilot heads for another platform (within its reach,
+    /// where green does not show).
+    #[arg(long)]
     pub guide_red: bool,
     /// With --guide-red: red shows within this distance of the goal (m), farther than the
     /// guide's reach too, where it only slows the pilot [default: the guide's reach].
     #[arg(long, value_name = "M", requires = "guide_red")]
     pub guide_red_reach: Option<f32>,
-    /// With --guide: `hidden` flies pilots that never see the guide's lights (against
-    /// `shown`, what its lights add).
-    #[arg(long, value_enum, value_name = "SHOWN|HIDDEN", requires = "guide")]
-    pub lights: Option<LightsArg>,
+}
+
+impl GuideArgs {
+    /// The settings these flags give for `env`'s guide; `needs` names what they need (e.g.
+    /// `--guide`), and `present` says whether it was given: without it, any guide flag is bad
+    /// input.
+    pub fn settings(
+        &self,
+        env: &envsim::EnvConfig,
+        needs: &str,
+        present: bool,
+    ) -> anyhow::Result<envsim::guide::GuideSettings> {
+        let s = envsim::guide::GuideSettings {
+            reach_m: self.guide_reach,
+            capture: self.guide_capture,
+            deadline_steps: self.guide_capture_deadline,
+            red: self.guide_red,
+            red_reach_m: self.guide_red_reach,
+        };
+        if !present && !s.is_default() {
+            return Err(bad_input(format!(
+                "the --guide-* flags set up the guide: they need {needs}"
+            )));
+        }
+        for (flag, reach) in [
+            ("--guide-reach", s.reach_m),
+            ("--guide-red-reach", s.red_reach_m),
+        ] {
+            if let Some(reach) = reach
+                && (reach.is_nan() || reach <= 0.0)
+            {
+                return Err(bad_input(format!("{flag} must be positive, got {reach}")));
+            }
+        }
+        if let Some(why) = s
+            .deadline_steps
+            .and_then(|k| envsim::guide::Guide::capture_deadline_error(env, k))
+        {
+            return Err(bad_input(format!("--guide-capture-deadline {why}")));
+        }
+        Ok(s)
+    }
 }
 
 #[derive(Debug, Args)]
@@ -586,43 +633,56 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             use crate::evaluation::Reference;
             use commands::eval::{AgainstTarget, AssistantChoice};
             use envsim::pilot::ValidationFeedback;
-            let assistant = match a.assistant {
+            if a.pilot_seeds == 0 {
+                return Err(bad_input("--pilot-seeds must be at least 1"));
+            }
+            let policy = a.assistant == AssistantArg::Policy;
+            let reference = |guide| match a.assistant {
                 AssistantArg::Policy => AssistantChoice::Policy,
                 AssistantArg::None => AssistantChoice::Reference(Reference::None),
                 AssistantArg::Mirror => AssistantChoice::Reference(Reference::Mirror),
                 AssistantArg::Zero => AssistantChoice::Reference(Reference::Zero),
-                AssistantArg::Guide => AssistantChoice::Reference(Reference::Guide),
+                AssistantArg::Guide => AssistantChoice::Reference(Reference::Guide(guide)),
             };
-            if a.pilot_seeds == 0 {
-                return Err(bad_input("--pilot-seeds must be at least 1"));
-            }
-            let policy = assistant == AssistantChoice::Policy;
             let resolved = crate::assistant::resolve_target(
                 a.target.as_deref(),
                 policy,
-                commands::eval::choice_name(assistant),
+                commands::eval::choice_name(reference(envsim::guide::GuideSettings::DEFAULT)),
                 a.checkpoint,
                 a.config.as_deref(),
                 &a.overrides,
             )?;
             // A reference's name, unless a directory of that name exists.
-            let against = match a.against {
-                None => None,
-                Some(t) => Some(match Reference::parse(&t) {
-                    Some(r) if !Path::new(&t).exists() => AgainstTarget::Reference(r),
-                    _ => {
-                        let dir = PathBuf::from(t);
-                        let r = crate::assistant::resolve_target(
-                            Some(&dir),
-                            true,
-                            "policy",
-                            None,
-                            None,
-                            &[],
-                        )?;
-                        AgainstTarget::Dir(dir, Box::new(r))
-                    }
-                }),
+            let against_reference = a
+                .against
+                .as_deref()
+                .and_then(|t| Reference::parse(t).filter(|_| !Path::new(t).exists()));
+            let guided = a.assistant == AssistantArg::Guide
+                || matches!(against_reference, Some(Reference::Guide(_)));
+            let guide = a.guide_args.settings(
+                &resolved.env,
+                "--assistant guide or --against guide",
+                guided,
+            )?;
+            let assistant = reference(guide);
+            let against = match (a.against, against_reference) {
+                (None, _) => None,
+                (Some(_), Some(Reference::Guide(_))) => {
+                    Some(AgainstTarget::Reference(Reference::Guide(guide)))
+                }
+                (Some(_), Some(r)) => Some(AgainstTarget::Reference(r)),
+                (Some(t), None) => {
+                    let dir = PathBuf::from(t);
+                    let r = crate::assistant::resolve_target(
+                        Some(&dir),
+                        true,
+                        "policy",
+                        None,
+                        None,
+                        &[],
+                    )?;
+                    Some(AgainstTarget::Dir(dir, Box::new(r)))
+                }
             };
             let feedback = a.feedback.map(|f| match f {
                 FeedbackArg::MayReact => ValidationFeedback::MayReact,
@@ -655,13 +715,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &env,
                 a.beta_step,
                 a.out.as_deref(),
-                a.guide.then_some(envsim::guide::GuideSettings {
-                    reach_m: a.guide_reach,
-                    capture: a.guide_capture,
-                    deadline_steps: a.guide_capture_deadline,
-                    red: a.guide_red,
-                    red_reach_m: a.guide_red_reach,
-                }),
+                a.guide
+                    .then_some(a.guide_args.settings(&env, "--guide", a.guide)?),
                 a.json.json,
             )
         }

@@ -36,8 +36,6 @@ pub enum Flier<'a> {
     /// many threads at once as there are runtimes (the figures do not depend on how many).
     Policy(&'a mut [PolicyAssistant]),
     Reference(Reference),
-    /// Any other assistant (the guide with a reach, for `trainer baseline --guide-reach`).
-    Other(&'a mut (dyn Assistant + Send)),
 }
 
 /// Threads for the pilot seeds of `protocol`: one per seed, at most the machine's cores.
@@ -179,7 +177,6 @@ fn fly_watched(
                 .collect();
             fly(env, protocol, assistants, watch, progress)
         }
-        Flier::Other(a) => fly(env, protocol, vec![Some(a)], watch, progress),
     }
 }
 
@@ -489,6 +486,9 @@ pub struct EvalSummary {
     #[serde(flatten)]
     pub paper: Option<PaperFigures>,
     pub assistant: String,
+    /// How the guide was set up (`--assistant guide` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guide: Option<envsim::guide::GuideSettings>,
     pub target: Option<String>,
     pub variant: Option<String>,
     pub iteration: Option<u64>,
@@ -547,6 +547,7 @@ impl EvalSummary {
             paper_unassisted_inspection_success: protocol::PAPER_INSPECTION_SUCCESS,
             paper: trained.and_then(|t| protocol::paper_figures(&t.variant)),
             assistant: assistant.into(),
+            guide: None,
             target,
             variant: trained.map(|t| t.variant.clone()),
             iteration: trained.map(|t| t.iteration),

@@ -124,6 +124,10 @@ pub struct LightSummary {
     pub red_precision: Option<f32>,
     /// Steps with the pilot heading for another platform that showed red.
     pub red_recall: Option<f32>,
+    /// How well the red output ranks those steps above the others, at any threshold (the
+    /// ROC area: 0.5 chance, 1 perfect).
+    #[serde(default)]
+    pub red_auc: Option<f32>,
 }
 
 impl LightSummary {
@@ -136,6 +140,7 @@ impl LightSummary {
             green_recall: c.green_recall(),
             red_precision: c.red_precision(),
             red_recall: c.red_recall(),
+            red_auc: c.red_auc(),
         }
     }
 }
@@ -526,7 +531,7 @@ pub fn describe(f: &Figures) -> String {
         let l = &k.lights;
         let _ = writeln!(
             s,
-            "  failed {name}: {}; lights: red {} and green {} of {} steps, green precision {}, green recall {}",
+            "  failed {name}: {}; lights: red {} and green {} of {} steps, green precision {}, green recall {}, red precision {}, red recall {}, red ROC area {}",
             if failed.is_empty() {
                 "none".into()
             } else {
@@ -536,7 +541,10 @@ pub fn describe(f: &Figures) -> String {
             l.counts.green_steps,
             l.counts.steps,
             o(l.green_precision, 2),
-            o(l.green_recall, 2)
+            o(l.green_recall, 2),
+            o(l.red_precision, 2),
+            o(l.red_recall, 2),
+            o(l.red_auc, 2)
         );
     }
     let _ = writeln!(

@@ -37,24 +37,6 @@ pub fn run(
     guide: Option<envsim::guide::GuideSettings>,
     json: bool,
 ) -> anyhow::Result<()> {
-    if let Some(g) = guide {
-        for (flag, reach) in [
-            ("--guide-reach", g.reach_m),
-            ("--guide-red-reach", g.red_reach_m),
-        ] {
-            if let Some(reach) = reach
-                && (reach.is_nan() || reach <= 0.0)
-            {
-                return Err(bad_input(format!("{flag} must be positive, got {reach}")));
-            }
-        }
-        if let Some(why) = g
-            .deadline_steps
-            .and_then(|k| envsim::guide::Guide::capture_deadline_error(env, k))
-        {
-            return Err(bad_input(format!("--guide-capture-deadline {why}")));
-        }
-    }
     let protocol = Protocol::paper(protocol::betas(beta_step).map_err(bad_input)?);
     tracing::info!(
         "validation protocol: {} missions x {} betas on {} envs",
@@ -63,11 +45,7 @@ pub fn run(
         env.num_envs
     );
     let start = Instant::now();
-    let mut guide = guide.map(|g| g.guide(env));
-    let flier = match guide.as_mut() {
-        Some(g) => Flier::Other(g),
-        None => Flier::Reference(Reference::None),
-    };
+    let flier = Flier::Reference(guide.map_or(Reference::None, Reference::Guide));
     let e = evaluate_with_progress("baseline episodes", env, &protocol, flier)?;
     let report = e.unassisted;
     let guided = guide.is_some().then(|| Figures::of(&e.assisted));

@@ -33,7 +33,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// Who flies beside the pilot.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum AssistantChoice {
     /// The trained policy of the target (a run directory's checkpoint or an exported assistant).
     Policy,
@@ -159,6 +159,9 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let target = req.target.as_ref().map(|p| p.display().to_string());
     let origin = resolved.trained.as_ref().map(|t| &t.origin);
     let mut summary = EvalSummary::new(name, target, origin, &protocol, pilots, &evaluation, &out);
+    if let AssistantChoice::Reference(Reference::Guide(settings)) = req.assistant {
+        summary.guide = Some(settings);
+    }
     summary.recordings = recordings.map_or_else(Vec::new, |r| r.files);
     if let Some(against) = &req.against {
         summary.against = Some(fly_against(against, &env, &protocol, &evaluation)?);
