@@ -246,11 +246,37 @@ fn reference_assistants_reproduce_the_unassisted_pilot() {
     );
     assert_eq!(landing["red_auc"], 1.0, "{landing}");
     assert_eq!(landing["red_precision"], 1.0, "{landing}");
-    // Guide flags set up a guide: without one they are bad input.
-    let out = trainer(&["eval", "--assistant", "zero", "--guide-reach", "0.8"]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--assistant guide"), "{err}");
+    // They set up the guide of `--against guide` too.
+    let against = with(&[
+        "eval",
+        "--assistant",
+        "zero",
+        "--against",
+        "guide",
+        "--guide-reach",
+        "0.8",
+        "--out",
+        &d("zero-against-guide"),
+    ]);
+    assert_eq!(
+        against["against"]["guide"]["reach_m"], 0.8,
+        "{}",
+        against["against"]
+    );
+    let reach = with(&["baseline", "--guide", "--guide-reach", "0.8"]);
+    assert_eq!(against["against"]["figures"], reach["guide"]);
+    // Guide flags set up a guide: without one they are bad input, even at their defaults.
+    for flags in [["--guide-reach", "0.8"], ["--guide-capture", "on-request"]] {
+        let args: Vec<&str> = ["eval", "--assistant", "zero"]
+            .iter()
+            .chain(&flags)
+            .copied()
+            .collect();
+        let out = trainer(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--assistant guide"), "{err}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -106,11 +106,6 @@ impl GuideSettings {
         red_reach_m: None,
     };
 
-    /// Whether any setting differs from [`Self::DEFAULT`].
-    pub fn is_default(&self) -> bool {
-        *self == Self::DEFAULT
-    }
-
     /// The guide these settings describe for `cfg`'s envs.
     pub fn guide(&self, cfg: &EnvConfig) -> Guide {
         let mut g = Guide::new(cfg)

@@ -160,7 +160,8 @@ impl FailureCounts {
 /// Histograms of the assistant's red output (in [-1, 1], red on above 0) over the assisted
 /// steps with the pilot heading for another platform (`misdirected`) and over the others,
 /// in [`Self::BINS`] bins of `atanh` of the output (the actor's pre-`tanh` value), 0.5 wide
-/// from -8 to 8, so that outputs near -1 and 1 stay apart.
+/// from -8 to 8 (the end bins hold the outputs beyond, -1 and 1 among them), so that outputs
+/// near -1 and 1 stay apart.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RedScores {
     pub misdirected: [u32; RedScores::BINS],
@@ -174,7 +175,8 @@ impl RedScores {
     /// The bin of a red output (clamped into [-1, 1]; a non-finite one counts as 0).
     pub fn bin(red: f32) -> usize {
         let r = if red.is_finite() { red } else { 0.0 };
-        let z = r.clamp(-0.999_999, 0.999_999).atanh();
+        // 1 - EPSILON keeps ±1 finite (atanh ±8.3): the end bins hold the outputs at ±1.
+        let z = r.clamp(-1.0 + f32::EPSILON, 1.0 - f32::EPSILON).atanh();
         let width = 2.0 * Self::HALF_RANGE / Self::BINS as f32;
         (((z + Self::HALF_RANGE) / width).floor().max(0.0) as usize).min(Self::BINS - 1)
     }
@@ -1142,6 +1144,10 @@ mod tests {
         assert!(RedScores::bin(0.99) < RedScores::bin(1.0));
         assert_eq!(RedScores::bin(f32::NAN), RedScores::bin(0.0));
         assert_eq!(RedScores::bin(-5.0), RedScores::bin(-1.0));
+        assert_eq!(
+            (RedScores::bin(-1.0), RedScores::bin(1.0)),
+            (0, RedScores::BINS - 1)
+        );
         assert!(RedScores::bin(f32::INFINITY) < RedScores::BINS);
     }
 

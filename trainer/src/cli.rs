@@ -269,7 +269,8 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub guide_args: GuideArgs,
     /// A second assistant flown on the same pilots and seeds: a run directory, an exported
-    /// assistant or a reference (`none`, `mirror`, `zero`, `guide`); reports the paired
+    /// assistant or a reference (`none`, `mirror`, `zero`, `guide`, set up by the `--guide-*`
+    /// flags as `--assistant guide` is); reports the paired
     /// difference with McNemar's exact test.
     #[arg(long, value_name = "TARGET")]
     pub against: Option<String>,
@@ -352,9 +353,9 @@ pub struct GuideArgs {
     pub guide_reach: Option<f32>,
     /// When the guide captures on a pending photo request, `on-request` (at once) or `in-view`
     /// (once the whole goal is in view with margin); it captures once placed, or just before
-    /// the pilot gives up, either way.
-    #[arg(long, value_name = "ON-REQUEST|IN-VIEW", default_value = "on-request")]
-    pub guide_capture: envsim::guide::GuideCapture,
+    /// the pilot gives up, either way [default: on-request].
+    #[arg(long, value_name = "ON-REQUEST|IN-VIEW")]
+    pub guide_capture: Option<envsim::guide::GuideCapture>,
     /// The guide captures a request still pending this many env steps after it was made
     /// [default: just before the pilot gives up].
     #[arg(long, value_name = "STEPS")]
@@ -379,18 +380,23 @@ impl GuideArgs {
         needs: &str,
         present: bool,
     ) -> anyhow::Result<envsim::guide::GuideSettings> {
-        let s = envsim::guide::GuideSettings {
-            reach_m: self.guide_reach,
-            capture: self.guide_capture,
-            deadline_steps: self.guide_capture_deadline,
-            red: self.guide_red,
-            red_reach_m: self.guide_red_reach,
-        };
-        if !present && !s.is_default() {
+        let given = self.guide_reach.is_some()
+            || self.guide_capture.is_some()
+            || self.guide_capture_deadline.is_some()
+            || self.guide_red
+            || self.guide_red_reach.is_some();
+        if !present && given {
             return Err(bad_input(format!(
                 "the --guide-* flags set up the guide: they need {needs}"
             )));
         }
+        let s = envsim::guide::GuideSettings {
+            reach_m: self.guide_reach,
+            capture: self.guide_capture.unwrap_or_default(),
+            deadline_steps: self.guide_capture_deadline,
+            red: self.guide_red,
+            red_reach_m: self.guide_red_reach,
+        };
         for (flag, reach) in [
             ("--guide-reach", s.reach_m),
             ("--guide-red-reach", s.red_reach_m),

@@ -426,6 +426,9 @@ pub struct Against {
     pub landing_success_ci: [f32; 2],
     pub inspection_success_ci: [f32; 2],
     pub seconds: f64,
+    /// How the guide was set up (`--against guide` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guide: Option<envsim::guide::GuideSettings>,
     /// First: the evaluated assistant; second: this one.
     pub paired: PairedFigures,
     pub figures: Figures,
@@ -449,6 +452,7 @@ impl Against {
             landing_success_ci: figures.landing.success_ci,
             inspection_success_ci: figures.inspection.success_ci,
             seconds: other.seconds,
+            guide: None,
             paired,
             figures,
         })

@@ -91,12 +91,15 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let name = choice_name(req.assistant);
     let out = match (&req.out, &resolved.default_out) {
         (Some(out), _) => out.clone(),
-        (None, Some(out)) => with_pilots_suffix(
-            out,
-            req.feedback,
-            req.lights_hidden,
-            req.pilot_seeds,
-            req.selection,
+        (None, Some(out)) => with_guide_suffix(
+            &with_pilots_suffix(
+                out,
+                req.feedback,
+                req.lights_hidden,
+                req.pilot_seeds,
+                req.selection,
+            ),
+            req.assistant,
         ),
         (None, None) => {
             return Err(bad_input(
@@ -227,6 +230,34 @@ fn with_pilots_suffix(
     out.with_file_name(name)
 }
 
+/// A default output directory named for the guide's settings where they are not the default
+/// (`-reach-<M>`, `-in-view`, `-deadline-<K>`, `-red`, `-red-reach-<M>`), so that evaluations
+/// of differently set up guides do not replace each other.
+fn with_guide_suffix(out: &Path, assistant: AssistantChoice) -> PathBuf {
+    let AssistantChoice::Reference(Reference::Guide(g)) = assistant else {
+        return out.to_path_buf();
+    };
+    let mut name = out
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    if let Some(r) = g.reach_m {
+        name.push_str(&format!("-reach-{r}"));
+    }
+    if g.capture == envsim::guide::GuideCapture::InView {
+        name.push_str("-in-view");
+    }
+    if let Some(k) = g.deadline_steps {
+        name.push_str(&format!("-deadline-{k}"));
+    }
+    if g.red {
+        name.push_str("-red");
+    }
+    if let Some(r) = g.red_reach_m {
+        name.push_str(&format!("-red-reach-{r}"));
+    }
+    out.with_file_name(name)
+}
+
 /// The recorder of `selection` into `out/recordings/`, seeing with the target's renderer and,
 /// for a trained policy, its encoder.
 fn recorder(
@@ -283,7 +314,11 @@ fn fly_against(
     let progress = crate::progress::Shared::new("against episodes", total);
     let flight = fly_with(env, protocol, flier, &|d| progress.set(d as u64))?;
     progress.finish();
-    Against::new(name, target, &first.assisted, &flight)
+    let mut against_figures = Against::new(name, target, &first.assisted, &flight)?;
+    if let AgainstTarget::Reference(Reference::Guide(settings)) = against {
+        against_figures.guide = Some(*settings);
+    }
+    Ok(against_figures)
 }
 
 /// The figures on stderr.
@@ -449,6 +484,25 @@ mod tests {
         );
         let selection = with_pilots_suffix(out, None, false, 3, true);
         assert!(selection.ends_with("240000-policy-seeds-3-selection"));
+    }
+
+    #[test]
+    fn default_directories_are_named_for_a_guide_set_up_otherwise() {
+        use envsim::guide::GuideSettings;
+        let out = Path::new("runs/r/eval/guide");
+        let guide = |g| AssistantChoice::Reference(Reference::Guide(g));
+        assert_eq!(with_guide_suffix(out, guide(GuideSettings::DEFAULT)), out);
+        assert_eq!(with_guide_suffix(out, AssistantChoice::Policy), out);
+        let red = GuideSettings {
+            reach_m: Some(0.8),
+            red: true,
+            red_reach_m: Some(100.0),
+            ..GuideSettings::DEFAULT
+        };
+        assert_eq!(
+            with_guide_suffix(out, guide(red)),
+            Path::new("runs/r/eval/guide-reach-0.8-red-red-reach-100")
+        );
     }
 
     #[test]
