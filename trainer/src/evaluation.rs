@@ -703,11 +703,11 @@ fn success_panels(e: &Evaluation, s: &EvalSummary, label: &str) -> Vec<Panel> {
 }
 
 /// The assisted flight's lights against beta, per task kind: the share of steps with green
-/// and with red, green precision and recall, red precision.
+/// and with red, green precision and recall, red precision and recall.
 fn light_panels(r: &ValidationReport) -> Vec<Panel> {
     let panel = |title: &'static str, k: TaskKind| {
         type Ratio = fn(&validation::LightCounts) -> Option<f32>;
-        let series: [(&str, Ratio); 5] = [
+        let series: [(&str, Ratio); 6] = [
             ("green, share of steps", |l| l.green_share()),
             ("red, share of steps", |l| l.red_share()),
             ("green precision (placed when green)", |l| {
@@ -717,6 +717,7 @@ fn light_panels(r: &ValidationReport) -> Vec<Panel> {
             ("red precision (misdirected when red)", |l| {
                 l.red_precision()
             }),
+            ("red recall (red when misdirected)", |l| l.red_recall()),
         ];
         let lines = series
             .iter()
