@@ -39,6 +39,14 @@ impl Reference {
         }
     }
 
+    /// The guide's settings (`None` for the other references).
+    pub fn guide_settings(self) -> Option<GuideSettings> {
+        match self {
+            Reference::Guide(settings) => Some(settings),
+            _ => None,
+        }
+    }
+
     /// The reference of this name (the guide with its default settings).
     pub fn parse(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|r| r.name() == name)

@@ -237,22 +237,18 @@ impl LightCounts {
     /// One step: the assistant's action (`None` unassisted), whether the UAV was placed and
     /// whether the pilot headed for another platform.
     fn add_step(&mut self, a: Option<AssistantAction>, placed: bool, misdirected: bool) {
-        let red_on = a.is_some_and(|a| a.red_on());
+        let red = a.is_some_and(|a| a.red_on());
         let green = a.is_some_and(|a| a.green_on());
-        let mut red_scores = RedScores::default();
+        self.steps += 1;
+        self.red_steps += red as u32;
+        self.green_steps += green as u32;
+        self.placed_steps += placed as u32;
+        self.green_placed_steps += (green && placed) as u32;
+        self.misdirected_steps += misdirected as u32;
+        self.red_misdirected_steps += (red && misdirected) as u32;
         if let Some(a) = a {
-            red_scores.add(a.red, misdirected);
+            self.red_scores.add(a.red, misdirected);
         }
-        self.merge(&LightCounts {
-            steps: 1,
-            red_steps: red_on as u32,
-            green_steps: green as u32,
-            placed_steps: placed as u32,
-            green_placed_steps: (green && placed) as u32,
-            misdirected_steps: misdirected as u32,
-            red_misdirected_steps: (red_on && misdirected) as u32,
-            red_scores,
-        });
     }
 
     pub fn merge(&mut self, o: &LightCounts) {

@@ -664,7 +664,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .as_deref()
                 .and_then(|t| Reference::parse(t).filter(|_| !Path::new(t).exists()));
             let guided = a.assistant == AssistantArg::Guide
-                || matches!(against_reference, Some(Reference::Guide(_)));
+                || against_reference.is_some_and(|r| r.guide_settings().is_some());
             let guide = a.guide_args.settings(
                 &resolved.env,
                 "--assistant guide or --against guide",

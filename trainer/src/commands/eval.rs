@@ -70,6 +70,14 @@ pub enum AgainstTarget {
     Reference(Reference),
 }
 
+/// The guide's settings where the choice is the guide.
+fn guide_settings(c: AssistantChoice) -> Option<envsim::guide::GuideSettings> {
+    match c {
+        AssistantChoice::Policy => None,
+        AssistantChoice::Reference(r) => r.guide_settings(),
+    }
+}
+
 /// The name of an assistant choice in summaries and default directories.
 pub fn choice_name(c: AssistantChoice) -> &'static str {
     match c {
@@ -162,9 +170,7 @@ pub fn run(req: &EvalRequest) -> anyhow::Result<()> {
     let target = req.target.as_ref().map(|p| p.display().to_string());
     let origin = resolved.trained.as_ref().map(|t| &t.origin);
     let mut summary = EvalSummary::new(name, target, origin, &protocol, pilots, &evaluation, &out);
-    if let AssistantChoice::Reference(Reference::Guide(settings)) = req.assistant {
-        summary.guide = Some(settings);
-    }
+    summary.guide = guide_settings(req.assistant);
     summary.recordings = recordings.map_or_else(Vec::new, |r| r.files);
     if let Some(against) = &req.against {
         summary.against = Some(fly_against(against, &env, &protocol, &evaluation)?);
@@ -211,9 +217,7 @@ fn with_pilots_suffix(
     pilot_seeds: u32,
     selection: bool,
 ) -> PathBuf {
-    let mut name = out
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let mut name = String::new();
     if let Some(f) = feedback {
         name.push('-');
         name.push_str(f.name());
@@ -227,6 +231,15 @@ fn with_pilots_suffix(
     if selection {
         name.push_str("-selection");
     }
+    with_name_suffix(out, &name)
+}
+
+/// `out` with `suffix` appended to its last component.
+fn with_name_suffix(out: &Path, suffix: &str) -> PathBuf {
+    let mut name = out
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    name.push_str(suffix);
     out.with_file_name(name)
 }
 
@@ -234,12 +247,10 @@ fn with_pilots_suffix(
 /// (`-reach-<M>`, `-in-view`, `-deadline-<K>`, `-red`, `-red-reach-<M>`), so that evaluations
 /// of differently set up guides do not replace each other.
 fn with_guide_suffix(out: &Path, assistant: AssistantChoice) -> PathBuf {
-    let AssistantChoice::Reference(Reference::Guide(g)) = assistant else {
+    let Some(g) = guide_settings(assistant) else {
         return out.to_path_buf();
     };
-    let mut name = out
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let mut name = String::new();
     if let Some(r) = g.reach_m {
         name.push_str(&format!("-reach-{r}"));
     }
@@ -255,7 +266,7 @@ fn with_guide_suffix(out: &Path, assistant: AssistantChoice) -> PathBuf {
     if let Some(r) = g.red_reach_m {
         name.push_str(&format!("-red-reach-{r}"));
     }
-    out.with_file_name(name)
+    with_name_suffix(out, &name)
 }
 
 /// The recorder of `selection` into `out/recordings/`, seeing with the target's renderer and,
@@ -315,8 +326,8 @@ fn fly_against(
     let flight = fly_with(env, protocol, flier, &|d| progress.set(d as u64))?;
     progress.finish();
     let mut against_figures = Against::new(name, target, &first.assisted, &flight)?;
-    if let AgainstTarget::Reference(Reference::Guide(settings)) = against {
-        against_figures.guide = Some(*settings);
+    if let AgainstTarget::Reference(r) = against {
+        against_figures.guide = r.guide_settings();
     }
     Ok(against_figures)
 }
